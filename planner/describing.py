@@ -1,0 +1,610 @@
+"""The describing function J of a link and an obstacle (paper section 3.1-3.2, eq. 16-25).
+
+For a link H_i = conv(h) and an obstacle F_j = conv(f), h (s, p) and f (k, p), p = 2 or 3,
+the paper defines (eq. 16-18)::
+
+    J = min  y_1 + ... + y_{p+2}
+        s.t. sum_s beta_s h_s - sum_k mu_k f_k + Y = 0,       Y = (y_1 .. y_p)
+             sum_s beta_s + y_{p+1} = 1,  sum_k mu_k + y_{p+2} = 1,
+             beta, mu, y >= 0.
+
+J is 0 exactly when the hulls meet and at most 2 (eq. 19-20). It is **not** a distance: the
+sign constraint Y >= 0 ties it to the coordinate axes and the origin, so the same scene
+translated or expressed in another length unit gives another J (the Fig. 1 pair at d = 8 gives
+J = 2 in millimetres and 0.27 in metres), and J_min is only meaningful in a stated unit.
+
+``form="l1"`` is the repair beyond the paper: Y free in sign and no slacks (sum beta = sum mu
+= 1) make the same LP the L1 distance between the hulls, which is translation and mirror
+invariant, proportional to the unit, and lies between D and sqrt(p) D.
+
+Both forms are solved through their dual in p + 2 variables z = (w, lam_a, lam_b)::
+
+    max lam_a + lam_b  s.t.  h_s . w + lam_a <= 0,  -f_k . w + lam_b <= 0,
+                             paper: z <= 1;   l1: -1 <= w <= 1, lam free,
+
+whose multipliers are beta and mu (so the critical points come with the solution) and whose
+bound multipliers are Y. The back-ends are listed in :data:`BACKENDS`; the default, ``"daqp"``,
+is the only fast one that is right on this LP (see ``shared/notes/solvers.md`` and the README).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import casadi as ca
+import daqp
+import numpy as np
+from numpy.typing import NDArray
+
+from planner.errors import InputError, SolverError
+from planner.geometry import as_points
+
+__all__ = [
+    "BACKENDS",
+    "DEFAULT_BACKEND",
+    "FORMS",
+    "DescribingMatrix",
+    "DescribingResult",
+    "DescribingWorkspace",
+    "casadi_primal_data",
+    "describing_function",
+    "describing_matrix",
+    "dual_bounds",
+    "dual_constraints",
+    "primal_lp",
+]
+
+Form = Literal["paper", "l1"]
+FORMS: tuple[str, ...] = ("paper", "l1")
+DEFAULT_BACKEND = "daqp"
+
+_INF = 1e30  # daqp's infinity
+# A tiny Hessian makes daqp solve the LP as a strictly convex QP (its proximal LP mode leaves
+# ~1e-6 in beta). Where the optimum is not a vertex the multipliers absorb _REG * z, which
+# _conditioning keeps O(1) so that the certificate's 1e-7 holds.
+_REG = 1e-9
+_GAP_TOL = 1e-7  # primal-dual gap accepted before an answer is called wrong
+_POINT_TOL = 1e-12  # sum of weights below which a hull takes no part (no critical point)
+
+
+@dataclass(frozen=True)
+class DescribingResult:
+    """J of one link-obstacle pair with its LP solution (paper eq. 14-18).
+
+    Attributes:
+        value: J (paper form: dimensionless, in [0, 2]; l1 form: a length in the input's unit).
+        beta: (s,) weights of the link vertices h_s (eq. 14).
+        mu: (k,) weights of the obstacle vertices f_k (eq. 15).
+        slack: paper form: (y_1 .. y_{p+2}); l1 form: Y = sum mu f - sum beta h, signed (p,).
+        link_point: sum beta_s h_s / sum beta_s, the critical point on the link (eq. 35), or
+            None when sum beta = 0 (the link takes no part: J = 2 on that side).
+        obstacle_point: sum mu_k f_k / sum mu_k, or None when sum mu = 0.
+        form: ``"paper"`` or ``"l1"``.
+        backend: name of the back-end that solved the LP.
+        status: that back-end's success status.
+    """
+
+    value: float
+    beta: NDArray[np.float64]
+    mu: NDArray[np.float64]
+    slack: NDArray[np.float64]
+    link_point: NDArray[np.float64] | None
+    obstacle_point: NDArray[np.float64] | None
+    form: str
+    backend: str
+    status: str
+
+
+# --------------------------------------------------------------------------- LP data
+
+
+def dual_constraints(h: NDArray[np.float64], f: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rows of the dual's inequalities A z <= 0, shape (s + k, p + 2); same for both forms."""
+    s, p = h.shape
+    k = f.shape[0]
+    a = np.zeros((s + k, p + 2))
+    a[:s, :p] = h
+    a[:s, p] = 1.0
+    a[s:, :p] = -f
+    a[s:, p + 1] = 1.0
+    return a
+
+
+def dual_bounds(form: str, p: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Lower and upper bounds of z = (w, lam_a, lam_b); they alone tell the two forms apart."""
+    if form == "paper":
+        return np.full(p + 2, -_INF), np.ones(p + 2)
+    lower = np.r_[-np.ones(p), -_INF, -_INF]
+    upper = np.r_[np.ones(p), _INF, _INF]
+    return lower, upper
+
+
+def primal_lp(
+    h: NDArray[np.float64], f: NDArray[np.float64], form: str
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The primal (c, A_eq, b_eq) over x >= 0, as eq. 16-18 print it (paper) or repaired (l1).
+
+    x = (beta, mu, y_1..y_{p+2}) for the paper form and (beta, mu, Y+, Y-) for the l1 form.
+    """
+    s, p = h.shape
+    k = f.shape[0]
+    extra = p + 2 if form == "paper" else 2 * p
+    a = np.zeros((p + 2, s + k + extra))
+    a[:p, :s] = h.T
+    a[:p, s : s + k] = -f.T
+    a[:p, s + k : s + k + p] = np.eye(p)
+    a[p, :s] = 1.0
+    a[p + 1, s : s + k] = 1.0
+    if form == "paper":
+        a[p, s + k + p] = 1.0
+        a[p + 1, s + k + p + 1] = 1.0
+    else:
+        a[:p, s + k + p :] = -np.eye(p)
+    c = np.r_[np.zeros(s + k), np.ones(extra)]
+    b = np.r_[np.zeros(p), 1.0, 1.0]
+    return c, a, b
+
+
+@functools.lru_cache(maxsize=64)
+def casadi_primal_data(s: int, k: int, p: int, form: str) -> ca.Function:
+    """CasADi Function ``(h, f) -> A_eq`` of the primal LP, for composing into larger Functions.
+
+    h is (s, p) and f is (k, p); A_eq is the (p+2) x (s+k+extra) matrix of :func:`primal_lp`.
+    """
+    h = ca.SX.sym("h", s, p)
+    f = ca.SX.sym("f", k, p)
+    extra = p + 2 if form == "paper" else 2 * p
+    top = ca.horzcat(h.T, -f.T, ca.SX.eye(p), ca.SX(p, extra - p))
+    if form == "l1":
+        top = ca.horzcat(h.T, -f.T, ca.SX.eye(p), -ca.SX.eye(p))
+    row_a = ca.horzcat(ca.SX.ones(1, s), ca.SX(1, k + extra))
+    row_b = ca.horzcat(ca.SX(1, s), ca.SX.ones(1, k), ca.SX(1, extra))
+    if form == "paper":
+        row_a[0, s + k + p] = 1
+        row_b[0, s + k + p + 1] = 1
+    return ca.Function("describing_lp_data", [h, f], [ca.vertcat(top, row_a, row_b)],
+                       ["h", "f"], ["A_eq"])
+
+
+# --------------------------------------------------------------------------- back-ends
+
+
+def _conditioning(points: NDArray[np.float64], form: str) -> tuple[NDArray[np.float64], float]:
+    """Centre c and scale L that make the dual well conditioned: h' = (h - c) / L.
+
+    Paper form: c = 0 (its J depends on the origin) and w' = L w, so z' = (w', lam) is O(1)
+    at the optimum (lam <= 1 and lam ~ -h.w). l1 form: c = the centroid (J is translation
+    invariant) and lam' = lam / L, so again z' = (w, lam') is O(1) and J = L (lam'_a + lam'_b).
+    Rows and variables of order one keep daqp's absolute tolerances and the tiny Hessian
+    harmless; without this daqp accepts wrong vertices once coordinates are large (measured:
+    J = 0.598 for a true 0.564 with coordinates near 1000). The LP and its weights are unchanged.
+    """
+    p = points.shape[-1]
+    flat = points.reshape(-1, p)
+    centre = flat.mean(axis=0) if form == "l1" else np.zeros(p)
+    scale = float(np.abs(flat - centre).max())
+    return centre, scale if scale > 0.0 else 1.0
+
+
+def _scaled_bounds(form: str, p: int, scale: float) -> tuple[NDArray[np.float64], ...]:
+    """Bounds of the conditioned z'; the paper form's w <= 1 becomes w' <= L."""
+    lower, upper = dual_bounds(form, p)
+    if form == "paper":
+        upper[:p] *= scale
+    return lower, upper
+
+
+def _value_scale(form: str, scale: float) -> float:
+    """J = (lam'_a + lam'_b) times this."""
+    return scale if form == "l1" else 1.0
+
+
+def _qpsolvers_backend(solver: str) -> Callable[..., tuple]:
+    def solve(h, f, form, pair=None):
+        import qpsolvers
+
+        s, p = h.shape
+        centre, scale = _conditioning(np.vstack([h, f]), form)
+        lower, upper = _scaled_bounds(form, p, scale)
+        problem = qpsolvers.Problem(
+            P=_REG * np.eye(p + 2), q=np.r_[np.zeros(p), -1.0, -1.0],
+            G=dual_constraints((h - centre) / scale, (f - centre) / scale),
+            h=np.zeros(s + f.shape[0]),
+            lb=np.where(lower <= -_INF, -np.inf, lower), ub=np.where(upper >= _INF, np.inf, upper),
+        )
+        sol = qpsolvers.solve_problem(problem, solver=solver, **_QPSOLVERS_OPTIONS.get(solver, {}))
+        if not sol.found or sol.x is None or sol.z is None or sol.z_box is None:
+            raise SolverError(f"qpsolvers:{solver}", "not found", pair)
+        z = np.asarray(sol.x)
+        box = np.asarray(sol.z_box).copy()
+        box[:p] *= scale
+        value, beta, mu, slack = _primal_from_dual(z, np.asarray(sol.z), box, s, form)
+        return value * _value_scale(form, scale), beta, mu, slack, float(np.abs(z).max())
+
+    return solve
+
+
+_QPSOLVERS_OPTIONS: dict[str, dict[str, Any]] = {
+    "daqp": {"primal_tol": 1e-10},
+    "highs": {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10},
+}
+
+
+def _primal_from_dual(z, lam_rows, lam_box, s, form):
+    """(value, beta, mu, slack) from a dual solution and its multipliers (bounds unscaled)."""
+    p = z.size - 2
+    slack = np.maximum(lam_box, 0.0) if form == "paper" else lam_box[:p]
+    return (float(z[p] + z[p + 1]), np.maximum(lam_rows[:s], 0.0), np.maximum(lam_rows[s:], 0.0),
+            slack)
+
+
+@functools.lru_cache(maxsize=64)
+def _casadi_solver(plugin: str, s: int, k: int, p: int, form: str) -> ca.Function:
+    extra = p + 2 if form == "paper" else 2 * p
+    nx = s + k + extra
+    opts: dict[str, Any] = {"error_on_fail": False}
+    if plugin == "highs":
+        opts["highs"] = {"output_flag": False}
+    sparsity = {"h": ca.Sparsity(nx, nx), "a": casadi_primal_data(s, k, p, form).sparsity_out(0)}
+    return ca.conic("describing_lp", plugin, sparsity, opts)
+
+
+def _casadi_backend(plugin: str) -> Callable[..., tuple]:
+    def solve(h, f, form, pair=None):
+        s, p = h.shape
+        k = f.shape[0]
+        c, _, b = primal_lp(h, f, form)
+        solver = _casadi_solver(plugin, s, k, p, form)
+        res = solver(g=c, a=casadi_primal_data(s, k, p, form)(h, f), lba=b, uba=b, lbx=0.0,
+                     ubx=np.inf)
+        stats = solver.stats()
+        if not stats.get("success", False):
+            raise SolverError(f"casadi:{plugin}", str(stats.get("return_status", "failed")), pair)
+        return _primal_solution(np.asarray(res["x"]).ravel(), s, k, p, form)
+
+    return solve
+
+
+def _primal_solution(x, s, k, p, form):
+    """(value, beta, mu, slack) from a primal solution x of :func:`primal_lp`."""
+    x = np.maximum(x, 0.0)
+    extra = x[s + k :]
+    slack = extra if form == "paper" else extra[:p] - extra[p:]
+    return float(extra.sum()), x[:s], x[s : s + k], slack, 0.0
+
+
+def _solve_reference(h, f, form, pair=None):
+    from scipy.optimize import linprog
+
+    s, p = h.shape
+    c, a, b = primal_lp(h, f, form)
+    res = linprog(c, A_eq=a, b_eq=b, bounds=(0, None), method="highs")
+    if res.status != 0:
+        raise SolverError("reference", res.message, pair)
+    return _primal_solution(res.x, s, f.shape[0], p, form)
+
+
+def _solve_daqp(h, f, form, pair=None):
+    raise AssertionError("the daqp back-end runs batched, in _all_pairs_daqp")  # pragma: no cover
+
+
+BACKENDS: dict[str, Callable[..., tuple]] = {
+    "daqp": _solve_daqp,
+    "qpsolvers:daqp": _qpsolvers_backend("daqp"),
+    "qpsolvers:highs": _qpsolvers_backend("highs"),
+    "casadi:highs": _casadi_backend("highs"),
+    "casadi:clp": _casadi_backend("clp"),
+    "reference": _solve_reference,
+}
+"""LP back-ends by name; every answer is checked by :func:`_certify` before it is returned.
+
+``"daqp"`` (default) solves the conditioned dual with daqp's own workspace API, all pairs from
+one vectorised data build; ``"qpsolvers:<solver>"`` solves the same dual through qpsolvers;
+``"casadi:<plugin>"`` solves the primal built by :func:`casadi_primal_data` with
+``casadi.conic``; ``"reference"`` is scipy's HiGHS on the primal. Left out on purpose, measured
+wrong on this LP: casadi's "daqp" and "qrqp" interfaces, OSQP and ProxQP at their default
+tolerances (``shared/notes/solvers.md``), and Clarabel through qpsolvers, which reported "not
+found" on about 10% of random paper-form pairs (the dual's w is unbounded below).
+"""
+
+
+def _check_form(form: str) -> None:
+    if form not in FORMS:
+        raise InputError(f"form: must be one of {FORMS}, got {form!r}")
+
+
+def _check_backend(backend: str | None) -> str:
+    name = DEFAULT_BACKEND if backend is None else backend
+    if name not in BACKENDS:
+        raise InputError(f"backend: unknown back-end {name!r}; choose from {sorted(BACKENDS)}")
+    return name
+
+
+def describing_function(
+    h: Any, f: Any, *, form: Form = "paper", backend: str | None = None
+) -> DescribingResult:
+    """J of the link conv(h) against the obstacle conv(f) (eq. 16-18), with critical points.
+
+    Args:
+        h: (s, p) link vertices, p = 2 or 3.
+        f: (k, p) obstacle vertices, same p.
+        form: ``"paper"`` for eq. 16-18 as printed (Y >= 0, slacks y_{p+1}, y_{p+2});
+            ``"l1"`` for the repaired LP, the L1 distance between the hulls.
+        backend: a key of :data:`BACKENDS`; None for :data:`DEFAULT_BACKEND`.
+
+    Returns:
+        The :class:`DescribingResult`. The paper form's value depends on the origin, the axes
+        and the length unit: the Fig. 1 pair with the triangle moved by -8 along X gives 2 in
+        millimetres and 0.27 in metres, and 0.0615 with the whole scene shifted by (100, 100);
+        so J_min is meaningful only with its unit and origin. The l1 form's value is a length
+        in the unit of ``h`` and ``f``.
+
+    Raises:
+        InputError: bad points, form or back-end (the message names the argument).
+        SolverError: the back-end reported no optimal solution, or one that fails the
+            optimality certificate (primal and dual feasibility, zero gap).
+
+    Example:
+        >>> rect = [(30, 20), (30, 50), (60, 50), (60, 20)]
+        >>> tri = [(10 - 2.5, 30), (20 - 2.5, 70), (30 - 2.5, 40)]
+        >>> round(describing_function(rect, tri).value, 6)
+        0.083333
+    """
+    m = describing_matrix([as_points("h", h)], [as_points("f", f)], form=form, backend=backend)
+    return m.pair(0, 0)
+
+
+# --------------------------------------------------------------------------- all pairs
+
+
+@dataclass(frozen=True)
+class DescribingMatrix:
+    """J_ij for every link i and obstacle j (eq. 24), with every pair's LP solution.
+
+    Attributes:
+        values: (n, K) matrix of J_ij.
+        beta: (n, K, s_max) link weights; entries past link i's own vertex count are 0.
+        mu: (n, K, k_max) obstacle weights, likewise.
+        slack: (n, K, p + 2) paper form y, or (n, K, p) signed Y for the l1 form.
+        link_points: (n, K, p) critical point on link i for obstacle j (eq. 35, normalised by
+            sum beta); zeros where ``located`` is False.
+        obstacle_points: (n, K, p) the matching point on obstacle j.
+        located: (n, K) True where both points exist (sum beta > 0 and sum mu > 0).
+        sizes: (vertex counts of the links, vertex counts of the obstacles).
+        form, backend: as in :class:`DescribingResult`.
+    """
+
+    values: NDArray[np.float64]
+    beta: NDArray[np.float64]
+    mu: NDArray[np.float64]
+    slack: NDArray[np.float64]
+    link_points: NDArray[np.float64]
+    obstacle_points: NDArray[np.float64]
+    located: NDArray[np.bool_]
+    sizes: tuple[tuple[int, ...], tuple[int, ...]]
+    form: str
+    backend: str
+
+    @property
+    def argmin(self) -> tuple[int, int]:
+        """(i, j) of the minimising pair (eq. 24); the first one on ties."""
+        i, j = np.unravel_index(int(np.argmin(self.values)), self.values.shape)
+        return int(i), int(j)
+
+    @property
+    def value(self) -> float:
+        """J = min_ij J_ij (eq. 24)."""
+        return float(self.values.min())
+
+    def pair(self, i: int, j: int) -> DescribingResult:
+        """The :class:`DescribingResult` of link i against obstacle j."""
+        s, k = self.sizes[0][i], self.sizes[1][j]
+        ok = bool(self.located[i, j])
+        return DescribingResult(
+            value=float(self.values[i, j]), beta=self.beta[i, j, :s].copy(),
+            mu=self.mu[i, j, :k].copy(), slack=self.slack[i, j].copy(),
+            link_point=self.link_points[i, j].copy() if ok else None,
+            obstacle_point=self.obstacle_points[i, j].copy() if ok else None,
+            form=self.form, backend=self.backend, status="optimal",
+        )
+
+    def critical_points(self) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None]:
+        """(link point, obstacle point) of the minimising pair; None where not located."""
+        r = self.pair(*self.argmin)
+        return r.link_point, r.obstacle_point
+
+
+def _pad(sets: Sequence[NDArray[np.float64]], size: int) -> NDArray[np.float64]:
+    """Stack point sets, repeating each set's last point up to ``size`` (J is unchanged)."""
+    return np.stack([np.vstack([v, np.repeat(v[-1:], size - v.shape[0], axis=0)]) for v in sets])
+
+
+@dataclass
+class DescribingWorkspace:
+    """Reusable daqp workspaces for repeated all-pairs evaluations of one shape and form.
+
+    Each pair keeps its solver, so the next call starts from the last active set (a warm
+    start: a control loop's next LP differs little from the last). A workspace carries state;
+    give each rollout its own so that rollouts stay pure functions of their problem.
+    """
+
+    form: str = "paper"
+    _models: dict[tuple[int, int], Any] = field(default_factory=dict, repr=False)
+    _key: tuple[Any, ...] | None = field(default=None, repr=False)
+
+    def solve(self, i, j, hess, g, a, bu, bl, key):
+        if self._key != key:
+            self._models.clear()
+            self._key = key
+        model = self._models.get((i, j))
+        if model is None:
+            model = daqp.Model()
+            model.settings = {**model.settings, **_DAQP}
+            model.setup(hess, g, a, bu, bl)
+            self._models[(i, j)] = model
+        else:
+            model.update(A=a, bupper=bu, blower=bl)
+        return model.solve()
+
+
+def describing_matrix(
+    links: Sequence[Any], obstacles: Sequence[Any], *, form: Form = "paper",
+    backend: str | None = None, workspace: DescribingWorkspace | None = None,
+) -> DescribingMatrix:
+    """J_ij of every link against every obstacle in one call (eq. 24), critical points included.
+
+    Vertex sets may differ in size; they are padded by repeating a vertex, which leaves every
+    J_ij unchanged. With the default back-end the conditioned dual data of all pairs are built
+    in one vectorised step, each pair is one daqp solve, and all answers are certified at once.
+
+    Args:
+        links: n point sets, each (s_i, p).
+        obstacles: K point sets, each (k_j, p), same p.
+        form, backend: as in :func:`describing_function`.
+        workspace: reuse solver workspaces across calls (warm starts); daqp back-end only.
+
+    Raises:
+        InputError: no links or obstacles, bad points, mixed p, bad form or back-end.
+        SolverError: a pair's LP failed or failed the certificate; names (link i, obstacle j).
+    """
+    _check_form(form)
+    name = _check_backend(backend)
+    if len(links) == 0:
+        raise InputError("links: need at least one link vertex set")
+    if len(obstacles) == 0:
+        raise InputError("obstacles: need at least one obstacle vertex set")
+    hs = [as_points(f"links[{i}]", h) for i, h in enumerate(links)]
+    p = hs[0].shape[1]
+    hs = [as_points(f"links[{i}]", h, dim=p) for i, h in enumerate(hs)]
+    fs = [as_points(f"obstacles[{j}]", f, dim=p) for j, f in enumerate(obstacles)]
+    if workspace is not None and (name != "daqp" or workspace.form != form):
+        raise InputError("workspace: a workspace serves the 'daqp' back-end and its own form")
+    sizes = (tuple(h.shape[0] for h in hs), tuple(f.shape[0] for f in fs))
+    hp, fp = _pad(hs, max(sizes[0])), _pad(fs, max(sizes[1]))
+    if name == "daqp":
+        values, beta, mu, slack, znorm, dual_viol = _all_pairs_daqp(hp, fp, form, workspace)
+    else:
+        values, beta, mu, slack, znorm = _all_pairs_loop(hp, fp, sizes, form, name)
+        dual_viol = np.zeros_like(values)
+    bad = _certify(hp, fp, form, values, beta, mu, slack, znorm) | (dual_viol > _FEAS_TOL)
+    if name == "daqp":
+        # Rare near-degenerate pairs (measured: about 1 in 1000 random touching pairs) where
+        # daqp's vertex is off by ~1e-7: solve them again, exactly, on the primal.
+        for i, j in zip(*np.nonzero(bad), strict=True):
+            si, kj = sizes[0][i], sizes[1][j]
+            values[i, j], beta[i, j, :si], mu[i, j, :kj], slack[i, j], znorm[i, j] = (
+                BACKENDS[_FALLBACK](hp[i, :si], fp[j, :kj], form, (int(i), int(j))))
+            beta[i, j, si:] = 0.0
+            mu[i, j, kj:] = 0.0
+        bad = _certify(hp, fp, form, values, beta, mu, slack, znorm)
+    if bad.any():
+        i, j = (int(v[0]) for v in np.nonzero(bad))
+        raise SolverError(name, "answer fails the optimality check (primal residual or "
+                          "duality gap above 1e-7)", (i, j))
+    for i, si in enumerate(sizes[0]):  # fold the padding's weight onto the repeated vertex
+        beta[i, :, si - 1] += beta[i, :, si:].sum(axis=1)
+        beta[i, :, si:] = 0.0
+    for j, kj in enumerate(sizes[1]):
+        mu[:, j, kj - 1] += mu[:, j, kj:].sum(axis=1)
+        mu[:, j, kj:] = 0.0
+    sb, sm = beta.sum(axis=2), mu.sum(axis=2)
+    located = (sb > _POINT_TOL) & (sm > _POINT_TOL)
+    link_points = np.einsum("ijs,isp->ijp", beta, hp) / np.where(located, sb, 1.0)[..., None]
+    obstacle_points = np.einsum("ijk,jkp->ijp", mu, fp) / np.where(located, sm, 1.0)[..., None]
+    link_points[~located] = 0.0
+    obstacle_points[~located] = 0.0
+    return DescribingMatrix(values, beta, mu, slack, link_points, obstacle_points, located, sizes,
+                            form, name)
+
+
+def _all_pairs_loop(hp, fp, sizes, form, name):
+    n, s, p = hp.shape
+    nk, k, _ = fp.shape
+    values = np.empty((n, nk))
+    beta, mu = np.zeros((n, nk, s)), np.zeros((n, nk, k))
+    slack = np.zeros((n, nk, p + 2 if form == "paper" else p))
+    znorm = np.zeros((n, nk))
+    solve = BACKENDS[name]
+    for i in range(n):
+        for j in range(nk):
+            si, kj = sizes[0][i], sizes[1][j]
+            values[i, j], beta[i, j, :si], mu[i, j, :kj], slack[i, j], znorm[i, j] = solve(
+                hp[i, :si], fp[j, :kj], form, (i, j))
+    return values, beta, mu, slack, znorm
+
+
+def _all_pairs_daqp(hp, fp, form, workspace):
+    n, s, p = hp.shape
+    nk, k, _ = fp.shape
+    centre, scale = _conditioning(np.concatenate([hp.reshape(-1, p), fp.reshape(-1, p)]), form)
+    a = np.zeros((n, nk, s + k, p + 2))
+    a[:, :, :s, :p] = ((hp - centre) / scale)[:, None]
+    a[:, :, :s, p] = 1.0
+    a[:, :, s:, :p] = -((fp - centre) / scale)[None]
+    a[:, :, s:, p + 1] = 1.0
+    lower, upper = _scaled_bounds(form, p, scale)
+    bu = np.r_[upper, np.zeros(s + k)]
+    bl = np.r_[lower, np.full(s + k, -_INF)]
+    hess = _REG * np.eye(p + 2)
+    g = np.r_[np.zeros(p), -1.0, -1.0]
+    z = np.empty((n, nk, p + 2))
+    lam = np.empty((n, nk, p + 2 + s + k))
+    key = (n, nk, s, k, p)
+    for i in range(n):
+        for j in range(nk):
+            if workspace is None:
+                x, _, flag, info = daqp.solve(hess, g, a[i, j], bu, bl, **_DAQP)
+            else:
+                x, _, flag, info = workspace.solve(i, j, hess, g, a[i, j], bu, bl, key)
+            if flag < 1:
+                raise SolverError("daqp", f"exitflag {flag}", (i, j))
+            z[i, j] = x
+            lam[i, j] = info["lam"]
+    # Dual feasibility of every z (rows are O(1) after conditioning): with primal feasibility and
+    # a zero gap (checked in _certify) it certifies each pair's optimum.
+    viol = np.maximum(np.einsum("ijmc,ijc->ijm", a, z).max(axis=2),
+                      np.maximum(z - upper, lower - z).max(axis=2))
+    box = lam[..., : p + 2].copy()
+    box[..., :p] *= scale
+    values = (z[..., p] + z[..., p + 1]) * _value_scale(form, scale)
+    beta = np.maximum(lam[..., p + 2 : p + 2 + s], 0.0)
+    mu = np.maximum(lam[..., p + 2 + s :], 0.0)
+    slack = np.maximum(box, 0.0) if form == "paper" else box[..., :p]
+    return values, beta, mu, slack, np.abs(z).max(axis=2), viol
+
+
+_FALLBACK = "casadi:highs"
+_FEAS_TOL = 1e-7  # on O(1)-scaled rows and on the equality constraints of eq. 17-18
+_DAQP = {"primal_tol": 1e-10}  # its default 1e-6 leaves the vertex visibly infeasible
+
+
+def _certify(hp, fp, form, values, beta, mu, slack, znorm) -> NDArray[np.bool_]:
+    """Flag (True) any pair whose (beta, mu, slack) is not primal feasible or whose value is not its
+    objective: with the dual feasibility checked by the dual back-ends, that certifies optimality.
+
+    The dual back-ends solve with a Hessian _REG * I, whose KKT conditions put _REG * z' into the
+    multipliers; the tolerances grow by exactly that (``znorm`` = |z'|_inf, 0 for the primal
+    back-ends), so a wrong vertex is still caught while regularisation noise is not.
+    """
+    p = hp.shape[-1]
+    _, scale = _conditioning(np.concatenate([hp.reshape(-1, p), fp.reshape(-1, p)]), form)
+    y = slack[..., :p]
+    resid = np.abs(np.einsum("ijs,isp->ijp", beta, hp) - np.einsum("ijk,jkp->ijp", mu, fp) + y)
+    err = resid.max(axis=2) / scale
+    sb, sm = beta.sum(axis=2), mu.sum(axis=2)
+    if form == "paper":
+        err = np.maximum(err, np.abs(sb + slack[..., p] - 1.0))
+        err = np.maximum(err, np.abs(sm + slack[..., p + 1] - 1.0))
+        objective = slack.sum(axis=2)
+        err = np.maximum(err, np.maximum(-slack.min(axis=2), 0.0))
+    else:
+        err = np.maximum(err, np.maximum(np.abs(sb - 1.0), np.abs(sm - 1.0)))
+        objective = np.abs(slack).sum(axis=2)
+    # In the conditioned units (J / L for the l1 form), where the solvers' tolerances live.
+    gap = np.abs(objective - values) / np.maximum(_value_scale(form, scale), np.abs(values))
+    noise = 10.0 * _REG * znorm
+    score = np.maximum(err / (_FEAS_TOL + noise), gap / (_GAP_TOL + noise * (1.0 + znorm)))
+    return ~(np.isfinite(score) & (score <= 1.0)) | ~np.isfinite(values)

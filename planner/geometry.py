@@ -1,0 +1,191 @@
+"""Convex point sets: validation, convexity and exact geometric tests independent of any LP.
+
+Links and obstacles are convex hulls of finite point sets in R^p, p = 2 or 3 (paper eq. 13-15).
+This module checks such sets and answers two questions *without* the describing function:
+do two hulls intersect (separating-axis theorem), and how far apart are two planar hulls
+(closed form over edges). The tests and the rollout's collision check use it as the
+independent witness for J and D.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from planner.errors import InputError
+
+__all__ = [
+    "as_points",
+    "check_convex_polygon",
+    "convex_hulls_intersect",
+    "polygon_area",
+    "polygon_distance",
+]
+
+
+def as_points(name: str, points: Any, *, dim: int | None = None) -> NDArray[np.float64]:
+    """Return ``points`` as a float array of shape (s, p), p in {2, 3}, or raise.
+
+    Args:
+        name: argument name used in the error message.
+        points: array-like of s points, each with p coordinates.
+        dim: the required p, if the caller already knows it.
+
+    Raises:
+        InputError: empty set, wrong shape, p not in {2, 3}, p != dim, NaN or inf.
+    """
+    try:
+        arr = np.array(points, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name}: not an array of numbers ({exc})") from None
+    if arr.ndim != 2:
+        raise InputError(f"{name}: expected an (s, p) array of points, got shape {arr.shape}")
+    if arr.shape[0] == 0:
+        raise InputError(f"{name}: empty point set")
+    if arr.shape[1] not in (2, 3):
+        raise InputError(f"{name}: points must have p = 2 or 3 coordinates, got {arr.shape[1]}")
+    if dim is not None and arr.shape[1] != dim:
+        raise InputError(f"{name}: points have {arr.shape[1]} coordinates, expected {dim}")
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.argwhere(~np.isfinite(arr))[0][0])
+        raise InputError(f"{name}: non-finite coordinate (NaN or inf) in point {bad}")
+    return arr
+
+
+def _candidate_axes(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Unit directions that contain a separating axis whenever the hulls are disjoint.
+
+    For convex polytopes a separating direction can be taken normal to a facet of the
+    Minkowski difference A - B; facets are spanned by edge directions of A and B, and every
+    edge direction is a difference of two vertices. Degenerate (lower-dimensional) differences
+    are covered by adding the vertex differences themselves.
+    """
+    p = a.shape[1]
+    pts = np.vstack([a, b])
+    diffs = (pts[:, None, :] - pts[None, :, :]).reshape(-1, p)
+    if p == 2:
+        axes = np.vstack([diffs, np.column_stack([-diffs[:, 1], diffs[:, 0]])])
+    else:
+        crosses = np.cross(diffs[:, None, :], diffs[None, :, :]).reshape(-1, 3)
+        axes = np.vstack([diffs, crosses])
+    norms = np.linalg.norm(axes, axis=1)
+    keep = norms > 1e-12 * max(1.0, float(np.abs(pts).max())) ** 2
+    return axes[keep] / norms[keep, None]
+
+
+def convex_hulls_intersect(a: Any, b: Any, *, tol: float = 1e-9) -> bool:
+    """True when conv(a) and conv(b) share a point (touching counts), by separating axes.
+
+    Args:
+        a, b: (s, p) and (k, p) point sets, p = 2 or 3.
+        tol: a gap up to ``tol`` times the scene's size counts as touching.
+    """
+    a = as_points("a", a)
+    b = as_points("b", b, dim=a.shape[1])
+    scale = max(1.0, float(np.abs(np.vstack([a, b])).max()))
+    axes = _candidate_axes(a, b)
+    if axes.shape[0] == 0:  # every point coincides
+        return True
+    pa, pb = a @ axes.T, b @ axes.T
+    gap = np.maximum(pb.min(axis=0) - pa.max(axis=0), pa.min(axis=0) - pb.max(axis=0))
+    return bool(gap.max() <= tol * scale)
+
+
+def _point_segment_distance(
+    x: NDArray[np.float64], s0: NDArray[np.float64], s1: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Distances from points x (m, 2) to segments [s0, s1] (m, 2), elementwise."""
+    d = s1 - s0
+    dd = np.einsum("ij,ij->i", d, d)
+    t = np.where(dd > 0, np.einsum("ij,ij->i", x - s0, d) / np.where(dd > 0, dd, 1.0), 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    return np.linalg.norm(x - (s0 + t[:, None] * d), axis=1)
+
+
+def _edges(poly: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    if poly.shape[0] == 1:
+        return poly, poly
+    hull = _hull_2d(poly)
+    return hull, np.roll(hull, -1, axis=0)
+
+
+def _hull_2d(points: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Convex hull vertices in counter-clockwise order (monotone chain); a segment for collinear."""
+    pts = np.unique(points, axis=0)
+    if pts.shape[0] <= 2:
+        return pts
+
+    def cross(o: NDArray[np.float64], a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
+        return float((a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]))
+
+    lower: list[NDArray[np.float64]] = []
+    for pt in pts:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], pt) <= 0:
+            lower.pop()
+        lower.append(pt)
+    upper: list[NDArray[np.float64]] = []
+    for pt in pts[::-1]:
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], pt) <= 0:
+            upper.pop()
+        upper.append(pt)
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def polygon_distance(a: Any, b: Any) -> float:
+    """Euclidean distance between the convex hulls of two planar point sets (0 if they meet).
+
+    Closed form: when the hulls are disjoint the distance is attained between a vertex of one
+    and an edge of the other. Independent of the QP in :mod:`planner.distance`.
+    """
+    a = as_points("a", a, dim=2)
+    b = as_points("b", b, dim=2)
+    if convex_hulls_intersect(a, b, tol=0.0):
+        return 0.0
+    best = np.inf
+    for pts, other in ((a, b), (b, a)):
+        s0, s1 = _edges(other)
+        x = np.repeat(pts, s0.shape[0], axis=0)
+        best = min(best, float(_point_segment_distance(x, np.tile(s0, (pts.shape[0], 1)),
+                                                        np.tile(s1, (pts.shape[0], 1))).min()))
+    return best
+
+
+def polygon_area(vertices: NDArray[np.float64]) -> float:
+    """Signed area of a planar polygon (shoelace; positive when counter-clockwise)."""
+    x, y = vertices[:, 0], vertices[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def check_convex_polygon(name: str, vertices: Any) -> NDArray[np.float64]:
+    """Validate a strictly convex, non-degenerate planar polygon given in order, either way round.
+
+    Raises:
+        InputError: fewer than 3 vertices, repeated vertices, zero area, or a reflex or
+            straight angle (the vertices do not list a strictly convex polygon in order).
+    """
+    v = as_points(name, vertices, dim=2)
+    if v.shape[0] < 3:
+        raise InputError(f"{name}: a polygon needs at least 3 vertices, got {v.shape[0]}")
+    scale = float(np.abs(v).max()) or 1.0
+    edges = np.roll(v, -1, axis=0) - v
+    if np.any(np.linalg.norm(edges, axis=1) <= 1e-12 * scale):
+        raise InputError(f"{name}: repeated consecutive vertices (degenerate polygon)")
+    area = polygon_area(v)
+    if abs(area) <= 1e-12 * scale**2:
+        raise InputError(f"{name}: zero area (degenerate polygon)")
+    turns = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(edges, -1,
+                                                                                  axis=0)[:, 0]
+    sign = np.sign(area)
+    bad = np.flatnonzero(turns * sign <= 1e-12 * scale**2)
+    if bad.size:
+        raise InputError(
+            f"{name}: not strictly convex (reflex or straight angle at vertex "
+            f"{(int(bad[0]) + 1) % v.shape[0]}; list the vertices of a convex polygon in order)"
+        )
+    # A star-shaped pentagram turns the same way at every vertex but winds twice.
+    winding = np.sum(np.arctan2(turns, np.einsum("ij,ij->i", edges, np.roll(edges, -1, axis=0))))
+    if abs(abs(winding) - 2 * np.pi) > 1e-6:
+        raise InputError(f"{name}: self-intersecting polygon (winds more than once)")
+    return v

@@ -1,0 +1,651 @@
+"""Kinematics and Lagrangian dynamics of an n-link planar arm with revolute joints.
+
+Every quantity is derived from CasADi SX symbols (nothing is typed per n) and exposed twice:
+as :class:`casadi.Function` objects in :attr:`PlanarArm.functions`, for composing into larger
+Functions, and as NumPy convenience methods on :class:`PlanarArm`.
+
+Conventions (the paper's section 4, eq. 31):
+
+* SI units throughout: m, kg, s, rad, N m; kg m^2 for inertias.
+* The base joint is at the world origin; the world y axis points up, gravity acts along -y.
+* Joint angles are relative: ``q[i]`` is link ``i``'s angle to link ``i - 1``, ``q[0]`` is link
+  0's angle to the world x axis, so link ``i``'s absolute angle is ``q[0] + ... + q[i]``.
+* Links are numbered from 0 in this API: link ``i`` is the paper's link ``i + 1``, joint ``i``
+  (at the link's proximal end) is the paper's joint ``i + 1``.
+
+The joint-space model is eq. 4, ``H(q) qdd + l(q, qd) + g(q) = tau``; the Cartesian model is
+eq. 5-8 for the end effector position ``X`` (eq. 31).
+"""
+
+from __future__ import annotations
+
+import operator
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import numpy.typing as npt
+
+from planner.errors import InputError
+
+__all__ = ["ArmFunctions", "ModelBuffer", "PlanarArm"]
+
+ArrayLike = npt.ArrayLike
+FloatArray = npt.NDArray[np.float64]
+
+# Common subexpression elimination: the Lagrangian derivatives repeat many products of sines and
+# cosines; for n = 4 it cuts `model` from 919 to 719 instructions (2.0 -> 1.35 us per call).
+_OPTS = {"cse": True}
+
+
+@dataclass(frozen=True)
+class ArmFunctions:
+    """The arm's CasADi Functions (SX). Vectors are columns: q, qd, tau are (n, 1).
+
+    World frame, SI units, 0-based links (link ``i`` is the paper's link ``i + 1``).
+
+    Attributes:
+        joint_positions: ``(q) -> P`` (2, n+1): base, joints 1..n-1 and the tip, as columns.
+        end_effector: ``(q) -> X`` (2, 1), eq. 31.
+        jacobian: ``(q) -> Je`` (2, n) = dX/dq, eq. 2.
+        jacobian_dot_qd: ``(q, qd) -> (2, 1)`` = (dJe/dt) qd, the velocity term of eq. 3.
+        link_point_jacobians: n Functions, element ``i``: ``(q, x) -> Jc`` (2, n), the Jacobian
+            of the world point ``x`` (2, 1) rigidly attached to link ``i`` (eq. 32-35 for any
+            point and any link, including the last).
+        point_jacobians: n Functions, element ``i``: ``(q, alpha) -> Jc`` (2, n), the Jacobian of
+            the point at distance ``alpha`` (m) along link ``i`` from its proximal joint
+            (eq. 32-35).
+        link_vertices: ``(q) -> V`` (2, n*v), the vertex sets h_i(q), link by link: link ``i`` is
+            columns ``i*v .. i*v + v - 1`` (v = vertices_per_link).
+        mass_matrix: ``(q) -> H`` (n, n), eq. 4.
+        coriolis: ``(q, qd) -> l`` (n, 1), the centrifugal and Coriolis torque l(q, qd) of eq. 4.
+        gravity_torque: ``(q) -> g`` (n, 1), eq. 4.
+        bias: ``(q, qd) -> l + g`` (n, 1).
+        forward_dynamics: ``(q, qd, tau) -> qdd`` (n, 1) = H^-1 (tau - l - g).
+        cartesian_inertia: ``(q) -> Hx`` (2, 2), eq. 7.
+        cartesian_bias: ``(q, qd) -> Vx`` (2, 1), eq. 8.
+        energy: ``(q, qd) -> (kinetic, potential)`` in J; potential is zero at y = 0.
+        model: ``(q, qd) -> (P, Je, V, H, bias)``, the above evaluated at once.
+        step: ``(x, tau, dt) -> x_next`` (2n, 1): RK4 over ``dt`` (s) of the state
+            ``x = [q; qd]`` with ``tau`` held constant, in ``rk4_substeps`` equal substeps.
+    """
+
+    joint_positions: ca.Function
+    end_effector: ca.Function
+    jacobian: ca.Function
+    jacobian_dot_qd: ca.Function
+    link_point_jacobians: tuple[ca.Function, ...]
+    point_jacobians: tuple[ca.Function, ...]
+    link_vertices: ca.Function
+    mass_matrix: ca.Function
+    coriolis: ca.Function
+    gravity_torque: ca.Function
+    bias: ca.Function
+    forward_dynamics: ca.Function
+    cartesian_inertia: ca.Function
+    cartesian_bias: ca.Function
+    energy: ca.Function
+    model: ca.Function
+    step: ca.Function
+
+
+class ModelBuffer:
+    """Evaluates :attr:`ArmFunctions.model` through :meth:`casadi.Function.buffer`.
+
+    The input and output arrays are allocated once and handed to CasADi as raw memory, so a call
+    costs a few microseconds instead of tens. Results are views into those arrays: the next call
+    overwrites them; copy what must be kept.
+
+    Two ways to call: ``buf(q, qd)`` checks and copies the state in; for the fastest path write
+    into :attr:`q` and :attr:`qd` in place and call :meth:`evaluate` (no checks).
+
+    Inputs :attr:`q`, :attr:`qd`; outputs :attr:`joint_positions`, :attr:`jacobian`,
+    :attr:`link_vertices`, :attr:`mass_matrix`, :attr:`bias` (world frame, SI units, 0-based
+    links).
+    """
+
+    __slots__ = (
+        "_bias",
+        "_buffer",
+        "_jacobian",
+        "_mass",
+        "_n",
+        "_points",
+        "_q",
+        "_qd",
+        "_trigger",
+        "_vertices",
+    )
+
+    def __init__(self, model: ca.Function, n: int, vertices_per_link: int) -> None:
+        self._n = n
+        self._q = np.zeros(n)
+        self._qd = np.zeros(n)
+        # CasADi stores matrices column-major and the buffer needs C-contiguous memory, so a
+        # (rows, cols) output is written into a C-ordered (cols, rows) array, i.e. its transpose.
+        self._points = np.zeros((n + 1, 2))
+        self._jacobian = np.zeros((n, 2))
+        self._vertices = np.zeros((n, vertices_per_link, 2))
+        self._mass = np.zeros((n, n))
+        self._bias = np.zeros(n)
+        # The FunctionBuffer keeps its own reference to the Function; the arrays are ours.
+        self._buffer, self._trigger = model.buffer()
+        for i, array in enumerate((self._q, self._qd)):
+            self._buffer.set_arg(i, memoryview(array))
+        outputs = (self._points, self._jacobian, self._vertices, self._mass, self._bias)
+        for i, array in enumerate(outputs):
+            self._buffer.set_res(i, memoryview(array))
+
+    # Read-only properties: rebinding an array would silently detach it from the buffer.
+    @property
+    def q(self) -> FloatArray:
+        """Joint angles (rad) read by :meth:`evaluate`, shape (n,); write into it in place."""
+        return self._q
+
+    @property
+    def qd(self) -> FloatArray:
+        """Joint rates (rad/s) read by :meth:`evaluate`, shape (n,); write into it in place."""
+        return self._qd
+
+    @property
+    def joint_positions(self) -> FloatArray:
+        """Base, joints and tip (m) as rows, shape (n+1, 2)."""
+        return self._points
+
+    @property
+    def jacobian(self) -> FloatArray:
+        """End effector Jacobian Je (m/rad), shape (2, n), eq. 2."""
+        return self._jacobian.T
+
+    @property
+    def link_vertices(self) -> FloatArray:
+        """Vertex sets (m), shape (n, v, 2): ``link_vertices[i]`` is link ``i``'s h_i(q)."""
+        return self._vertices
+
+    @property
+    def mass_matrix(self) -> FloatArray:
+        """H(q) (kg m^2), shape (n, n), eq. 4."""
+        return self._mass.T
+
+    @property
+    def bias(self) -> FloatArray:
+        """l(q, qd) + g(q) (N m), shape (n,), eq. 4."""
+        return self._bias
+
+    def __call__(self, q: ArrayLike, qd: ArrayLike) -> ModelBuffer:
+        """Evaluate at (q [rad], qd [rad/s]), both shape (n,) and finite; returns ``self``."""
+        self._q[:] = _vector("q", q, self._n)
+        self._qd[:] = _vector("qd", qd, self._n)
+        self._trigger()
+        return self
+
+    def evaluate(self) -> ModelBuffer:
+        """Evaluate at the state already in :attr:`q` and :attr:`qd`; returns ``self``."""
+        self._trigger()
+        return self
+
+
+class PlanarArm:
+    """An n-link planar arm with revolute joints, its base at the world origin.
+
+    Links are numbered from 0 (link ``i`` is the paper's link ``i + 1``). Joint angles are
+    relative (see the module docstring); the end effector is the tip of link n-1 (eq. 31).
+
+    Args:
+        lengths: link lengths l_i (m), n >= 1 values, each > 0.
+        masses: link masses m_i (kg), n values, each > 0.
+        inertias: each link's moment of inertia about its centre of mass (kg m^2), >= 0;
+            default m_i l_i^2 / 12, a uniform slender rod.
+        com: each link's centre of mass as the distance (m) from its proximal joint along the
+            link axis, in [0, l_i]; default l_i / 2.
+        gravity: gravitational acceleration (m/s^2) along world -y, >= 0; 0 is a horizontal arm.
+        link_width: 0 models each link as a segment (2 vertices: proximal, distal joint); > 0 as
+            a rectangle of that width (m) centred on the link axis (4 vertices, counter-clockwise:
+            proximal right, distal right, distal left, proximal left, "right" seen looking along
+            the link from its proximal joint).
+        rk4_substeps: number of RK4 substeps of ``dt / rk4_substeps`` that :meth:`step` takes.
+
+    Raises:
+        InputError: for any bad argument; the message starts with the argument's name.
+    """
+
+    def __init__(
+        self,
+        lengths: ArrayLike,
+        masses: ArrayLike,
+        *,
+        inertias: ArrayLike | None = None,
+        com: ArrayLike | None = None,
+        gravity: float = 0.0,
+        link_width: float = 0.0,
+        rk4_substeps: int = 1,
+    ) -> None:
+        lengths_ = _parameter_vector("lengths", lengths, None)
+        n = lengths_.size
+        if n == 0:
+            raise InputError("lengths: need at least one link, got none")
+        _require("lengths", lengths_, lengths_ > 0, "must be positive")
+        masses_ = _parameter_vector("masses", masses, n)
+        _require("masses", masses_, masses_ > 0, "must be positive")
+        if inertias is None:
+            inertias_ = masses_ * lengths_**2 / 12.0
+        else:
+            inertias_ = _parameter_vector("inertias", inertias, n)
+            _require("inertias", inertias_, inertias_ >= 0, "must be non-negative")
+        if com is None:
+            com_ = lengths_ / 2.0
+        else:
+            com_ = _parameter_vector("com", com, n)
+            _require("com", com_, (com_ >= 0) & (com_ <= lengths_), "must lie in [0, length]")
+        # Only the last link can leave a joint without inertia (nothing lies beyond it), which
+        # would make H singular for every q.
+        if inertias_[-1] + masses_[-1] * com_[-1] ** 2 <= 0:
+            raise InputError(
+                f"inertias: link {n - 1} has no inertia about its joint (inertia 0 and com 0), "
+                "so the mass matrix is singular"
+            )
+        self._n = n
+        self._lengths = _frozen(lengths_)
+        self._masses = _frozen(masses_)
+        self._inertias = _frozen(inertias_)
+        self._com = _frozen(com_)
+        self._gravity = _non_negative_scalar("gravity", gravity)
+        self._link_width = _non_negative_scalar("link_width", link_width)
+        if isinstance(rk4_substeps, bool) or not isinstance(rk4_substeps, (int, np.integer)):
+            raise InputError(f"rk4_substeps: must be an integer, got {rk4_substeps!r}")
+        if rk4_substeps < 1:
+            raise InputError(f"rk4_substeps: must be at least 1, got {rk4_substeps}")
+        self._rk4_substeps = int(rk4_substeps)
+        self._functions = self._build()
+
+    # ----------------------------------------------------------------- properties
+    @property
+    def n(self) -> int:
+        """Number of links (and joints)."""
+        return self._n
+
+    @property
+    def lengths(self) -> FloatArray:
+        """Link lengths l_i (m), read-only, shape (n,)."""
+        return self._lengths
+
+    @property
+    def masses(self) -> FloatArray:
+        """Link masses m_i (kg), read-only, shape (n,)."""
+        return self._masses
+
+    @property
+    def inertias(self) -> FloatArray:
+        """Moments of inertia about each link's centre of mass (kg m^2), read-only, shape (n,)."""
+        return self._inertias
+
+    @property
+    def com(self) -> FloatArray:
+        """Centre of mass distance from each link's proximal joint (m), read-only, shape (n,)."""
+        return self._com
+
+    @property
+    def gravity(self) -> float:
+        """Gravitational acceleration (m/s^2) along world -y."""
+        return self._gravity
+
+    @property
+    def link_width(self) -> float:
+        """Link width (m); 0 means segment links."""
+        return self._link_width
+
+    @property
+    def vertices_per_link(self) -> int:
+        """Vertices in each link's set h_i: 2 (segment) or 4 (rectangle)."""
+        return 2 if self._link_width == 0 else 4
+
+    @property
+    def reach(self) -> float:
+        """Sum of the link lengths (m): the radius of the workspace."""
+        return float(self._lengths.sum())
+
+    @property
+    def rk4_substeps(self) -> int:
+        """RK4 substeps per :meth:`step`."""
+        return self._rk4_substeps
+
+    @property
+    def functions(self) -> ArmFunctions:
+        """The CasADi Functions of this arm (see :class:`ArmFunctions`)."""
+        return self._functions
+
+    def __repr__(self) -> str:
+        return (
+            f"PlanarArm(lengths={self._lengths.tolist()}, masses={self._masses.tolist()}, "
+            f"inertias={self._inertias.tolist()}, com={self._com.tolist()}, "
+            f"gravity={self._gravity}, link_width={self._link_width}, "
+            f"rk4_substeps={self._rk4_substeps})"
+        )
+
+    def model_buffer(self) -> ModelBuffer:
+        """A new low-overhead evaluator of :attr:`ArmFunctions.model` (see :class:`ModelBuffer`)."""
+        return ModelBuffer(self._functions.model, self._n, self.vertices_per_link)
+
+    # ----------------------------------------------------------------- construction
+    def _build(self) -> ArmFunctions:
+        n = self._n
+        q = ca.SX.sym("q", n)
+        qd = ca.SX.sym("qd", n)
+        tau = ca.SX.sym("tau", n)
+
+        theta = ca.cumsum(q)  # absolute link angles q_1 + ... + q_i (eq. 31)
+        axes = [ca.vertcat(ca.cos(theta[i]), ca.sin(theta[i])) for i in range(n)]
+        joints = [ca.SX.zeros(2, 1)]
+        for i in range(n):
+            joints.append(joints[i] + self._lengths[i] * axes[i])
+        points = ca.horzcat(*joints)
+        tip = joints[n]
+        je = ca.jacobian(tip, q)
+        je_dot_qd = ca.jtimes(je @ qd, q, qd)  # (dJe/dt) qd = d(Je qd)/dq qd, qd held fixed
+
+        # Eq. 32-35: the point alpha along link i's axis, differentiated.
+        alpha = ca.SX.sym("alpha")
+        point_jacobians = tuple(
+            _function(
+                f"point_jacobian_{i}",
+                [q, alpha],
+                [ca.jacobian(joints[i] + alpha * axes[i], q)],
+                ["q", "alpha"],
+                ["Jc"],
+            )
+            for i in range(n)
+        )
+        # Any point rigidly attached to link i: differentiate its world position with its
+        # link-local coordinates r held fixed, then express r through the world point x.
+        x = ca.SX.sym("x", 2)
+        local = ca.SX.sym("r", 2)
+        link_point_jacobians = []
+        for i in range(n):
+            c, s = axes[i][0], axes[i][1]
+            rotation = ca.vertcat(ca.horzcat(c, -s), ca.horzcat(s, c))
+            jc = ca.jacobian(joints[i] + rotation @ local, q)
+            jc = ca.substitute(jc, local, rotation.T @ (x - joints[i]))
+            link_point_jacobians.append(
+                _function(f"link_point_jacobian_{i}", [q, x], [jc], ["q", "x"], ["Jc"])
+            )
+
+        vertices = []
+        half = self._link_width / 2.0
+        for i in range(n):
+            if self.vertices_per_link == 2:
+                vertices += [joints[i], joints[i + 1]]
+            else:
+                normal = ca.vertcat(-axes[i][1], axes[i][0])  # axis turned +90 deg: the left
+                vertices += [
+                    joints[i] - half * normal,
+                    joints[i + 1] - half * normal,
+                    joints[i + 1] + half * normal,
+                    joints[i] + half * normal,
+                ]
+        link_vertices = ca.horzcat(*vertices)
+
+        # Lagrangian: T = sum 1/2 m |v_com|^2 + 1/2 I w^2, V = sum m g y_com.
+        omega = ca.jtimes(theta, q, qd)  # absolute angular velocities
+        kinetic = ca.SX(0)
+        potential = ca.SX(0)
+        for i in range(n):
+            centre = joints[i] + self._com[i] * axes[i]
+            velocity = ca.jtimes(centre, q, qd)
+            kinetic += 0.5 * self._masses[i] * ca.dot(velocity, velocity)
+            kinetic += 0.5 * self._inertias[i] * omega[i] ** 2
+            potential += self._masses[i] * self._gravity * centre[1]
+        # T is quadratic in qd, so its Hessian in qd depends on q only.
+        mass = ca.hessian(kinetic, qd)[0]
+        # d/dt dT/dqd - dT/dq = H qdd + [d(H qd)/dq] qd - dT/dq; the last two terms are l.
+        coriolis = ca.jtimes(mass @ qd, q, qd) - ca.gradient(kinetic, q)
+        gravity = ca.gradient(potential, q)
+        bias = coriolis + gravity
+        qdd = ca.solve(mass, tau - bias)
+
+        # Eq. 7-8 with solves instead of H^-1: Hx = (Je H^-1 Je^T)^-1.
+        lam_inv = je @ ca.solve(mass, je.T)
+        hx = ca.solve(lam_inv, ca.SX.eye(2))
+        vx = hx @ (je @ ca.solve(mass, bias) - je_dot_qd)
+
+        forward = _function("forward_dynamics", [q, qd, tau], [qdd], ["q", "qd", "tau"], ["qdd"])
+        step = self._rk4(forward)
+
+        return ArmFunctions(
+            joint_positions=_function("joint_positions", [q], [points], ["q"], ["P"]),
+            end_effector=_function("end_effector", [q], [tip], ["q"], ["X"]),
+            jacobian=_function("jacobian", [q], [je], ["q"], ["Je"]),
+            jacobian_dot_qd=_function(
+                "jacobian_dot_qd", [q, qd], [je_dot_qd], ["q", "qd"], ["Je_dot_qd"]
+            ),
+            link_point_jacobians=tuple(link_point_jacobians),
+            point_jacobians=point_jacobians,
+            link_vertices=_function("link_vertices", [q], [link_vertices], ["q"], ["V"]),
+            mass_matrix=_function("mass_matrix", [q], [mass], ["q"], ["H"]),
+            coriolis=_function("coriolis", [q, qd], [coriolis], ["q", "qd"], ["l"]),
+            gravity_torque=_function("gravity_torque", [q], [gravity], ["q"], ["g"]),
+            bias=_function("bias", [q, qd], [bias], ["q", "qd"], ["bias"]),
+            forward_dynamics=forward,
+            cartesian_inertia=_function("cartesian_inertia", [q], [hx], ["q"], ["Hx"]),
+            cartesian_bias=_function("cartesian_bias", [q, qd], [vx], ["q", "qd"], ["Vx"]),
+            energy=_function(
+                "energy", [q, qd], [kinetic, potential], ["q", "qd"], ["kinetic", "potential"]
+            ),
+            model=_function(
+                "model",
+                [q, qd],
+                [points, je, link_vertices, mass, bias],
+                ["q", "qd"],
+                ["P", "Je", "V", "H", "bias"],
+            ),
+            step=step,
+        )
+
+    def _rk4(self, forward: ca.Function) -> ca.Function:
+        """Classic RK4 of xd = [qd; qdd(q, qd, tau)], built in SX so it inlines when composed."""
+        n = self._n
+        state = ca.SX.sym("x", 2 * n)
+        tau = ca.SX.sym("tau", n)
+        dt = ca.SX.sym("dt")
+
+        def rate(x: ca.SX) -> ca.SX:
+            return ca.vertcat(x[n:], forward(x[:n], x[n:], tau))
+
+        h = dt / self._rk4_substeps
+        x = state
+        for _ in range(self._rk4_substeps):
+            k1 = rate(x)
+            k2 = rate(x + h / 2 * k1)
+            k3 = rate(x + h / 2 * k2)
+            k4 = rate(x + h * k3)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return ca.Function("step", [state, tau, dt], [x], ["x", "tau", "dt"], ["x_next"], _OPTS)
+
+    # ----------------------------------------------------------------- NumPy methods
+    def _q(self, q: ArrayLike) -> FloatArray:
+        return _vector("q", q, self._n)
+
+    def _qd(self, qd: ArrayLike) -> FloatArray:
+        return _vector("qd", qd, self._n)
+
+    def _link(self, link: int) -> int:
+        if isinstance(link, bool):
+            raise InputError(f"link: must be an integer, got {link!r}")
+        try:
+            index = operator.index(link)
+        except TypeError:
+            raise InputError(f"link: must be an integer, got {link!r}") from None
+        if not 0 <= index < self._n:
+            raise InputError(f"link: must be in 0..{self._n - 1} (0-based), got {index}")
+        return index
+
+    def joint_positions(self, q: ArrayLike) -> FloatArray:
+        """Base, joints and tip in the world frame (m), shape (n+1, 2); row 0 is the origin."""
+        return _matrix(self._functions.joint_positions(self._q(q))).T.copy()
+
+    def end_effector(self, q: ArrayLike) -> FloatArray:
+        """End effector position X (m), shape (2,), eq. 31."""
+        return _column(self._functions.end_effector(self._q(q)))
+
+    def jacobian(self, q: ArrayLike) -> FloatArray:
+        """End effector Jacobian Je = dX/dq (m/rad), shape (2, n), eq. 2."""
+        return _matrix(self._functions.jacobian(self._q(q)))
+
+    def jacobian_dot_qd(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
+        """(dJe/dt) qd (m/s^2), shape (2,), the velocity term of eq. 3."""
+        return _column(self._functions.jacobian_dot_qd(self._q(q), self._qd(qd)))
+
+    def point_jacobian(self, q: ArrayLike, link: int, alpha: float) -> FloatArray:
+        """Jacobian (2, n) of the point ``alpha`` m along 0-based ``link`` from its proximal joint.
+
+        Eq. 32-35 (the paper's link ``link + 1``); columns beyond ``link`` are zero.
+        """
+        q_ = self._q(q)
+        index = self._link(link)
+        return _matrix(self._functions.point_jacobians[index](q_, _scalar("alpha", alpha)))
+
+    def link_point_jacobian(self, q: ArrayLike, link: int, x: ArrayLike) -> FloatArray:
+        """Jacobian (2, n) of the world point ``x`` (m, shape (2,)) rigidly attached to ``link``.
+
+        Column j <= link is ez x (x - p_j) with p_j joint j's position; the rest are zero
+        (eq. 32-35 for any point, 0-based ``link``).
+        """
+        q_ = self._q(q)
+        index = self._link(link)
+        x_ = _vector("x", x, 2)
+        return _matrix(self._functions.link_point_jacobians[index](q_, x_))
+
+    def link_vertices(self, q: ArrayLike) -> list[FloatArray]:
+        """The vertex sets h_i(q) (m): a list of n arrays of shape (v, 2), link 0 first."""
+        flat = _matrix(self._functions.link_vertices(self._q(q))).T
+        return [block.copy() for block in flat.reshape(self._n, self.vertices_per_link, 2)]
+
+    def mass_matrix(self, q: ArrayLike) -> FloatArray:
+        """Joint-space inertia matrix H(q) (kg m^2), shape (n, n), eq. 4."""
+        return _matrix(self._functions.mass_matrix(self._q(q)))
+
+    def coriolis(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
+        """Centrifugal and Coriolis torques l(q, qd) (N m), shape (n,), eq. 4."""
+        return _column(self._functions.coriolis(self._q(q), self._qd(qd)))
+
+    def gravity_torque(self, q: ArrayLike) -> FloatArray:
+        """Gravity torques g(q) (N m), shape (n,), eq. 4."""
+        return _column(self._functions.gravity_torque(self._q(q)))
+
+    def bias(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
+        """l(q, qd) + g(q) (N m), shape (n,), eq. 4."""
+        return _column(self._functions.bias(self._q(q), self._qd(qd)))
+
+    def forward_dynamics(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike) -> FloatArray:
+        """Joint accelerations qdd = H^-1 (tau - l - g) (rad/s^2), shape (n,), from eq. 4."""
+        tau_ = _vector("tau", tau, self._n)
+        return _column(self._functions.forward_dynamics(self._q(q), self._qd(qd), tau_))
+
+    def cartesian_inertia(self, q: ArrayLike) -> FloatArray:
+        """Hx = (Je H^-1 Je^T)^-1 (kg), shape (2, 2), eq. 7.
+
+        Defined only where Je has rank 2 (n >= 2, away from singular configurations).
+        """
+        return _matrix(self._functions.cartesian_inertia(self._q(q)))
+
+    def cartesian_bias(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
+        """Vx (N), shape (2,), eq. 8; defined where :meth:`cartesian_inertia` is."""
+        return _column(self._functions.cartesian_bias(self._q(q), self._qd(qd)))
+
+    def energy(self, q: ArrayLike, qd: ArrayLike) -> tuple[float, float]:
+        """(kinetic, potential) energy (J); potential is m g y summed, zero at the base height."""
+        kinetic, potential = self._functions.energy(self._q(q), self._qd(qd))
+        return float(kinetic), float(potential)
+
+    def step(
+        self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike, dt: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """Integrate eq. 4 over ``dt`` s with RK4 (``rk4_substeps`` substeps), tau held constant.
+
+        Returns (q_next [rad], qd_next [rad/s]), each shape (n,).
+        """
+        state = np.concatenate([self._q(q), self._qd(qd)])
+        tau_ = _vector("tau", tau, self._n)
+        dt_ = _scalar("dt", dt)
+        if dt_ <= 0:
+            raise InputError(f"dt: must be positive, got {dt_}")
+        x_next = _column(self._functions.step(state, tau_, dt_))
+        return x_next[: self._n].copy(), x_next[self._n :].copy()
+
+
+def _function(
+    name: str,
+    inputs: list[ca.SX],
+    outputs: list[ca.SX],
+    names_in: list[str],
+    names_out: list[str],
+) -> ca.Function:
+    # Dense outputs: NumPy callers and Function.buffer expect every entry stored.
+    return ca.Function(name, inputs, [ca.densify(o) for o in outputs], names_in, names_out, _OPTS)
+
+
+# --------------------------------------------------------------------- validation helpers
+def _parameter_vector(name: str, value: ArrayLike, n: int | None) -> FloatArray:
+    """A 1-D finite float array, of length n when given."""
+    try:
+        array = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: must be a sequence of numbers, got {value!r}") from None
+    if array.ndim != 1:
+        raise InputError(f"{name}: must be a 1-D sequence, got shape {array.shape}")
+    if n is not None and array.size != n:
+        raise InputError(f"{name}: must have one value per link ({n}), got {array.size}")
+    bad = np.flatnonzero(~np.isfinite(array))
+    if bad.size:
+        raise InputError(f"{name}: must be finite, got {array[bad[0]]} at index {bad[0]}")
+    return array
+
+
+def _require(name: str, array: FloatArray, ok: npt.NDArray[np.bool_], what: str) -> None:
+    bad = np.flatnonzero(~ok)
+    if bad.size:
+        raise InputError(f"{name}: {what}, got {array[bad[0]]} at index {bad[0]}")
+
+
+def _frozen(array: FloatArray) -> FloatArray:
+    array = array.copy()
+    array.flags.writeable = False
+    return array
+
+
+def _scalar(name: str, value: float) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: must be a number, got {value!r}") from None
+    if not np.isfinite(number):
+        raise InputError(f"{name}: must be finite, got {number}")
+    return number
+
+
+def _non_negative_scalar(name: str, value: float) -> float:
+    number = _scalar(name, value)
+    if number < 0:
+        raise InputError(f"{name}: must be non-negative, got {number}")
+    return number
+
+
+def _vector(name: str, value: ArrayLike, n: int) -> FloatArray:
+    """A finite float array of shape (n,)."""
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: must be an array of numbers, got {value!r}") from None
+    if array.shape != (n,):
+        raise InputError(f"{name}: must have shape ({n},), got {array.shape}")
+    if not np.isfinite(array).all():
+        bad = int(np.flatnonzero(~np.isfinite(array))[0])
+        raise InputError(f"{name}: must be finite, got {array[bad]} at index {bad}")
+    return array
+
+
+def _matrix(value: ca.DM) -> FloatArray:
+    return np.asarray(value.full(), dtype=float)
+
+
+def _column(value: ca.DM) -> FloatArray:
+    return np.asarray(value.full(), dtype=float).ravel()
