@@ -222,7 +222,8 @@ def _qpsolvers_backend(solver: str) -> Callable[..., tuple]:
         box = np.asarray(sol.z_box).copy()
         box[:p] *= scale
         value, beta, mu, slack = _primal_from_dual(z, np.asarray(sol.z), box, s, form)
-        return value * _value_scale(form, scale), beta, mu, slack, float(np.abs(z).max())
+        w = z[:p] / scale if form == "paper" else z[:p]
+        return (value * _value_scale(form, scale), beta, mu, slack, float(np.abs(z).max()), w)
 
     return solve
 
@@ -263,17 +264,19 @@ def _casadi_backend(plugin: str) -> Callable[..., tuple]:
         stats = solver.stats()
         if not stats.get("success", False):
             raise SolverError(f"casadi:{plugin}", str(stats.get("return_status", "failed")), pair)
-        return _primal_solution(np.asarray(res["x"]).ravel(), s, k, p, form)
+        # casadi's multipliers enter the Lagrangian as + lam_a^T (A x - b): the dual is -lam_a.
+        dual = -np.asarray(res["lam_a"]).ravel()
+        return _primal_solution(np.asarray(res["x"]).ravel(), s, k, p, form, dual[:p])
 
     return solve
 
 
-def _primal_solution(x, s, k, p, form):
+def _primal_solution(x, s, k, p, form, w):
     """(value, beta, mu, slack) from a primal solution x of :func:`primal_lp`."""
     x = np.maximum(x, 0.0)
     extra = x[s + k :]
     slack = extra if form == "paper" else extra[:p] - extra[p:]
-    return float(extra.sum()), x[:s], x[s : s + k], slack, 0.0
+    return float(extra.sum()), x[:s], x[s : s + k], slack, 0.0, np.asarray(w, dtype=float)
 
 
 def _solve_reference(h, f, form, pair=None):
@@ -284,7 +287,7 @@ def _solve_reference(h, f, form, pair=None):
     res = linprog(c, A_eq=a, b_eq=b, bounds=(0, None), method="highs")
     if res.status != 0:
         raise SolverError("reference", res.message, pair)
-    return _primal_solution(res.x, s, f.shape[0], p, form)
+    return _primal_solution(res.x, s, f.shape[0], p, form, res.eqlin.marginals[:p])
 
 
 def _solve_daqp(h, f, form, pair=None):
@@ -373,6 +376,9 @@ class DescribingMatrix:
             sum beta); zeros where ``located`` is False.
         obstacle_points: (n, K, p) the matching point on obstacle j.
         located: (n, K) True where both points exist (sum beta > 0 and sum mu > 0).
+        gradient: (n, K, p) dJ_ij / d(translation of link i) = -(sum beta) w, from the LP's
+            dual w (sensitivity of the optimal value to the data h_s: -beta_s w). Its direction
+            is where moving the link raises J fastest: the avoidance channel's "away".
         sizes: (vertex counts of the links, vertex counts of the obstacles).
         form, backend: as in :class:`DescribingResult`.
     """
@@ -384,6 +390,7 @@ class DescribingMatrix:
     link_points: NDArray[np.float64]
     obstacle_points: NDArray[np.float64]
     located: NDArray[np.bool_]
+    gradient: NDArray[np.float64]
     sizes: tuple[tuple[int, ...], tuple[int, ...]]
     form: str
     backend: str
@@ -485,9 +492,9 @@ def describing_matrix(
     sizes = (tuple(h.shape[0] for h in hs), tuple(f.shape[0] for f in fs))
     hp, fp = _pad(hs, max(sizes[0])), _pad(fs, max(sizes[1]))
     if name == "daqp":
-        values, beta, mu, slack, znorm, dual_viol = _all_pairs_daqp(hp, fp, form, workspace)
+        values, beta, mu, slack, znorm, w, dual_viol = _all_pairs_daqp(hp, fp, form, workspace)
     else:
-        values, beta, mu, slack, znorm = _all_pairs_loop(hp, fp, sizes, form, name)
+        values, beta, mu, slack, znorm, w = _all_pairs_loop(hp, fp, sizes, form, name)
         dual_viol = np.zeros_like(values)
     bad = _certify(hp, fp, form, values, beta, mu, slack, znorm) | (dual_viol > _FEAS_TOL)
     if name == "daqp":
@@ -495,7 +502,7 @@ def describing_matrix(
         # daqp's vertex is off by ~1e-7: solve them again, exactly, on the primal.
         for i, j in zip(*np.nonzero(bad), strict=True):
             si, kj = sizes[0][i], sizes[1][j]
-            values[i, j], beta[i, j, :si], mu[i, j, :kj], slack[i, j], znorm[i, j] = (
+            values[i, j], beta[i, j, :si], mu[i, j, :kj], slack[i, j], znorm[i, j], w[i, j] = (
                 BACKENDS[_FALLBACK](hp[i, :si], fp[j, :kj], form, (int(i), int(j))))
             beta[i, j, si:] = 0.0
             mu[i, j, kj:] = 0.0
@@ -516,8 +523,9 @@ def describing_matrix(
     obstacle_points = np.einsum("ijk,jkp->ijp", mu, fp) / np.where(located, sm, 1.0)[..., None]
     link_points[~located] = 0.0
     obstacle_points[~located] = 0.0
-    return DescribingMatrix(values, beta, mu, slack, link_points, obstacle_points, located, sizes,
-                            form, name)
+    gradient = -sb[..., None] * w
+    return DescribingMatrix(values, beta, mu, slack, link_points, obstacle_points, located,
+                            gradient, sizes, form, name)
 
 
 def _all_pairs_loop(hp, fp, sizes, form, name):
@@ -527,13 +535,14 @@ def _all_pairs_loop(hp, fp, sizes, form, name):
     beta, mu = np.zeros((n, nk, s)), np.zeros((n, nk, k))
     slack = np.zeros((n, nk, p + 2 if form == "paper" else p))
     znorm = np.zeros((n, nk))
+    w = np.zeros((n, nk, p))
     solve = BACKENDS[name]
     for i in range(n):
         for j in range(nk):
             si, kj = sizes[0][i], sizes[1][j]
-            values[i, j], beta[i, j, :si], mu[i, j, :kj], slack[i, j], znorm[i, j] = solve(
+            values[i, j], beta[i, j, :si], mu[i, j, :kj], slack[i, j], znorm[i, j], w[i, j] = solve(
                 hp[i, :si], fp[j, :kj], form, (i, j))
-    return values, beta, mu, slack, znorm
+    return values, beta, mu, slack, znorm, w
 
 
 def _all_pairs_daqp(hp, fp, form, workspace):
@@ -573,7 +582,8 @@ def _all_pairs_daqp(hp, fp, form, workspace):
     beta = np.maximum(lam[..., p + 2 : p + 2 + s], 0.0)
     mu = np.maximum(lam[..., p + 2 + s :], 0.0)
     slack = np.maximum(box, 0.0) if form == "paper" else box[..., :p]
-    return values, beta, mu, slack, np.abs(z).max(axis=2), viol
+    w = z[..., :p] / scale if form == "paper" else z[..., :p].copy()
+    return values, beta, mu, slack, np.abs(z).max(axis=2), w, viol
 
 
 _FALLBACK = "casadi:highs"

@@ -189,3 +189,45 @@ def check_convex_polygon(name: str, vertices: Any) -> NDArray[np.float64]:
     if abs(abs(winding) - 2 * np.pi) > 1e-6:
         raise InputError(f"{name}: self-intersecting polygon (winds more than once)")
     return v
+
+
+def planar_clearance(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Euclidean distance between convex polygons, batched: a (..., s, 2), b (..., k, 2) -> (...).
+
+    Vertices of each polygon must be listed in order (either way round; 2 vertices make a
+    segment). Zero where the polygons meet, decided by separating axes over the edge normals of
+    both (complete for convex polygons); otherwise the least vertex-to-edge distance either way.
+    Closed form, independent of any LP or QP: the rollout's collision check and the
+    ``clearance`` column use it.
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    batch = np.broadcast_shapes(a.shape[:-2], b.shape[:-2])
+    a = np.broadcast_to(a, (*batch, *a.shape[-2:])).reshape(-1, *a.shape[-2:])
+    b = np.broadcast_to(b, (*batch, *b.shape[-2:])).reshape(-1, *b.shape[-2:])
+
+    def edges(p):
+        return p, np.roll(p, -1, axis=1)
+
+    a0, a1 = edges(a)
+    b0, b1 = edges(b)
+    d = np.concatenate([a1 - a0, b1 - b0], axis=1)
+    normals = np.stack([-d[..., 1], d[..., 0]], axis=-1)
+    pa = np.einsum("msc,mac->msa", a, normals)
+    pb = np.einsum("mkc,mac->mka", b, normals)
+    gap = np.maximum(pb.min(axis=1) - pa.max(axis=1), pa.min(axis=1) - pb.max(axis=1))
+    lengths = np.linalg.norm(normals, axis=-1)
+    separated = np.any(gap > 1e-12 * np.maximum(lengths, 1e-300) * (1 + np.abs(a).max()), axis=1)
+
+    def vertex_edge(x, s0, s1):
+        # x (m, p, 2) against edges s0 -> s1 (m, e, 2): (m, p, e) distances, min over both
+        seg = (s1 - s0)[:, None]
+        rel = x[:, :, None] - s0[:, None]
+        dd = np.einsum("mpec,mpec->mpe", np.broadcast_to(seg, rel.shape), np.broadcast_to(
+            seg, rel.shape))
+        t = np.clip(np.einsum("mpec,mpec->mpe", rel, np.broadcast_to(seg, rel.shape))
+                    / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+        return np.linalg.norm(rel - t[..., None] * seg, axis=-1).min(axis=(1, 2))
+
+    dist = np.minimum(vertex_edge(a, b0, b1), vertex_edge(b, a0, a1))
+    return np.where(separated, dist, 0.0).reshape(batch)

@@ -1,0 +1,474 @@
+"""Problem files: a scene, an arm, a desired line and the controller's settings, in TOML.
+
+:func:`load` reads and validates a file (or a bundled name such as ``"paper-fig4"``) into a
+frozen :class:`Problem`; :func:`from_dict` does the same for a dict built in code. Every error
+is a :class:`~planner.errors.ProblemFileError` reading ``file: key: what is wrong``.
+
+Units: every length in the file (link lengths, widths, trajectory points, obstacle vertices and
+velocities, and ``j_min`` for the ``"l1"`` and ``"distance"`` metrics) is in ``length_unit``
+("m" or "mm"); masses in kg, times in s, angles in rad, gravity in m/s^2. The dynamics run in SI;
+the paper's describing function J is evaluated on coordinates in ``length_unit``, because its
+value depends on the unit (see :mod:`planner.describing`).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from planner.errors import InputError, ProblemFileError
+from planner.geometry import check_convex_polygon, convex_hulls_intersect
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = [
+    "AvoidanceSpec",
+    "ControlSpec",
+    "ObstacleSpec",
+    "Problem",
+    "RobotSpec",
+    "SimulationSpec",
+    "TrajectorySpec",
+    "bundled_problems",
+    "from_dict",
+    "load",
+]
+
+UNITS: dict[str, float] = {"m": 1.0, "mm": 1e-3}
+METRICS = ("describing", "l1", "distance")
+PROFILES = ("linear", "quintic")
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """The arm, lengths in the problem's unit (see :class:`planner.robot.PlanarArm`)."""
+
+    lengths: tuple[float, ...]
+    masses: tuple[float, ...]
+    q0: tuple[float, ...]
+    dq0: tuple[float, ...]
+    inertias: tuple[float, ...] | None = None  # kg m^2 (SI, whatever length_unit says)
+    com: tuple[float, ...] | None = None  # in length_unit, from each link's proximal joint
+    gravity: float = 0.0
+    link_width: float = 0.0
+
+    @property
+    def n(self) -> int:
+        return len(self.lengths)
+
+
+@dataclass(frozen=True)
+class TrajectorySpec:
+    """X_d(t): ``approach`` s from the start pose's end effector to ``start`` (quintic, at rest
+    at both ends), then from ``start`` to ``end`` in ``duration`` s with ``profile``."""
+
+    start: tuple[float, float]
+    end: tuple[float, float]
+    duration: float
+    profile: str = "linear"
+    approach: float = 0.0
+    kind: str = "line"
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """A convex polygon (vertices in order, either way round) moving at ``velocity``."""
+
+    name: str
+    vertices: tuple[tuple[float, float], ...]
+    velocity: tuple[float, float] = (0.0, 0.0)
+
+    def vertices_at(self, t: float) -> np.ndarray:
+        """Vertices (k, 2) at time t (s), in the problem's length unit."""
+        return np.asarray(self.vertices) + t * np.asarray(self.velocity)
+
+
+@dataclass(frozen=True)
+class AvoidanceSpec:
+    """Obstacle avoidance (eq. 26-30): active for a link-obstacle pair while J_ij < j_min.
+
+    ``metric``: "describing" (the paper's J, dimensionless, evaluated in length_unit),
+    "l1" (the repaired LP, a length) or "distance" (Euclidean D of eq. 23, a length).
+    ``band``: the channel's force fades in over the last ``band * j_min`` below j_min, so the
+    torque is continuous when a pair crosses J = j_min (no chatter).
+    """
+
+    enabled: bool = True
+    metric: str = "describing"
+    j_min: float = 0.05
+    band: float = 0.25
+
+
+@dataclass(frozen=True)
+class ControlSpec:
+    """Gains of the adaptive law (eq. 9, 30) and the self-motion damping, in SI.
+
+    Defaults scale with the arm: stiffnesses with the total mass M (kg), so one set of numbers
+    serves light and heavy arms; the avoidance force with M and the reach R (m). See
+    :class:`planner.control.Gains` for the meaning of each.
+    """
+
+    rate_hz: float = 1000.0
+    frequency: float = 40.0  # rad/s, tracking bandwidth: Kp(0) = M w^2, Kv(0) = 2 zeta M w
+    damping_ratio: float = 1.0
+    weight_ratio: float = 10.0  # w_p / w_v (1/s) in the adaptation signal r = w_p e + w_v de
+    adaptation: float = 1.0  # scales all adaptation rates (0 freezes the gains: plain PD)
+    null_damping: float = 2.0  # 1/s: self-motion damping B = null_damping * M * R^2
+    avoidance_gain: float = 2.0  # Kp_c(0) = avoidance_gain * M * w^2 * R / 10 (N at J = 0)
+    avoidance_damping: float = 1.0  # Kv_c(0) = avoidance_damping * 2 M w (N s/m)
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    duration: float
+    substeps: int = 2  # RK4 substeps per control period
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A validated problem; a rollout is a pure function of it (:func:`planner.rollout.rollout`)."""
+
+    name: str
+    robot: RobotSpec
+    trajectory: TrajectorySpec
+    obstacles: tuple[ObstacleSpec, ...]
+    avoidance: AvoidanceSpec
+    control: ControlSpec
+    simulation: SimulationSpec
+    description: str = ""
+    length_unit: str = "m"
+    source: str = "<dict>"
+    notes: str = field(default="", compare=False)
+
+    @property
+    def scale(self) -> float:
+        """Metres per length unit."""
+        return UNITS[self.length_unit]
+
+    def with_avoidance(self, enabled: bool) -> Problem:
+        """The same problem with avoidance switched on or off."""
+        return replace(self, avoidance=replace(self.avoidance, enabled=enabled))
+
+    def replace(self, **changes: Any) -> Problem:
+        """A copy with top-level fields replaced (e.g. ``control=...``)."""
+        return replace(self, **changes)
+
+
+# --------------------------------------------------------------------------- parsing
+
+_ANGLE = re.compile(
+    r"^\s*(?P<sign>[+-]?)\s*(?:(?P<coef>\d+(?:\.\d*)?|\.\d+)\s*\*?\s*)?pi"
+    r"\s*(?:/\s*(?P<den>\d+(?:\.\d*)?|\.\d+))?\s*$"
+)
+
+
+def parse_angle(value: Any, where: str, file: str) -> float:
+    """A number, or a string "pi", "-pi/4", "2*pi/3", "pi/3.7", "0.5pi" (radians)."""
+    if isinstance(value, bool):
+        raise ProblemFileError(file, where, f"expected an angle, got {value!r}")
+    if isinstance(value, (int, float)):
+        out = float(value)
+    elif isinstance(value, str):
+        m = _ANGLE.match(value)
+        if m is None:
+            raise ProblemFileError(file, where, f"cannot read angle {value!r} (use a number or "
+                                   "a string like \"pi/4\", \"-pi/3.7\", \"2*pi/3\")")
+        out = math.pi * float(m["coef"] or 1.0) / float(m["den"] or 1.0)
+        if m["den"] is not None and float(m["den"]) == 0:
+            raise ProblemFileError(file, where, f"division by zero in {value!r}")
+        out = -out if m["sign"] == "-" else out
+    else:
+        raise ProblemFileError(file, where, f"expected an angle, got {type(value).__name__}")
+    if not math.isfinite(out):
+        raise ProblemFileError(file, where, "angle must be finite")
+    return out
+
+
+class _Reader:
+    """Typed access to one table of the file that remembers which keys were read."""
+
+    def __init__(self, table: Any, where: str, file: str) -> None:
+        if not isinstance(table, Mapping):
+            raise ProblemFileError(file, where or "(top level)",
+                                   f"expected a table, got {type(table).__name__}")
+        self.table, self.where, self.file, self.seen = table, where, file, set()
+
+    def key(self, name: str) -> str:
+        return f"{self.where}.{name}" if self.where else name
+
+    def fail(self, name: str, what: str) -> ProblemFileError:
+        return ProblemFileError(self.file, self.key(name), what)
+
+    def get(self, name: str, default: Any = ..., *, required: bool = False) -> Any:
+        self.seen.add(name)
+        if name not in self.table:
+            if required or default is ...:
+                raise self.fail(name, "missing (required)")
+            return default
+        return self.table[name]
+
+    def number(self, name: str, default: Any = ..., *, low: float | None = None,
+               strict: bool = False, required: bool = False) -> float:
+        value = self.get(name, default, required=required)
+        return self.check_number(name, value, low=low, strict=strict)
+
+    def check_number(self, name: str, value: Any, *, low: float | None = None,
+                     strict: bool = False) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(name, f"expected a number, got {type(value).__name__} {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise self.fail(name, "must be finite")
+        if low is not None and (value <= low if strict else value < low):
+            raise self.fail(name, f"must be {'>' if strict else '>='} {low:g}, got {value:g}")
+        return value
+
+    def numbers(self, name: str, default: Any = ..., *, length: int | None = None,
+                low: float | None = None, strict: bool = False) -> tuple[float, ...] | None:
+        value = self.get(name, default)
+        if value is None:
+            return None
+        if not isinstance(value, list):
+            raise self.fail(name, f"expected a list of numbers, got {type(value).__name__}")
+        if length is not None and len(value) != length:
+            raise self.fail(name, f"expected {length} values, got {len(value)}")
+        if not value:
+            raise self.fail(name, "empty list")
+        return tuple(self.check_number(f"{name}[{i}]", v, low=low, strict=strict)
+                     for i, v in enumerate(value))
+
+    def string(self, name: str, default: Any = ..., *, choices: tuple[str, ...] | None = None
+               ) -> str:
+        value = self.get(name, default)
+        if not isinstance(value, str):
+            raise self.fail(name, f"expected a string, got {type(value).__name__}")
+        if choices is not None and value not in choices:
+            raise self.fail(name, f"must be one of {', '.join(choices)}; got {value!r}")
+        return value
+
+    def boolean(self, name: str, default: Any = ...) -> bool:
+        value = self.get(name, default)
+        if not isinstance(value, bool):
+            raise self.fail(name, f"expected true or false, got {value!r}")
+        return value
+
+    def done(self) -> None:
+        unknown = sorted(set(self.table) - self.seen)
+        if unknown:
+            raise self.fail(unknown[0], "unknown key (misspelt?)")
+
+
+def _point(reader: _Reader, name: str, value: Any = ...) -> tuple[float, float]:
+    pts = reader.numbers(name, value, length=2)
+    assert pts is not None
+    return (pts[0], pts[1])
+
+
+def _robot(r: _Reader) -> RobotSpec:
+    lengths = r.numbers("lengths", low=0.0, strict=True)
+    assert lengths is not None
+    n = len(lengths)
+    masses = r.numbers("masses", length=n, low=0.0, strict=True)
+    inertias = r.numbers("inertias", None, length=n, low=0.0)
+    com = r.numbers("com", None, length=n, low=0.0)
+    if com is not None:
+        for i, (c, length) in enumerate(zip(com, lengths, strict=True)):
+            if c > length:
+                raise r.fail(f"com[{i}]", f"must lie on the link (<= {length:g}), got {c:g}")
+    q0_raw = r.get("q0", required=True)
+    if not isinstance(q0_raw, list) or len(q0_raw) != n:
+        got = len(q0_raw) if isinstance(q0_raw, list) else type(q0_raw).__name__
+        raise r.fail("q0", f"expected {n} angles (one per link), got {got}")
+    q0 = tuple(parse_angle(v, r.key(f"q0[{i}]"), r.file) for i, v in enumerate(q0_raw))
+    dq0 = r.numbers("dq0", [0.0] * n, length=n)
+    assert masses is not None and dq0 is not None
+    spec = RobotSpec(lengths=lengths, masses=masses, q0=q0, dq0=dq0, inertias=inertias, com=com,
+                     gravity=r.number("gravity", 0.0, low=0.0),
+                     link_width=r.number("link_width", 0.0, low=0.0))
+    r.done()
+    return spec
+
+
+def _trajectory(r: _Reader) -> TrajectorySpec:
+    spec = TrajectorySpec(
+        kind=r.string("kind", "line", choices=("line",)),
+        start=_point(r, "start"), end=_point(r, "end"),
+        duration=r.number("duration", low=0.0, strict=True, required=True),
+        profile=r.string("profile", "linear", choices=PROFILES),
+        approach=r.number("approach", 0.0, low=0.0),
+    )
+    r.done()
+    return spec
+
+
+def _obstacle(r: _Reader, j: int) -> ObstacleSpec:
+    raw = r.get("vertices", required=True)
+    if not isinstance(raw, list) or not all(isinstance(v, list) for v in raw):
+        raise r.fail("vertices", "expected a list of [x, y] points")
+    for i, v in enumerate(raw):
+        _point(r, f"vertices[{i}]", v)
+    try:
+        verts = check_convex_polygon("vertices", raw)
+    except InputError as exc:
+        raise r.fail("vertices", str(exc).removeprefix("vertices: ")) from None
+    spec = ObstacleSpec(name=r.string("name", f"obstacle{j}"),
+                        vertices=tuple((float(x), float(y)) for x, y in verts),
+                        velocity=_point(r, "velocity", [0.0, 0.0]))
+    r.done()
+    return spec
+
+
+def _dataclass_table(r: _Reader, cls: type, **fixed: Any) -> Any:
+    """Read every field of a dataclass of numbers from the table, defaults from the class."""
+    values: dict[str, Any] = {}
+    for f in fields(cls):
+        if f.name in fixed:
+            continue
+        if f.type in ("bool",):
+            values[f.name] = r.boolean(f.name, f.default)
+        elif f.type in ("str",):
+            values[f.name] = r.string(f.name, f.default)
+        elif f.type in ("int",):
+            v = r.get(f.name, f.default)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise r.fail(f.name, f"expected a whole number >= 1, got {v!r}")
+            values[f.name] = v
+        else:
+            values[f.name] = r.number(f.name, f.default, low=0.0)
+    r.done()
+    return cls(**fixed, **values)
+
+
+def _avoidance(r: _Reader) -> AvoidanceSpec:
+    spec = AvoidanceSpec(
+        enabled=r.boolean("enabled", True),
+        metric=r.string("metric", "describing", choices=METRICS),
+        j_min=r.number("j_min", AvoidanceSpec.j_min, low=0.0, strict=True),
+        band=r.number("band", AvoidanceSpec.band, low=0.0, strict=True),
+    )
+    if spec.metric == "describing" and spec.j_min >= 2.0:
+        raise r.fail("j_min", "the paper's J never exceeds 2: j_min must be < 2")
+    if spec.band > 1.0:
+        raise r.fail("band", f"must be in (0, 1], got {spec.band:g}")
+    r.done()
+    return spec
+
+
+def _control(r: _Reader) -> ControlSpec:
+    spec = _dataclass_table(r, ControlSpec)
+    for name in ("rate_hz", "frequency", "damping_ratio", "weight_ratio"):
+        if getattr(spec, name) <= 0:
+            raise r.fail(name, f"must be > 0, got {getattr(spec, name):g}")
+    return spec
+
+
+def from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Problem:
+    """Validate a problem given as a dict with the file's layout (see the README's schema)."""
+    top = _Reader(data, "", source)
+    name = top.get("name", required=True)
+    if not isinstance(name, str) or not name.strip():
+        raise top.fail("name", "expected a non-empty string")
+    description = top.string("description", "")
+    unit = top.string("length_unit", "m", choices=tuple(UNITS))
+    robot = _robot(_Reader(top.get("robot", required=True), "robot", source))
+    trajectory = _trajectory(_Reader(top.get("trajectory", required=True), "trajectory", source))
+    raw_obstacles = top.get("obstacles", [])
+    if not isinstance(raw_obstacles, list):
+        raise top.fail("obstacles", "expected an array of tables ([[obstacles]])")
+    obstacles = tuple(_obstacle(_Reader(o, f"obstacles[{j}]", source), j)
+                      for j, o in enumerate(raw_obstacles))
+    avoidance = _avoidance(_Reader(top.get("avoidance", {}), "avoidance", source))
+    if avoidance.enabled and not obstacles:
+        avoidance = replace(avoidance, enabled=False)
+    control = _control(_Reader(top.get("control", {}), "control", source))
+    sim_r = _Reader(top.get("simulation", {}), "simulation", source)
+    total = trajectory.approach + trajectory.duration
+    sim = SimulationSpec(duration=sim_r.number("duration", total, low=0.0, strict=True),
+                         substeps=_dataclass_table(sim_r, SimulationSpec, duration=0.0).substeps)
+    top.done()
+    problem = Problem(name=name, description=description, length_unit=unit, robot=robot,
+                      trajectory=trajectory, obstacles=obstacles, avoidance=avoidance,
+                      control=control, simulation=sim, source=source)
+    _check_scene(problem)
+    return problem
+
+
+def _check_scene(problem: Problem) -> None:
+    """Reject scenes no controller can start: an arm inside an obstacle, a line out of reach."""
+    from planner.robot import PlanarArm  # the robot model validates masses etc. itself
+
+    src, rb = problem.source, problem.robot
+    arm = PlanarArm(np.asarray(rb.lengths), rb.masses, link_width=rb.link_width)
+    links = arm.link_vertices(np.asarray(rb.q0))
+    for j, obs in enumerate(problem.obstacles):
+        for i, link in enumerate(links):
+            if convex_hulls_intersect(link, obs.vertices_at(0.0), tol=0.0):
+                raise ProblemFileError(src, f"obstacles[{j}].vertices",
+                                       f"overlaps link {i} of the arm at t = 0 (robot.q0)")
+    reach = sum(rb.lengths)
+    for key in ("start", "end"):
+        point = np.asarray(getattr(problem.trajectory, key))
+        if np.linalg.norm(point) > reach * (1 - 1e-9):
+            raise ProblemFileError(src, f"trajectory.{key}",
+                                   f"outside the workspace: |X| = {np.linalg.norm(point):g} > "
+                                   f"reach {reach:g} {problem.length_unit}")
+
+
+# --------------------------------------------------------------------------- files
+
+
+def bundled_dir() -> Path:
+    """The folder of the bundled problems (``problems/`` at the repository's top level)."""
+    return Path(__file__).resolve().parent.parent / "problems"
+
+
+def bundled_problems() -> dict[str, Path]:
+    """Bundled problem names (file stem with '_' as '-') and their paths."""
+    folder = bundled_dir()
+    if not folder.is_dir():
+        return {}
+    return {p.stem.replace("_", "-"): p for p in sorted(folder.glob("*.toml"))}
+
+
+def resolve(path_or_name: str | Path) -> Path:
+    """A path to a problem file, or the path of a bundled problem by name."""
+    path = Path(path_or_name)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise InputError(f"problem: no such file {str(path)!r}")
+        return path
+    bundled = bundled_problems()
+    if str(path_or_name) in bundled:
+        return bundled[str(path_or_name)]
+    names = ", ".join(bundled) or "none found"
+    raise InputError(f"problem: {str(path_or_name)!r} is neither a file nor a bundled problem "
+                     f"(bundled: {names})")
+
+
+def load(path_or_name: str | Path) -> Problem:
+    """Load and validate a problem file, or a bundled problem by name (``planner problems``).
+
+    Raises:
+        InputError: no such file or name.
+        ProblemFileError: the file is not valid TOML or breaks the schema (``file: key: what``).
+    """
+    path = resolve(path_or_name)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"problem: cannot read {str(path)!r}: {exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProblemFileError(str(path), "(syntax)", f"not valid TOML: {exc}") from None
+    return from_dict(data, source=str(path))

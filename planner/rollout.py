@@ -1,0 +1,273 @@
+"""Offline rollout: the configuration controller against the full Lagrangian plant.
+
+:func:`rollout` is a pure function of a :class:`~planner.problem.Problem`: it builds the arm,
+the controller (fresh adaptation states and solver workspaces) and the plant, and runs the
+controller at ``control.rate_hz`` with the torque held between samples (zero-order hold), the
+plant H(q) qdd + l + g = T (eq. 4) integrated by RK4 with ``simulation.substeps`` substeps per
+sample. The result, a :class:`Trajectory`, holds one row per control sample.
+
+The ``clearance`` column and the collision verdict come from :func:`planner.geometry.
+planar_clearance`, a closed-form polygon distance that shares nothing with the J or D the
+controller used.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from planner._casadi import Buffered
+from planner.control import ConfigurationController, Gains, LinePath
+from planner.errors import InputError
+from planner.geometry import planar_clearance
+from planner.problem import Problem
+from planner.robot import PlanarArm
+
+__all__ = ["Summary", "Trajectory", "build_arm", "build_controller", "rollout", "write_csv"]
+
+FloatArray = NDArray[np.float64]
+
+
+def build_arm(problem: Problem) -> PlanarArm:
+    """The plant's arm in SI units (lengths scaled by ``problem.scale``)."""
+    rb, s = problem.robot, problem.scale
+    return PlanarArm(
+        np.asarray(rb.lengths) * s, rb.masses, inertias=rb.inertias,
+        com=None if rb.com is None else np.asarray(rb.com) * s, gravity=rb.gravity,
+        link_width=rb.link_width * s, rk4_substeps=problem.simulation.substeps,
+    )
+
+
+def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = None
+                     ) -> ConfigurationController:
+    """The configuration controller of a problem (gains resolved for its arm)."""
+    s = problem.scale
+    tr = problem.trajectory
+    x0 = arm.end_effector(np.asarray(problem.robot.q0))
+    path = LinePath(np.asarray(tr.start) * s, np.asarray(tr.end) * s, tr.duration, tr.profile,
+                    tr.approach, x0)
+    gains = Gains.for_arm(float(np.sum(problem.robot.masses)), arm.reach, problem.control,
+                          arm.n)
+    av = problem.avoidance
+    obstacles = problem.obstacles
+    return ConfigurationController(
+        arm, path, gains,
+        obstacles=(lambda t: [o.vertices_at(t) for o in obstacles]) if obstacles else None,
+        obstacle_velocity=[np.asarray(o.velocity) for o in obstacles],
+        metric=av.metric, j_min=av.j_min, band=av.band,
+        avoid=av.enabled if avoid is None else avoid, scale=s,
+    )
+
+
+@dataclass(frozen=True)
+class Summary:
+    """The numbers ``planner run`` prints (lengths in the problem's unit)."""
+
+    min_j: float
+    min_clearance: float
+    collided: bool
+    first_contact: float | None  # s
+    rms_error: float  # after the first 0.2 s
+    max_error: float
+    simulated: float  # s
+    wall: float  # s
+    status: str
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One row per control sample; lengths in ``length_unit``, angles rad, torques N m.
+
+    ``J`` is the minimum over pairs of the controller's clearance measure (the paper's J for
+    ``metric = "describing"``; the L1 or Euclidean distance in ``length_unit`` otherwise; NaN
+    never: without obstacles it is +inf). ``clearance`` is the geometric minimum Euclidean
+    distance between any link and obstacle, ``active`` the number of active avoidance channels.
+    ``status`` is "completed", "diverged" or "interrupted", with ``message`` saying where.
+    """
+
+    problem: Problem
+    t: FloatArray
+    q: FloatArray
+    dq: FloatArray
+    tau: FloatArray
+    x: FloatArray
+    x_d: FloatArray
+    J: FloatArray
+    clearance: FloatArray
+    active: NDArray[np.int64]
+    status: str = "completed"
+    message: str = ""
+    wall_time: float = 0.0
+    link_vertices: FloatArray = field(default_factory=lambda: np.zeros(0), repr=False)
+
+    @property
+    def n(self) -> int:
+        return self.q.shape[1]
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "completed"
+
+    @property
+    def error(self) -> FloatArray:
+        """End-effector tracking error |X_d - X| per sample, in length_unit."""
+        return np.linalg.norm(self.x_d - self.x, axis=1)
+
+    @property
+    def collided(self) -> bool:
+        """True when some link touched an obstacle (geometric clearance <= 0)."""
+        return bool(np.any(self.clearance <= 0.0))
+
+    def summary(self, settle: float = 0.2) -> Summary:
+        err = self.error
+        late = err[self.t >= settle] if np.any(self.t >= settle) else err
+        hits = np.flatnonzero(self.clearance <= 0.0)
+        return Summary(
+            min_j=float(np.min(self.J)) if self.J.size else math.inf,
+            min_clearance=float(np.min(self.clearance)) if self.clearance.size else math.inf,
+            collided=self.collided,
+            first_contact=float(self.t[hits[0]]) if hits.size else None,
+            rms_error=float(np.sqrt(np.mean(late**2))) if late.size else 0.0,
+            max_error=float(np.max(late)) if late.size else 0.0,
+            simulated=float(self.t[-1]) if self.t.size else 0.0,
+            wall=self.wall_time, status=self.status,
+        )
+
+    def columns(self) -> list[str]:
+        n = self.n
+        return (["t"] + [f"q{i + 1}" for i in range(n)] + [f"dq{i + 1}" for i in range(n)]
+                + [f"tau{i + 1}" for i in range(n)]
+                + ["x", "y", "x_d", "y_d", "J", "clearance", "active"])
+
+    def rows(self) -> FloatArray:
+        return np.column_stack([self.t, self.q, self.dq, self.tau, self.x, self.x_d, self.J,
+                                self.clearance, self.active])
+
+    def to_csv(self, path: str | Path) -> Path:
+        """Write the CSV atomically (a temporary file moved into place); returns the path."""
+        return write_csv(self, path)
+
+
+def write_csv(traj: Trajectory, path: str | Path) -> Path:
+    """Write ``traj`` to ``path``: the old file stays untouched until the new one is complete."""
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise InputError(f"csv: folder {str(folder)!r} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(traj.columns())
+            n_int = traj.rows().shape[1] - 1
+            for row in traj.rows():
+                w.writerow([f"{v:.10g}" for v in row[:n_int]] + [str(int(row[n_int]))])
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+class _Plant:
+    """x_{k+1} = step(x_k, tau_k, dt), the arm's CasADi RK4 step on preallocated buffers."""
+
+    def __init__(self, arm: PlanarArm, dt: float) -> None:
+        self._f = Buffered(arm.functions.step)
+        self._f.args[2][...] = dt
+        self.n = arm.n
+
+    def __call__(self, x: FloatArray, tau: FloatArray) -> FloatArray:
+        self._f.args[0][:] = x
+        self._f.args[1][:] = tau
+        return self._f()[0].copy()
+
+
+def rollout(problem: Problem, *, avoidance: bool | None = None,
+            progress: Callable[[int, int], None] | None = None) -> Trajectory:
+    """Roll the configuration controller out over ``problem.simulation.duration``.
+
+    Args:
+        problem: the validated problem.
+        avoidance: override ``problem.avoidance.enabled`` (``False`` for ``--no-avoidance``).
+        progress: called as ``progress(k, total)`` after each sample (for a progress bar).
+
+    Returns:
+        The :class:`Trajectory`. A non-finite state or torque stops the run with status
+        "diverged" (the rows computed so far are kept); Ctrl-C stops it with "interrupted".
+    """
+    start_wall = time.perf_counter()
+    arm = build_arm(problem)
+    controller = build_controller(problem, arm, avoid=avoidance)
+    s = problem.scale
+    dt = 1.0 / problem.control.rate_hz
+    total = int(round(problem.simulation.duration / dt))
+    n = arm.n
+    plant = _Plant(arm, dt)
+    x = np.concatenate([problem.robot.q0, problem.robot.dq0]).astype(float)
+    rows_t, rows_x, rows_tau, rows_ee, rows_xd, rows_j, rows_act, rows_v = ([] for _ in range(8))
+    status, message = "completed", ""
+    try:
+        for k in range(total + 1):
+            t = k * dt
+            if not np.all(np.isfinite(x)):
+                status = "diverged"
+                message = f"the state became non-finite at t = {t:.4f} s (sample {k})"
+                break
+            out = controller.step(t, x[:n], x[n:], dt)
+            tau = out.torque
+            if not np.all(np.isfinite(tau)):
+                status = "diverged"
+                message = f"the torque became non-finite at t = {t:.4f} s (sample {k})"
+                break
+            kin_joints = out.kinematics
+            rows_t.append(t)
+            rows_x.append(x.copy())
+            rows_tau.append(tau)
+            rows_ee.append(kin_joints.end_effector / s)
+            rows_xd.append(out.desired / s)
+            rows_j.append(float(np.min(out.clearance.values)) if out.clearance is not None
+                          else math.inf)
+            rows_act.append(out.active)
+            rows_v.append(kin_joints.vertices / s)
+            if k < total:
+                x = plant(x, tau)
+            if progress is not None:
+                progress(k + 1, total + 1)
+    except KeyboardInterrupt:
+        status, message = "interrupted", f"interrupted at t = {len(rows_t) * dt:.4f} s"
+    states = np.array(rows_x).reshape(-1, 2 * n)
+    verts = np.array(rows_v).reshape(len(rows_t), n, -1, 2)
+    return Trajectory(
+        problem=problem, t=np.array(rows_t), q=states[:, :n], dq=states[:, n:],
+        tau=np.array(rows_tau).reshape(-1, n), x=np.array(rows_ee).reshape(-1, 2),
+        x_d=np.array(rows_xd).reshape(-1, 2), J=np.array(rows_j),
+        clearance=geometric_clearance(problem, np.array(rows_t), verts),
+        active=np.array(rows_act, dtype=np.int64), status=status, message=message,
+        wall_time=time.perf_counter() - start_wall, link_vertices=verts,
+    )
+
+
+def geometric_clearance(problem: Problem, t: FloatArray, link_vertices: FloatArray
+                        ) -> FloatArray:
+    """Minimum Euclidean distance (length_unit) between any link and obstacle at each time.
+
+    ``link_vertices`` is (N, n, v, 2) in length_unit. +inf without obstacles.
+    """
+    if not problem.obstacles or t.size == 0:
+        return np.full(t.shape, math.inf)
+    best = np.full(t.shape, math.inf)
+    for obs in problem.obstacles:
+        verts = np.asarray(obs.vertices)[None] + t[:, None, None] * np.asarray(obs.velocity)
+        d = planar_clearance(link_vertices, verts[:, None])
+        best = np.minimum(best, d.min(axis=1))
+    return best
