@@ -159,7 +159,7 @@ class LinePath:
                     dds / self.approach**2 * span)
         tau = (t - self.approach) / self.duration
         span = self.end - self.start
-        if tau >= 1.0:
+        if tau > 1.0:
             return self.end.copy(), np.zeros(2), np.zeros(2)
         if self.profile == "linear":
             return self.start + tau * span, span / self.duration, np.zeros(2)
@@ -230,7 +230,7 @@ class Gains:
             g1=rate * m / (r_ref * a_ref),
             kp_c=spec.avoidance_gain * kp, kv_c=spec.avoidance_damping * kv,
             d1_c=rate * spec.avoidance_gain * m * w**3 / (8 * wp), length=0.1 * r, leak=0.05,
-            null=spec.null_damping * m * r**2, regularisation=1e-3 * r,
+            null=spec.null_damping * m * (r / n_links) ** 2, regularisation=1e-3 * r,
         )
 
 

@@ -123,7 +123,7 @@ class ControlSpec:
     damping_ratio: float = 1.0
     weight_ratio: float = 10.0  # w_p / w_v (1/s) in the adaptation signal r = w_p e + w_v de
     adaptation: float = 1.0  # scales all adaptation rates (0 freezes the gains: plain PD)
-    null_damping: float = 2.0  # 1/s: self-motion damping B = null_damping * M * R^2
+    null_damping: float = 20.0  # 1/s: self-motion damping B = null_damping * m * l^2
     avoidance_gain: float = 2.0  # Kp_c(0) = avoidance_gain * M * w^2 * R / 10 (N at J = 0)
     avoidance_damping: float = 1.0  # Kv_c(0) = avoidance_damping * 2 M w (N s/m)
 

@@ -1,0 +1,233 @@
+"""The ``planner`` command line: ``j``, ``run``, ``problems``, ``bench`` and ``figures``.
+
+Exit codes: 0 success; 2 bad input (a file, key or argument, named in one line); 3 a link
+touched an obstacle and ``--fail-on-collision`` was given; 1 anything else (a solver failure, a
+diverged simulation); 130 interrupted. ``--debug`` shows the traceback instead of one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from planner.errors import InputError, PlannerError
+
+EXIT_OK, EXIT_ERROR, EXIT_INPUT, EXIT_COLLISION, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+
+def _points(text: str, name: str) -> np.ndarray:
+    """"30,20 30,50 60,50" -> (3, 2) array (or 3D points "x,y,z ...")."""
+    try:
+        pts = [[float(c) for c in item.split(",")] for item in text.replace(";", " ").split()]
+    except ValueError:
+        raise InputError(f"{name}: cannot read {text!r}; write points as \"x,y x,y ...\"") from None
+    if not pts or len({len(p) for p in pts}) != 1:
+        raise InputError(f"{name}: points must all have the same number of coordinates")
+    return np.array(pts)
+
+
+def _cmd_j(args: argparse.Namespace) -> int:
+    from planner.describing import describing_function
+
+    r = describing_function(_points(args.link, "--link"), _points(args.obstacle, "--obstacle"),
+                            form=args.form, backend=args.backend)
+
+    def listify(v):
+        return None if v is None else np.asarray(v).tolist()
+
+    out = {"J": r.value, "form": r.form, "backend": r.backend, "status": r.status,
+           "beta": listify(r.beta), "mu": listify(r.mu), "slack": listify(r.slack),
+           "link_point": listify(r.link_point), "obstacle_point": listify(r.obstacle_point)}
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return EXIT_OK
+    print(f"J = {r.value:.10g}   ({r.form} form, back-end {r.backend}, {r.status})")
+    print(f"beta = {np.round(r.beta, 10).tolist()}")
+    print(f"mu   = {np.round(r.mu, 10).tolist()}")
+    for name in ("link_point", "obstacle_point"):
+        v = getattr(r, name)
+        text = "none (that hull takes no part: J = 2 on its side)" if v is None else \
+            np.round(v, 10).tolist()
+        print(f"{name.replace('_', ' ')}: {text}")
+    return EXIT_OK
+
+
+def _cmd_problems(args: argparse.Namespace) -> int:
+    from planner.problem import bundled_problems, load
+
+    for name, path in bundled_problems().items():
+        p = load(path)
+        print(f"{name:28s} {p.description}")
+    return EXIT_OK
+
+
+def _progress(enabled: bool):
+    if not enabled:
+        return None, None
+    from tqdm import tqdm
+
+    bar = tqdm(total=0, unit="step", file=sys.stderr, leave=False)
+
+    def update(k: int, total: int) -> None:
+        if bar.total != total:
+            bar.total = total
+        bar.update(k - bar.n)
+
+    return update, bar
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from planner.problem import load
+    from planner.rollout import rollout, write_csv
+
+    problem = load(args.problem)
+    if args.metric is not None:
+        from dataclasses import replace
+
+        problem = problem.replace(avoidance=replace(problem.avoidance, metric=args.metric))
+    for out in (args.csv, args.plot):
+        if out is not None and not Path(out).resolve().parent.is_dir():
+            raise InputError(f"output: folder {str(Path(out).parent)!r} does not exist")
+    update, bar = _progress(sys.stderr.isatty() and not args.quiet)
+    traj = rollout(problem, avoidance=False if args.no_avoidance else None, progress=update)
+    if bar is not None:
+        bar.close()
+    s = traj.summary()
+    unit = problem.length_unit
+    written = []
+    if args.csv:
+        target = Path(args.csv)
+        if not traj.ok:  # keep a previous good file; name the partial one plainly
+            target = target.with_name(f"{target.stem}.partial{target.suffix or '.csv'}")
+        written.append(write_csv(traj, target))
+    if args.plot and traj.t.size:
+        from planner.plotting import plot_run, save_figure
+
+        target = Path(args.plot)
+        if not traj.ok:
+            target = target.with_name(f"{target.stem}.partial{target.suffix or '.png'}")
+        written.append(save_figure(plot_run(traj), target))
+    if args.json:
+        print(json.dumps({"problem": problem.name, **s.__dict__, "length_unit": unit,
+                          "outputs": [str(w) for w in written]}, indent=2))
+    else:
+        av = "off" if args.no_avoidance or not problem.avoidance.enabled else \
+            f"on ({problem.avoidance.metric}, J_min = {problem.avoidance.j_min:g})"
+        print(f"problem   {problem.name}   avoidance {av}")
+        print(f"min J     {s.min_j:.4g}")
+        print(f"clearance min {s.min_clearance:.4g} {unit} (geometric, any link to any obstacle)")
+        contact = f"yes, first at t = {s.first_contact:.3f} s" if s.collided else "no"
+        print(f"collided  {contact}")
+        print(f"tracking  RMS {s.rms_error:.4g} {unit}, max {s.max_error:.4g} {unit} "
+              "(after 0.2 s)")
+        print(f"time      {s.simulated:.3f} s simulated in {s.wall:.3f} s wall "
+              f"({s.simulated / max(s.wall, 1e-9):.1f}x real time)")
+        for w in written:
+            print(f"wrote     {w}")
+    if traj.status == "interrupted":
+        print(f"planner: {traj.message}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if not traj.ok:
+        print(f"planner: simulation {traj.status}: {traj.message}", file=sys.stderr)
+        return EXIT_ERROR
+    if args.fail_on_collision and s.collided:
+        print(f"planner: collision at t = {s.first_contact:.3f} s", file=sys.stderr)
+        return EXIT_COLLISION
+    return EXIT_OK
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from planner import bench
+
+    rows = bench.run(args.items or None, quick=args.quick)
+    print(bench.format_table(rows))
+    if args.json:
+        bench.write_json(rows, args.json)
+    return EXIT_OK
+
+
+def _cmd_figures(args: argparse.Namespace) -> int:
+    from planner.figures import make_figures
+
+    for path in make_figures(Path(args.out)):
+        print(f"wrote {path}")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="planner", description="Collision-free motion of redundant arms with the paper's "
+        "describing function J and configuration control.")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    j = sub.add_parser("j", help="the describing function J of one link and one obstacle")
+    j.add_argument("--link", required=True, help='link vertices, e.g. "30,20 30,50 60,50 60,20"')
+    j.add_argument("--obstacle", required=True, help='obstacle vertices, e.g. "10,30 20,70 30,40"')
+    j.add_argument("--form", choices=("paper", "l1"), default="paper",
+                   help="paper: eq. 16-18 as printed; l1: the repaired LP (L1 distance)")
+    j.add_argument("--backend", default=None, help="LP back-end (default daqp)")
+    j.add_argument("--json", action="store_true", help="print JSON")
+    j.set_defaults(func=_cmd_j)
+
+    run = sub.add_parser("run", help="roll a problem out and report, export, plot")
+    run.add_argument("problem", help="a problem file or a bundled name (see `planner problems`)")
+    run.add_argument("--csv", help="write the trajectory as CSV")
+    run.add_argument("--plot", help="write a PNG of the run")
+    run.add_argument("--no-avoidance", action="store_true", help="switch obstacle avoidance off")
+    run.add_argument("--metric", choices=("describing", "l1", "distance"),
+                     help="override the problem's clearance measure")
+    run.add_argument("--fail-on-collision", action="store_true",
+                     help="exit 3 when any link touches an obstacle")
+    run.add_argument("--json", action="store_true", help="print the summary as JSON")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.set_defaults(func=_cmd_run)
+
+    probs = sub.add_parser("problems", help="list the bundled problems")
+    probs.set_defaults(func=_cmd_problems)
+
+    bench = sub.add_parser("bench", help="benchmarks: medians and ratios, as a table")
+    bench.add_argument("items", nargs="*", help="j, model, step, rollout, scaling (default all)")
+    bench.add_argument("--json", help="also write the table as JSON")
+    bench.add_argument("--quick", action="store_true", help="fewer repeats")
+    bench.set_defaults(func=_cmd_bench)
+
+    figs = sub.add_parser("figures", help="regenerate every figure in figures/")
+    figs.add_argument("--out", default="figures", help="output folder (default figures)")
+    figs.set_defaults(func=_cmd_figures)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        print("planner: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except InputError as exc:
+        if args.debug:
+            raise
+        print(f"planner: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except PlannerError as exc:
+        if args.debug:
+            raise
+        print(f"planner: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    except Exception as exc:  # a bug, but the user gets one line unless --debug
+        if args.debug:
+            raise
+        print(f"planner: unexpected error: {type(exc).__name__}: {exc} (rerun with --debug)",
+              file=sys.stderr)
+        return EXIT_ERROR
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
