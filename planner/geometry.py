@@ -60,7 +60,11 @@ def _candidate_axes(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[n
     For convex polytopes a separating direction can be taken normal to a facet of the
     Minkowski difference A - B; facets are spanned by edge directions of A and B, and every
     edge direction is a difference of two vertices. Degenerate (lower-dimensional) differences
-    are covered by adding the vertex differences themselves.
+    are covered by adding the vertex differences themselves. In 3D, when the edges of both sets
+    are coplanar (a planar scene in 3D) A - B is flat and its separating axis can be an in-plane
+    edge normal, edge x plane normal; when they are collinear, the part of a vertex difference
+    orthogonal to the line. Neither is a difference or a cross product of two, so both are added
+    for the edges' best-fit plane and line (extra axes are harmless: each is tested exactly).
     """
     p = a.shape[1]
     pts = np.vstack([a, b])
@@ -69,7 +73,11 @@ def _candidate_axes(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[n
         axes = np.vstack([diffs, np.column_stack([-diffs[:, 1], diffs[:, 0]])])
     else:
         crosses = np.cross(diffs[:, None, :], diffs[None, :, :]).reshape(-1, 3)
-        axes = np.vstack([diffs, crosses])
+        edges = np.vstack([(s[:, None, :] - s[None, :, :]).reshape(-1, 3) for s in (a, b)])
+        _, _, vt = np.linalg.svd(edges)  # rows: the edges' main direction ... plane normal
+        line, normal = vt[0], vt[2]
+        axes = np.vstack([diffs, crosses, np.cross(diffs, normal),
+                          diffs - np.outer(diffs @ line, line)])
     norms = np.linalg.norm(axes, axis=1)
     keep = norms > 1e-12 * max(1.0, float(np.abs(pts).max())) ** 2
     return axes[keep] / norms[keep, None]
@@ -172,12 +180,11 @@ def check_convex_polygon(name: str, vertices: Any) -> NDArray[np.float64]:
     edges = np.roll(v, -1, axis=0) - v
     if np.any(np.linalg.norm(edges, axis=1) <= 1e-12 * scale):
         raise InputError(f"{name}: repeated consecutive vertices (degenerate polygon)")
-    area = polygon_area(v)
-    if abs(area) <= 1e-12 * scale**2:
+    nxt = np.roll(edges, -1, axis=0)
+    turns = edges[:, 0] * nxt[:, 1] - edges[:, 1] * nxt[:, 0]
+    if np.all(np.abs(turns) <= 1e-12 * scale**2):
         raise InputError(f"{name}: zero area (degenerate polygon)")
-    turns = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(edges, -1,
-                                                                                  axis=0)[:, 0]
-    sign = np.sign(area)
+    sign = np.sign(turns.sum())
     bad = np.flatnonzero(turns * sign <= 1e-12 * scale**2)
     if bad.size:
         raise InputError(
@@ -185,7 +192,7 @@ def check_convex_polygon(name: str, vertices: Any) -> NDArray[np.float64]:
             f"{(int(bad[0]) + 1) % v.shape[0]}; list the vertices of a convex polygon in order)"
         )
     # A star-shaped pentagram turns the same way at every vertex but winds twice.
-    winding = np.sum(np.arctan2(turns, np.einsum("ij,ij->i", edges, np.roll(edges, -1, axis=0))))
+    winding = np.sum(np.arctan2(turns, np.einsum("ij,ij->i", edges, nxt)))
     if abs(abs(winding) - 2 * np.pi) > 1e-6:
         raise InputError(f"{name}: self-intersecting polygon (winds more than once)")
     return v

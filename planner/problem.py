@@ -183,9 +183,9 @@ def parse_angle(value: Any, where: str, file: str) -> float:
         if m is None:
             raise ProblemFileError(file, where, f"cannot read angle {value!r} (use a number or "
                                    "a string like \"pi/4\", \"-pi/3.7\", \"2*pi/3\")")
-        out = math.pi * float(m["coef"] or 1.0) / float(m["den"] or 1.0)
         if m["den"] is not None and float(m["den"]) == 0:
             raise ProblemFileError(file, where, f"division by zero in {value!r}")
+        out = math.pi * float(m["coef"] or 1.0) / float(m["den"] or 1.0)
         out = -out if m["sign"] == "-" else out
     else:
         raise ProblemFileError(file, where, f"expected an angle, got {type(value).__name__}")

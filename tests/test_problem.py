@@ -1,0 +1,141 @@
+"""planner.problem: loading, the schema's validation, and the bundled scenes' stated facts."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import pytest
+
+from planner.errors import InputError, ProblemFileError
+from planner.problem import bundled_problems, from_dict, load, parse_angle
+from planner.robot import PlanarArm
+
+BASE = {
+    "name": "t",
+    "length_unit": "mm",
+    "robot": {"lengths": [100.0] * 4, "masses": [1.0] * 4,
+              "q0": ["pi/4", "-pi/2", "pi/2", "-pi/2"]},
+    "trajectory": {"start": [282.8, 0.0], "end": [282.8, 85.0], "duration": 1.7},
+    "obstacles": [{"vertices": [[175.0, 105.0], [235.0, 105.0], [235.0, 135.0],
+                                [175.0, 135.0]]}],
+    "avoidance": {"j_min": 0.05},
+}
+
+
+def variant(path: str, value, *, delete: bool = False) -> dict:
+    data = copy.deepcopy(BASE)
+    node = data
+    keys = path.split(".")
+    for k in keys[:-1]:
+        node = node[int(k)] if isinstance(node, list) else node.setdefault(k, {})
+    if delete:
+        del node[keys[-1]]
+    elif isinstance(node, list):
+        node[int(keys[-1])] = value
+    else:
+        node[keys[-1]] = value
+    return data
+
+
+def test_bundled_problems_include_the_paper_scenes_and_all_load():
+    names = bundled_problems()
+    assert {"paper-fig3", "paper-fig4"} <= set(names)
+    assert len(names) >= 3
+    for name in names:
+        p = load(name)
+        assert p.obstacles and p.avoidance.enabled
+
+
+@pytest.mark.parametrize("text, value", [
+    ("pi", math.pi), ("-pi/2", -math.pi / 2), ("pi/3.7", math.pi / 3.7),
+    ("2*pi/3", 2 * math.pi / 3), ("0.5pi", math.pi / 2), (" - pi / 4 ", -math.pi / 4),
+    (0.25, 0.25), (-1, -1.0),
+])
+def test_parse_angle_reads_numbers_and_pi_fractions(text, value):
+    assert parse_angle(text, "q0[0]", "f") == pytest.approx(value, rel=1e-15)
+
+
+@pytest.mark.parametrize("text", ["pi/0", "tau", "pi pi", "", True, [1.0], "1e999"])
+def test_parse_angle_rejects_what_it_cannot_read(text):
+    with pytest.raises(ProblemFileError):
+        parse_angle(text, "q0[0]", "f")
+
+
+def test_fig4_initial_pose_puts_the_end_effector_on_the_desired_start():
+    p = load("paper-fig4")
+    arm = PlanarArm(np.asarray(p.robot.lengths) * p.scale, p.robot.masses)
+    x = arm.end_effector(np.asarray(p.robot.q0)) / p.scale
+    assert np.allclose(x, p.trajectory.start, atol=0.05)  # 282.84 vs the paper's 282.8
+
+
+def test_fig3_initial_pose_is_off_the_line_and_an_approach_reconciles_it():
+    p = load("paper-fig3")
+    arm = PlanarArm(np.asarray(p.robot.lengths) * p.scale, p.robot.masses)
+    x = arm.end_effector(np.asarray(p.robot.q0)) / p.scale
+    assert np.allclose(x, [287.3, 94.3], atol=0.1)
+    assert p.trajectory.start == (250.0, 15.0) and p.trajectory.approach > 0
+
+
+def test_defaults_fill_what_the_file_leaves_out():
+    p = from_dict(BASE)
+    assert p.control.rate_hz == 1000.0
+    assert p.simulation.duration == pytest.approx(1.7)
+    assert p.robot.dq0 == (0.0,) * 4
+    assert p.avoidance.metric == "describing"
+    assert p.scale == 1e-3
+
+
+@pytest.mark.parametrize("path, value, key, words", [
+    ("colour", "red", "colour", "unknown key"),
+    ("robot.lenghts", [1.0], "robot.lenghts", "unknown key"),
+    ("control.gain", 3.0, "control.gain", "unknown key"),
+    ("robot.masses", [1.0, 1.0], "robot.masses", "expected 4 values"),
+    ("robot.lengths.2", -1.0, "robot.lengths[2]", "must be > 0"),
+    ("robot.masses.0", 0.0, "robot.masses[0]", "must be > 0"),
+    ("robot.masses.1", "heavy", "robot.masses[1]", "expected a number"),
+    ("robot.q0", [0.0, 0.0], "robot.q0", "expected 4 angles"),
+    ("robot.gravity", -9.81, "robot.gravity", "must be >= 0"),
+    ("trajectory.start", [1.0], "trajectory.start", "expected 2 values"),
+    ("trajectory.duration", 0.0, "trajectory.duration", "must be > 0"),
+    ("trajectory.profile", "cubic", "trajectory.profile", "must be one of"),
+    ("length_unit", "inch", "length_unit", "must be one of"),
+    ("avoidance.metric", "gjk", "avoidance.metric", "must be one of"),
+    ("avoidance.j_min", 2.5, "avoidance.j_min", "never exceeds 2"),
+    ("avoidance.enabled", "yes", "avoidance.enabled", "true or false"),
+    ("obstacles.0.vertices", [[0, 0], [10, 10], [0, 10], [10, 0]], "obstacles[0].vertices",
+     "not strictly convex"),
+    ("obstacles.0.vertices", [[0, 0], [10, 0], [20, 0]], "obstacles[0].vertices", "zero area"),
+    ("obstacles.0.vertices", [[0, 0], [10, 0]], "obstacles[0].vertices", "at least 3"),
+    ("obstacles.0.vertices", [[150, -10], [250, -10], [250, 10], [150, 10]],
+     "obstacles[0].vertices", "overlaps link"),
+    ("trajectory.end", [282.8, 400.0], "trajectory.end", "outside the workspace"),
+    ("control.rate_hz", 0.0, "control.rate_hz", "must be > 0"),
+    ("simulation", {"substeps": 0}, "simulation.substeps", "whole number"),
+])
+def test_bad_problem_names_file_key_and_problem(path, value, key, words):
+    with pytest.raises(ProblemFileError) as err:
+        from_dict(variant(path, value), source="scene.toml")
+    msg = str(err.value)
+    assert msg.startswith(f"scene.toml: {key}: "), msg
+    assert words in msg
+
+
+@pytest.mark.parametrize("path, key", [("name", "name"), ("robot", "robot"),
+                                       ("robot.q0", "robot.q0"),
+                                       ("trajectory.duration", "trajectory.duration")])
+def test_missing_required_key_is_named(path, key):
+    with pytest.raises(ProblemFileError, match=f"^f.toml: {key}: missing"):
+        from_dict(variant(path, None, delete=True), source="f.toml")
+
+
+def test_bad_toml_syntax_and_missing_files_are_input_errors(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = \n")
+    with pytest.raises(ProblemFileError, match="not valid TOML"):
+        load(bad)
+    with pytest.raises(InputError, match="no such file"):
+        load(tmp_path / "missing.toml")
+    with pytest.raises(InputError, match="neither a file nor a bundled problem"):
+        load("paper-fig5")
