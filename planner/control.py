@@ -9,30 +9,37 @@ The joint torque is a sum of independent contributions, each from its own task (
       + T_h                         the "homogeneous solution" (section 3.3, step 4): damping of
                                     the self-motion, so the redundant joints do not drift
 
+Each task returns its torque and the update of its own adaptation states as CasADi
+expressions; :func:`control_law` only sums them into one :class:`casadi.Function`, so the law
+can be evaluated from Python, composed with the plant into one step, or code-generated to C.
+Between samples only the clearance (the J LPs, certified, see :mod:`planner.describing`) is
+computed outside CasADi.
+
 No inverse kinematics and no dynamic model: the controller reads measured q, qd and the arm's
-kinematics only (joint positions, Je, the link vertex sets; Jc is built from the joint
-positions), never H, l or g. Its imports show it: nothing here touches the dynamics.
+kinematics only (joint positions, Je, the link vertex sets), never H, l or g.
 
 Design choices where the paper is silent (each is stated in the README):
 
 * Adaptation (eq. 9, 30): proportional-plus-integral laws on the weighted error
-  r = w_p e + w_v de (``shared/notes/adaptive-control.md``); only the integral rates are used
-  (the proportional ones are 0), integrated with explicit Euler at the control rate.
-* Avoidance error: e_c = (J_min - J) / J_min, normalised so the same gains serve every metric
-  and unit, then expressed as a length l_c = reach / 10 so that the channel has the tracking
-  law's structure and units (N/m, N s/m). de_c = -n . (Jc qd - v_obstacle) (eq. 29).
-* No chatter at J = J_min: the channel's force is multiplied by a smoothstep weight that rises
-  from 0 at J = J_min to 1 at J = (1 - band) J_min, and is clipped at 0 (an obstacle never pulls),
-  so the torque is continuous when a pair crosses the threshold. While a channel is inactive its
-  integrator leaks to zero with time constant ``leak`` (a stale push does not return later).
-* Direction n: the direction in which translating the link raises J_ij fastest, from the LP's
-  dual (:attr:`planner.describing.DescribingMatrix.gradient`); for the Euclidean metric, from
-  the obstacle's closest point to the link's. (The paper's two critical points do not give it:
-  for the Fig. 1 pair at d = 5 they differ by (5, 8), mostly along y, while J grows only along
-  x.) Where it vanishes (J = 0, contact) the pair's last direction is kept; with none, from the
+  r = w_p e + de (``shared/notes/adaptive-control.md``); the integral rates only (the
+  proportional ones are 0), explicit Euler at the control rate, Kp and Kv kept in
+  [K(0), 2 K(0)] and Kj in [0, m] (unbounded gain growth destabilised the 1 kHz loop).
+* Avoidance error: e_c = (J_min - J) / J_min, normalised so one set of gains serves every
+  metric and unit, times a length l_c = reach / 10 so that the channel has the tracking law's
+  structure and units (N/m, N s/m); de_c = -n . (Jc qd - v_obstacle) (eq. 29).
+* Direction n: where translating the link raises J_ij fastest, from the LP's dual
+  (:attr:`planner.describing.DescribingMatrix.gradient`); for the Euclidean metric, from the
+  obstacle's closest point to the link's. The paper's two critical points do not give it: for
+  the Fig. 1 pair at d = 5 they differ by (5, 8), mostly along y, while J grows only along x.
+  Where it vanishes (J = 0, contact) the pair's last direction is kept; with none, from the
   obstacle's centroid.
+* No chatter at J = J_min: the channel's force is multiplied by a smoothstep weight rising
+  from 0 at J = J_min to 1 at J = (1 - band) J_min and clipped at 0 (an obstacle never pulls),
+  so the torque is continuous when a pair crosses the threshold; the channel is active only
+  while J < J_min, as eq. 28-29 say. An inactive channel's integrators leak to their initial
+  values with time constant ``leak``.
 * Self-motion damping: T_h = -B (I - Je^+ Je) qd with the damped pseudo-inverse
-  Je^+ = Je^T (Je Je^T + lambda^2 I)^-1, so it resists motion that the end effector does not see
+  Je^+ = Je^T (Je Je^T + lambda^2 I)^-1: it resists only motion the end effector does not see
   and stays bounded at singular poses.
 """
 
@@ -46,25 +53,28 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planner._casadi import Buffered
-from planner.describing import DescribingWorkspace, describing_matrix
+from planner.describing import DescribingWorkspace, solve_padded
 from planner.errors import InputError
 
 __all__ = [
-    "AdaptiveLaw",
     "AvoidanceChannels",
     "Clearance",
     "ConfigurationController",
+    "ControlOutput",
     "Gains",
-    "Kinematics",
+    "LawSymbols",
     "LinePath",
     "SelfMotionDamping",
     "TrackingTask",
+    "adaptive_update",
+    "control_law",
     "kinematics_function",
     "planar_point_jacobian",
+    "smoothstep_weight",
 ]
 
 FloatArray = NDArray[np.float64]
-_GAIN_CAP = 2.0
+GAIN_CAP = 2.0  # Kp and Kv adapt within [K(0), GAIN_CAP K(0)]
 
 
 # --------------------------------------------------------------------------- kinematics
@@ -96,18 +106,13 @@ class Kinematics:
     def end_effector(self) -> FloatArray:
         return self.joints[-1]
 
-    @property
-    def velocity(self) -> FloatArray:
-        """End-effector velocity Je qd (m/s), eq. 2."""
-        return self.jacobian @ self.qd
-
 
 class KinematicsEvaluator:
-    """Evaluates :func:`kinematics_function` through ``Function.buffer`` (a few us a call)."""
+    """Evaluates :func:`kinematics_function` through ``Function.buffer`` (about 1 us a call)."""
 
-    def __init__(self, arm) -> None:
+    def __init__(self, arm, function: ca.Function | None = None) -> None:
         self.n, self.v = arm.n, arm.vertices_per_link
-        self._f = Buffered(kinematics_function(arm))
+        self._f = Buffered(function if function is not None else kinematics_function(arm))
 
     def __call__(self, q: FloatArray, qd: FloatArray) -> Kinematics:
         self._f.args[0][:] = q
@@ -116,18 +121,21 @@ class KinematicsEvaluator:
                           v.reshape(self.n, self.v, 2).copy())
 
 
-def planar_point_jacobian(joints: FloatArray, link: int, x: FloatArray) -> FloatArray:
-    """Jc (2, n) of the world point x (m) attached to ``link`` (0-based), eq. 32-35.
+def planar_point_jacobian(joints, link: int, x):
+    """Jc (2, n) of the world point x (m) rigidly attached to ``link`` (0-based), eq. 32-35.
 
-    Column j <= link is e_z x (x - p_j), p_j the position of joint j; the rest are zero. This
-    is :attr:`planner.robot.ArmFunctions.link_point_jacobians` in closed form (tested equal).
+    Column j <= link is e_z x (x - p_j), p_j the position of joint j (``joints`` is (n+1, 2),
+    rows; or a CasADi (n+1, 2) matrix); the other columns are zero. This is
+    :attr:`planner.robot.ArmFunctions.link_point_jacobians` in closed form (tested equal).
     """
     n = joints.shape[0] - 1
-    jc = np.zeros((2, n))
-    lever = x[None, :] - joints[: link + 1]
-    jc[0, : link + 1] = -lever[:, 1]
-    jc[1, : link + 1] = lever[:, 0]
-    return jc
+    cols = []
+    for j in range(n):
+        if j <= link:
+            cols.append(ca.vertcat(-(x[1] - joints[j, 1]), x[0] - joints[j, 0]))
+        else:
+            cols.append(ca.DM.zeros(2, 1))
+    return ca.horzcat(*cols)
 
 
 # --------------------------------------------------------------------------- desired path
@@ -139,7 +147,8 @@ class LinePath:
     over ``approach`` s, then ``start`` to ``end`` over ``duration`` s, then held at ``end``.
 
     ``profile`` "linear" moves at constant velocity (the paper's X_d(t) = [282, 50 t]);
-    "quintic" starts and stops at rest.
+    "quintic" starts and stops at rest. One implementation, as CasADi expressions
+    (:meth:`expressions`); calling the path evaluates them.
     """
 
     start: FloatArray
@@ -148,27 +157,40 @@ class LinePath:
     profile: str = "linear"
     approach: float = 0.0
     origin: FloatArray | None = None
+    _function: ca.Function | None = field(default=None, repr=False, compare=False)
+
+    def expressions(self, t):
+        """(X_d, dX_d/dt, d2X_d/dt2) as CasADi expressions of time t (s)."""
+        start, end = ca.DM(self.start), ca.DM(self.end)
+        span = end - start
+        tau = (t - self.approach) / self.duration
+        if self.profile == "linear":
+            line = (start + tau * span, span / self.duration, ca.DM.zeros(2))
+        else:
+            s, ds, dds = _quintic(tau)
+            line = (start + s * span, ds / self.duration * span,
+                    dds / self.duration**2 * span)
+        held = (end, ca.DM.zeros(2), ca.DM.zeros(2))
+        out = [ca.if_else(tau > 1.0, h, x) for h, x in zip(held, line, strict=True)]
+        if self.approach > 0.0:
+            origin = start if self.origin is None else ca.DM(self.origin)
+            s, ds, dds = _quintic(t / self.approach)
+            gap = start - origin
+            first = (origin + s * gap, ds / self.approach * gap, dds / self.approach**2 * gap)
+            out = [ca.if_else(t < self.approach, a, x) for a, x in zip(first, out, strict=True)]
+        return tuple(out)
 
     def __call__(self, t: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """(X_d, dX_d/dt, d2X_d/dt2) at time t (s)."""
-        if self.approach > 0.0 and t < self.approach:
-            origin = self.start if self.origin is None else self.origin
-            s, ds, dds = _quintic(t / self.approach)
-            span = self.start - origin
-            return (origin + s * span, ds / self.approach * span,
-                    dds / self.approach**2 * span)
-        tau = (t - self.approach) / self.duration
-        span = self.end - self.start
-        if tau > 1.0:
-            return self.end.copy(), np.zeros(2), np.zeros(2)
-        if self.profile == "linear":
-            return self.start + tau * span, span / self.duration, np.zeros(2)
-        s, ds, dds = _quintic(tau)
-        return self.start + s * span, ds / self.duration * span, dds / self.duration**2 * span
+        """(X_d, dX_d/dt, d2X_d/dt2) at time t (s), as NumPy arrays (m, m/s, m/s^2)."""
+        if self._function is None:
+            ts = ca.SX.sym("t")
+            object.__setattr__(self, "_function", ca.Function("path", [ts],
+                                                              list(self.expressions(ts))))
+        return tuple(np.asarray(v).ravel() for v in self._function(t))
 
 
-def _quintic(u: float) -> tuple[float, float, float]:
-    u = min(max(u, 0.0), 1.0)
+def _quintic(u):
+    u = ca.fmin(ca.fmax(u, 0.0), 1.0)
     return (10 * u**3 - 15 * u**4 + 6 * u**5, 30 * u**2 - 60 * u**3 + 30 * u**4,
             60 * u - 180 * u**2 + 120 * u**3)
 
@@ -180,11 +202,11 @@ def _quintic(u: float) -> tuple[float, float, float]:
 class Gains:
     """Resolved SI gains of one controller (see :meth:`for_arm`).
 
-    Tracking (eq. 9), per Cartesian coordinate: Kp(0) [N/m], Kv(0) [N s/m], Kj(0) [kg];
-    adaptation signal r = w_p e + de [m/s] with w_p [1/s]; integral rates d1 (df/dt = d1 r),
-    a1, b1, g1 (dKp/dt = a1 r e, ...). Avoidance (eq. 30): kp_c [N/m on the length-scaled
-    error], kv_c [N s/m], d1_c; ``length`` l_c [m]; ``leak`` [s]. Self-motion: ``null`` B
-    [N m s]; ``regularisation`` lambda [m] of the damped pseudo-inverse.
+    Tracking (eq. 9), per Cartesian coordinate: Kp(0) [N/m], Kv(0) [N s/m], Kj(0) [kg] with
+    its bound kj_max; adaptation signal r = w_p e + de [m/s] with w_p [1/s]; integral rates d1
+    (df/dt = d1 r), a1, b1, g1 (dKp/dt = a1 r e, ...). Avoidance (eq. 30): kp_c [N/m on the
+    length-scaled error], kv_c [N s/m], d1_c; ``length`` l_c [m]; ``leak`` [s]. Self-motion:
+    ``null`` B [N m s]; ``regularisation`` lambda [m] of the damped pseudo-inverse.
     """
 
     kp: float
@@ -206,22 +228,25 @@ class Gains:
 
     @classmethod
     def for_arm(cls, total_mass: float, reach: float, spec, n_links: int = 1) -> Gains:
-        """Gains from a :class:`planner.problem.ControlSpec` and the arm's mass M and reach R.
+        """Gains from a :class:`planner.problem.ControlSpec` and the arm's mass and reach.
 
-        Kp = M w^2 and Kv = 2 zeta M w put the tracking loop near w rad/s for a Cartesian mass
-        of order M; the integral of f (rate d1 = M w^3 / (8 w_p), an integral gain
-        d1 w_p = M w^3 / 8, well inside the PID stability bound Kp Kv / M = 2 zeta M w^3)
-        removes steady errors from unmodelled dynamics; the gain adaptations double Kp, Kv or
-        Kj in about one second of a persistent error of 1% of the reach (e_ref), scaled by
-        ``spec.adaptation``. Avoidance uses the tracking stiffness times ``avoidance_gain``
-        on the error scaled to l_c = R / 10.
+        The scales are a typical link's mass m = M / n (kg) and length l = R / n (m): the
+        loop's stiffness acts on single links, and a 1 kHz sampled loop stays stable only
+        while Kv dt is small against the lightest inertia it drives. Kp = m w^2 and
+        Kv = 2 zeta m w put the tracking loop near w rad/s; the integral of f (rate
+        d1 = m w^3 / (8 w_p), an integral gain d1 w_p = m w^3 / 8, inside the PID bound
+        Kp Kv / m = 2 zeta m w^3) removes steady errors from the dynamics the law does not
+        model; the gain adaptations double Kp, Kv or Kj in about one second of a persistent
+        error of 1% of the reach (e_ref), scaled by ``spec.adaptation``. Avoidance: the
+        tracking stiffness times ``avoidance_gain`` on the error scaled to l_c = R / 10.
+        Self-motion damping: B = null_damping m l^2.
         """
-        m, r, w, z = float(total_mass) / n_links, float(reach), spec.frequency, spec.damping_ratio
+        m, r = float(total_mass) / n_links, float(reach)
+        w, z = spec.frequency, spec.damping_ratio
         kp, kv = m * w**2, 2 * z * m * w
         e_ref = 0.01 * r
         v_ref, a_ref = e_ref * w, e_ref * w**2
-        rate = spec.adaptation
-        wp = spec.weight_ratio
+        rate, wp = spec.adaptation, spec.weight_ratio
         r_ref = wp * e_ref + v_ref  # the size of r at a persistent error e_ref
         return cls(
             kp=kp, kv=kv, kj=0.0, kj_max=m, wp=wp,
@@ -234,85 +259,230 @@ class Gains:
         )
 
 
-@dataclass
-class AdaptiveLaw:
-    """One coordinate's adaptive law (eq. 9 / 30): F = f + Kp e + Kv de + Kj a_d.
+def adaptive_update(state, e, de, a_d, weight, dt, *, kp0, kv0, kj0, kj_max, wp, d1, a1, b1,
+                    g1):
+    """One coordinate's adaptive law (eq. 9 / 30) and its integral adaptation over dt.
 
-    f, Kp, Kv, Kj follow integral adaptation laws driven by r = w_p e + de
-    (``shared/notes/adaptive-control.md``): df = d1 r, dKp = a1 r e, dKv = b1 r de,
-    dKj = g1 r a_d, each per second. Kj (an effective mass) is kept in [Kj(0), kj_max];
-    Kp and Kv are projected onto [K(0), 4 K(0)]: the adaptation
-    may stiffen the loop, never soften it, and never past what a 1 kHz sampled loop tolerates
-    (unbounded gain adaptation diverged on the Fig. 4 scene).
+    ``state`` = (f, Kp, Kv, Kj). Returns (F, next state) with F = f + Kp e + Kv de + Kj a_d and
+    df = d1 r, dKp = a1 r e, dKv = b1 r de, dKj = g1 r a_d per second, r = w_p e + de
+    (``shared/notes/adaptive-control.md``), the rates scaled by ``weight``; Kp, Kv are kept in
+    [K(0), GAIN_CAP K(0)] and Kj in [Kj(0), kj_max]. Works on CasADi expressions and on floats.
     """
+    f, kp, kv, kj = state
+    force = f + kp * e + kv * de + kj * a_d
+    r = wp * e + de
+    k = weight * dt
+    nxt = (f + k * d1 * r,
+           ca.fmin(ca.fmax(kp0, kp + k * a1 * r * e), GAIN_CAP * kp0),
+           ca.fmin(ca.fmax(kv0, kv + k * b1 * r * de), GAIN_CAP * kv0),
+           ca.fmin(ca.fmax(kj0, kj + k * g1 * r * a_d), max(kj_max, kj0)))
+    return force, nxt
 
-    kp0: float
-    kv0: float
-    kj0: float
-    wp: float
-    d1: float
-    a1: float
-    b1: float
-    g1: float
-    kj_max: float = 0.0
-    f: float = 0.0
-    kp: float = field(default=0.0)
-    kv: float = field(default=0.0)
-    kj: float = field(default=0.0)
 
-    def __post_init__(self) -> None:
-        self.kp, self.kv, self.kj = self.kp0, self.kv0, self.kj0
-
-    def force(self, e: float, de: float, a_d: float, dt: float, weight: float = 1.0) -> float:
-        """F for this sample, then advance the adaptation over dt (s) scaled by ``weight``."""
-        out = self.f + self.kp * e + self.kv * de + self.kj * a_d
-        r = self.wp * e + de
-        k = weight * dt
-        self.f += k * self.d1 * r
-        self.kp = min(max(self.kp0, self.kp + k * self.a1 * r * e), _GAIN_CAP * self.kp0)
-        self.kv = min(max(self.kv0, self.kv + k * self.b1 * r * de), _GAIN_CAP * self.kv0)
-        self.kj = min(max(self.kj0, self.kj + k * self.g1 * r * a_d), self.kj_max)
-        return out
-
-    def decay(self, factor: float) -> None:
-        """Leak the integrators toward their initial values (inactive avoidance channel)."""
-        self.f *= factor
-        self.kp = self.kp0 + (self.kp - self.kp0) * factor
-        self.kv = self.kv0 + (self.kv - self.kv0) * factor
+def smoothstep_weight(value, j_min: float, band: float):
+    """0 at J >= J_min, rising smoothly (C1) to 1 at J <= (1 - band) J_min."""
+    u = ca.fmin(ca.fmax((j_min - value) / (band * j_min), 0.0), 1.0)
+    return u * u * (3.0 - 2.0 * u)
 
 
 # --------------------------------------------------------------------------- tasks
 
 
 @dataclass(frozen=True)
-class Contribution:
-    """One task's torque contribution (N m, shape (n,)) and what produced it."""
+class LawSymbols:
+    """The symbols every task may read (world frame, SI; pairs numbered i * K + j)."""
 
-    name: str
-    torque: FloatArray
-    force: FloatArray | float
+    q: ca.SX  # (n, 1) rad
+    qd: ca.SX  # (n, 1) rad/s
+    t: ca.SX  # s
+    dt: ca.SX  # s
+    joints: ca.SX  # (n+1, 2) m
+    jacobian: ca.SX  # (2, n) m/rad
+    values: ca.SX  # (nK, 1) clearance of every pair in the metric's unit
+    points: ca.SX  # (nK, 2) link critical points, m
+    directions: ca.SX  # (nK, 2) unit "away" directions, 0 where unknown
+    located: ca.SX  # (nK, 1) 1 where the pair's critical points exist
+
+    @property
+    def end_effector(self) -> ca.SX:
+        return self.joints[-1, :].T
+
+
+@dataclass(frozen=True)
+class TaskTerm:
+    """A task's contribution: its torque (n, 1), its next states, named extra outputs."""
+
+    torque: ca.SX
+    next_state: ca.SX
+    outputs: dict[str, ca.SX] = field(default_factory=dict)
 
 
 class TrackingTask:
-    """End-effector tracking of X_d(t) with the adaptive law of eq. 9; torque Je^T F (eq. 6)."""
+    """End-effector tracking of X_d(t) with the adaptive law of eq. 9; torque Je^T F (eq. 6).
+
+    States: (f, Kp, Kv, Kj) for x, then for y.
+    """
+
+    name = "tracking"
 
     def __init__(self, path: LinePath, gains: Gains) -> None:
-        self.path = path
-        self.laws = [AdaptiveLaw(gains.kp, gains.kv, gains.kj, gains.wp, gains.d1, gains.a1,
-                                 gains.b1, gains.g1, gains.kj_max) for _ in range(2)]
+        self.path, self.gains = path, gains
 
-    def contribution(self, kin: Kinematics, t: float, dt: float) -> Contribution:
-        x_d, v_d, a_d = self.path(t)
-        e = x_d - kin.end_effector
-        de = v_d - kin.velocity
-        force = np.array([law.force(e[i], de[i], a_d[i], dt) for i, law in
-                          enumerate(self.laws)])
-        return Contribution("tracking", kin.jacobian.T @ force, force)
+    def initial_state(self) -> FloatArray:
+        g = self.gains
+        return np.array([0.0, g.kp, g.kv, g.kj] * 2)
+
+    def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
+        g = self.gains
+        x_d, v_d, a_d = self.path.expressions(s.t)
+        e = x_d - s.end_effector
+        de = v_d - s.jacobian @ s.qd
+        forces, nxt = [], []
+        for c in range(2):
+            force, new = adaptive_update(
+                [state[4 * c + k] for k in range(4)], e[c], de[c], a_d[c], 1.0, s.dt,
+                kp0=g.kp, kv0=g.kv, kj0=g.kj, kj_max=g.kj_max, wp=g.wp, d1=g.d1, a1=g.a1,
+                b1=g.b1, g1=g.g1)
+            forces.append(force)
+            nxt.extend(new)
+        force = ca.vertcat(*forces)
+        return TaskTerm(s.jacobian.T @ force, ca.vertcat(*nxt),
+                        {"desired": x_d, "tracking_force": force})
+
+
+class SelfMotionDamping:
+    """The homogeneous solution (section 3.3 step 4): T_h = -B (I - Je^+ Je) qd."""
+
+    name = "self-motion damping"
+
+    def __init__(self, gains: Gains) -> None:
+        self.gains = gains
+
+    def initial_state(self) -> FloatArray:
+        return np.zeros(0)
+
+    def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
+        je = s.jacobian
+        lam2 = self.gains.regularisation**2
+        ee_rate = je @ s.qd
+        pinv_rate = je.T @ ca.solve(je @ je.T + lam2 * ca.DM.eye(2), ee_rate)
+        return TaskTerm(-self.gains.null * (s.qd - pinv_rate), ca.SX(0, 1))
+
+
+class AvoidanceChannels:
+    """One avoidance channel per link-obstacle pair, active while J_ij < J_min (eq. 26-30).
+
+    States per pair: (f, Kp, Kv) of its adaptive law and the last direction used (2).
+    ``obstacles``: per obstacle (centroid at t = 0 [m], velocity [m/s]).
+    """
+
+    name = "avoidance"
+
+    def __init__(self, n: int, obstacles: Sequence[tuple[FloatArray, FloatArray]],
+                 j_min: float, band: float, gains: Gains) -> None:
+        if not j_min > 0:
+            raise InputError(f"j_min: must be positive, got {j_min}")
+        if not 0 < band <= 1:
+            raise InputError(f"band: must be in (0, 1], got {band}")
+        self.n, self.obstacles = n, list(obstacles)
+        self.j_min, self.band, self.gains = j_min, band, gains
+
+    @property
+    def pairs(self) -> int:
+        return self.n * len(self.obstacles)
+
+    def initial_state(self) -> FloatArray:
+        g = self.gains
+        return np.tile([0.0, g.kp_c, g.kv_c, 0.0, 0.0], self.pairs)
+
+    def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
+        g = self.gains
+        nk = len(self.obstacles)
+        leak = ca.exp(-s.dt / g.leak)
+        torque = ca.SX.zeros(self.n, 1)
+        nxt, forces, active = [], [], []
+        for i in range(self.n):
+            for j, (centroid, velocity) in enumerate(self.obstacles):
+                p = i * nk + j
+                st = [state[5 * p + k] for k in range(5)]
+                value = s.values[p]
+                x_c = s.points[p, :].T
+                d, mem = s.directions[p, :].T, ca.vertcat(st[3], st[4])
+                away = x_c - (ca.DM(centroid) + s.t * ca.DM(velocity))
+                away = away / ca.fmax(ca.norm_2(away), 1e-12)
+                has_d, has_mem = ca.norm_2(d) > 0, ca.norm_2(mem) > 0
+                n_dir = ca.if_else(has_d, d, ca.if_else(has_mem, mem, away))
+                w = smoothstep_weight(value, self.j_min, self.band)
+                on = ca.logic_and(w > 0, s.located[p] > 0)
+                jc = planar_point_jacobian(s.joints, i, x_c)
+                e = (self.j_min - value) / self.j_min * g.length
+                de = -ca.dot(n_dir, jc @ s.qd - ca.DM(velocity))  # eq. 29
+                law, adapted = adaptive_update(
+                    st[:3] + [0.0], e, de, 0.0, w, s.dt, kp0=g.kp_c, kv0=g.kv_c, kj0=0.0,
+                    kj_max=0.0, wp=g.wp, d1=g.d1_c, a1=0.0, b1=0.0, g1=0.0)
+                force = ca.if_else(on, ca.fmax(0.0, w * law), 0.0)
+                torque += jc.T @ (n_dir * force)
+                decayed = (st[0] * leak, g.kp_c + (st[1] - g.kp_c) * leak,
+                           g.kv_c + (st[2] - g.kv_c) * leak)
+                nxt += [ca.if_else(on, a, b) for a, b in zip(adapted[:3], decayed, strict=True)]
+                nxt += [ca.if_else(has_d, d, mem)[k] for k in range(2)]
+                forces.append(force)
+                active.append(ca.if_else(on, 1.0, 0.0))
+        return TaskTerm(torque, ca.vertcat(*nxt),
+                        {"avoidance_forces": ca.vertcat(*forces),
+                         "active": ca.sum1(ca.vertcat(*active))})
+
+
+# --------------------------------------------------------------------------- the law
+
+
+LAW_INPUTS = ["q", "qd", "t", "dt", "state", "values", "points", "directions", "located"]
+
+
+def control_law(arm, tasks: Sequence, pairs: int) -> ca.Function:
+    """The whole law of eq. 12 as one Function: every task's torque, summed.
+
+    Inputs: q (n), qd (n), t, dt, state (all tasks' states, concatenated), and the clearance of
+    ``pairs`` link-obstacle pairs: values (pairs), points (pairs x 2), directions (pairs x 2),
+    located (pairs). Outputs: tau (n), state_next, desired (2), active (1), avoidance_forces
+    (pairs), and one torque output per task (``torque_<name>``).
+    """
+    n = arm.n
+    q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
+    t, dt = ca.SX.sym("t"), ca.SX.sym("dt")
+    sizes = [task.initial_state().size for task in tasks]
+    state = ca.SX.sym("state", sum(sizes))
+    pts, dirs = ca.SX.sym("points", pairs, 2), ca.SX.sym("directions", pairs, 2)
+    values, located = ca.SX.sym("values", pairs), ca.SX.sym("located", pairs)
+    f = arm.functions
+    sym = LawSymbols(q, qd, t, dt, f.joint_positions(q).T, f.jacobian(q), values, pts, dirs,
+                     located)
+    terms, offset = [], 0
+    for task, size in zip(tasks, sizes, strict=True):
+        terms.append(task.term(sym, state[offset : offset + size]))
+        offset += size
+    extra = {"desired": ca.DM.zeros(2), "active": ca.DM(0.0),
+             "avoidance_forces": ca.DM.zeros(pairs)}
+    for term in terms:
+        extra.update({k: v for k, v in term.outputs.items() if k in extra})
+    tau = sum((term.torque for term in terms), ca.SX.zeros(n))
+    names_out = ["tau", "state_next", *extra, *(f"torque_{_slug(t.name)}" for t in tasks)]
+    outs = [tau, ca.vertcat(*(term.next_state for term in terms)), *extra.values(),
+            *(term.torque for term in terms)]
+    return ca.Function("control_law", [q, qd, t, dt, state, values, pts, dirs, located], outs,
+                       LAW_INPUTS, names_out, {"cse": True})
+
+
+def _slug(name: str) -> str:
+    return name.replace(" ", "_").replace("-", "_")
+
+
+# --------------------------------------------------------------------------- controller
 
 
 @dataclass(frozen=True)
 class Clearance:
-    """Clearance of every link-obstacle pair (n, K) with the two critical points (m)."""
+    """Clearance of every link-obstacle pair (n, K) with critical points and directions."""
 
     values: FloatArray  # in the metric's unit (J dimensionless, or a length in length_unit)
     link_points: FloatArray  # (n, K, 2) m
@@ -321,143 +491,121 @@ class Clearance:
     directions: FloatArray  # (n, K, 2) unit vectors along which the link point raises J; 0: none
 
 
-class AvoidanceChannels:
-    """One avoidance channel per link-obstacle pair, active while J_ij < J_min (eq. 26-30)."""
-
-    def __init__(self, n: int, k: int, j_min: float, band: float, gains: Gains) -> None:
-        if j_min <= 0:
-            raise InputError(f"j_min: must be positive, got {j_min}")
-        self.j_min, self.band, self.gains = j_min, band, gains
-        self.laws = [[AdaptiveLaw(gains.kp_c, gains.kv_c, 0.0, gains.wp, gains.d1_c, 0.0, 0.0,
-                                  0.0) for _ in range(k)] for _ in range(n)]
-        self.directions: dict[tuple[int, int], FloatArray] = {}
-
-    def weight(self, value: float) -> float:
-        """0 at J >= J_min, rising smoothly (C1) to 1 at J <= (1 - band) J_min."""
-        u = (self.j_min - value) / (self.band * self.j_min)
-        u = min(max(u, 0.0), 1.0)
-        return u * u * (3.0 - 2.0 * u)
-
-    def contributions(self, kin: Kinematics, clearance: Clearance,
-                      obstacle_velocity: Sequence[FloatArray], centroids: FloatArray,
-                      dt: float) -> list[Contribution]:
-        out: list[Contribution] = []
-        leak = np.exp(-dt / self.gains.leak)
-        for i, row in enumerate(self.laws):
-            for j, law in enumerate(row):
-                value = float(clearance.values[i, j])
-                w = self.weight(value)
-                if w == 0.0 or not clearance.located[i, j]:
-                    law.decay(leak)
-                    continue
-                x_c = clearance.link_points[i, j]
-                n = self._direction(i, j, clearance.directions[i, j], x_c, centroids[j])
-                jc = planar_point_jacobian(kin.joints, i, x_c)
-                e = (self.j_min - value) / self.j_min * self.gains.length
-                de = -float(n @ (jc @ kin.qd - obstacle_velocity[j]))  # eq. 29
-                force = max(0.0, w * law.force(e, de, 0.0, dt, weight=w))
-                out.append(Contribution(f"avoid link {i} obstacle {j}", jc.T @ (n * force),
-                                        force))
-        return out
-
-    def _direction(self, i, j, direction, x_c, centroid) -> FloatArray:
-        if np.any(direction != 0.0):
-            self.directions[(i, j)] = direction
-        elif (i, j) not in self.directions:
-            d = x_c - centroid
-            norm = float(np.linalg.norm(d))
-            self.directions[(i, j)] = d / norm if norm > 0 else np.array([0.0, 1.0])
-        return self.directions[(i, j)]
-
-
-class SelfMotionDamping:
-    """The homogeneous solution (section 3.3 step 4): T_h = -B (I - Je^+ Je) qd."""
-
-    def __init__(self, gains: Gains) -> None:
-        self.b, self.lam2 = gains.null, gains.regularisation**2
-
-    def contribution(self, kin: Kinematics) -> Contribution:
-        je = kin.jacobian
-        pinv = je.T @ np.linalg.inv(je @ je.T + self.lam2 * np.eye(2))
-        self_motion = kin.qd - pinv @ (je @ kin.qd)
-        return Contribution("self-motion damping", -self.b * self_motion, 0.0)
-
-
-# --------------------------------------------------------------------------- controller
-
-
 @dataclass(frozen=True)
 class ControlOutput:
-    """Torque (N m) of one sample, its contributions and the clearance that decided them."""
+    """Torque (N m) of one sample, each task's share, and the clearance that decided them."""
 
     torque: FloatArray
-    contributions: tuple[Contribution, ...]
+    contributions: dict[str, FloatArray]
     clearance: Clearance | None
     desired: FloatArray  # X_d (m)
     active: int  # number of active avoidance channels
+    avoidance_forces: FloatArray  # (n, K) N
     kinematics: Kinematics
 
 
-class ConfigurationController:
-    """The whole law of eq. 12: tracking + avoidance channels + self-motion damping.
+class ClearanceEvaluator:
+    """Clearance of every link-obstacle pair from link vertices (m) at time t, per metric.
 
-    Args:
-        arm: a :class:`planner.robot.PlanarArm`; only its kinematics are used.
-        path: the desired end-effector path (m).
-        gains: resolved gains.
-        obstacles: callable ``t -> list of (k_j, 2) vertex arrays`` in the problem's unit.
-        obstacle_velocity: per obstacle (m/s).
-        metric, j_min, band: the clearance measure and threshold (see
-            :class:`planner.problem.AvoidanceSpec`); ``avoid=False`` disables the channels.
-        scale: metres per problem length unit (J is evaluated in the problem's unit).
+    ``obstacles``: per obstacle (vertices (k, 2), velocity (2,)) in the problem's length unit;
+    J is evaluated in that unit (``scale`` metres per unit), as the paper's J depends on it.
     """
 
-    def __init__(self, arm, path: LinePath, gains: Gains, *, obstacles=None,
-                 obstacle_velocity: Sequence[FloatArray] = (), metric: str = "describing",
-                 j_min: float = 0.05, band: float = 0.25, avoid: bool = True,
-                 scale: float = 1.0) -> None:
-        self.kinematics = KinematicsEvaluator(arm)
-        self.tracking = TrackingTask(path, gains)
-        self.damping = SelfMotionDamping(gains)
-        self.obstacles = obstacles
-        self.obstacle_velocity = [np.asarray(v, dtype=float) * scale for v in obstacle_velocity]
+    def __init__(self, obstacles: Sequence[tuple[FloatArray, FloatArray]], metric: str,
+                 scale: float, links: int, vertices_per_link: int) -> None:
+        if metric not in ("describing", "l1", "distance"):
+            raise InputError(f"metric: must be describing, l1 or distance, got {metric!r}")
         self.metric, self.scale = metric, scale
-        k = len(self.obstacle_velocity)
-        self.avoidance = (AvoidanceChannels(arm.n, k, j_min, band, gains)
-                          if avoid and k else None)
-        self._workspace = (DescribingWorkspace("paper" if metric == "describing" else "l1")
-                           if metric in ("describing", "l1") else None)
+        verts = [np.asarray(v, dtype=float) for v, _ in obstacles]
+        k_max = max(v.shape[0] for v in verts)
+        self.base = np.stack([np.vstack([v, np.repeat(v[-1:], k_max - v.shape[0], axis=0)])
+                              for v in verts])
+        self.velocity = np.array([np.asarray(u, dtype=float) for _, u in obstacles])
+        self.sizes = ((vertices_per_link,) * links, tuple(v.shape[0] for v in verts))
+        self.form = "paper" if metric == "describing" else "l1"
+        self.workspace = DescribingWorkspace(self.form) if metric != "distance" else None
 
-    def clearance(self, kin: Kinematics, t: float) -> Clearance:
-        """Clearance of every pair in the configured metric, critical points in metres."""
-        obstacles = self.obstacles(t)
-        links = kin.vertices / self.scale
+    def obstacles_at(self, t: float) -> FloatArray:
+        """Padded obstacle vertices (K, k_max, 2) at time t, in the problem's unit."""
+        return self.base + t * self.velocity[:, None, :]
+
+    def __call__(self, vertices: FloatArray, t: float) -> Clearance:
+        links = vertices / self.scale
+        obstacles = self.obstacles_at(t)
         if self.metric == "distance":
             from planner.distance import distance_matrix
 
-            m = distance_matrix(list(links), obstacles)
+            m = distance_matrix(list(links), [o[:k] for o, k in zip(obstacles, self.sizes[1],
+                                                                     strict=True)])
             located = np.ones(m.values.shape, dtype=bool)
             gradient = m.link_points - m.obstacle_points
         else:
-            m = describing_matrix(list(links), obstacles, form=self._workspace.form,
-                                  workspace=self._workspace)
+            m = solve_padded(links, obstacles, self.sizes, form=self.form,
+                             workspace=self.workspace)
             located, gradient = m.located, m.gradient
         norm = np.linalg.norm(gradient, axis=-1, keepdims=True)
         directions = np.where(norm > 0, gradient / np.where(norm > 0, norm, 1.0), 0.0)
         return Clearance(m.values, m.link_points * self.scale, m.obstacle_points * self.scale,
                          located, directions)
 
+
+class ConfigurationController:
+    """The law of eq. 12 with its states: tracking, avoidance channels, self-motion damping.
+
+    Args:
+        arm: a :class:`planner.robot.PlanarArm`; only its kinematic Functions are used.
+        path: the desired end-effector path (m).
+        gains: resolved gains.
+        obstacles: per obstacle (vertices (k, 2), velocity (2,)) in the problem's unit.
+        metric, j_min, band: the clearance measure and threshold (see
+            :class:`planner.problem.AvoidanceSpec`); ``avoid=False`` disables the channels
+            (the clearance is still computed, for the record).
+        scale: metres per problem length unit.
+        functions: optional replacements for the (kinematics, law) Functions, e.g. compiled
+            ones (:mod:`planner.compiled`); they must have the same signatures.
+    """
+
+    def __init__(self, arm, path: LinePath, gains: Gains, *,
+                 obstacles: Sequence[tuple[FloatArray, FloatArray]] = (),
+                 metric: str = "describing", j_min: float = 0.05, band: float = 0.25,
+                 avoid: bool = True, scale: float = 1.0,
+                 functions: tuple[ca.Function, ca.Function] | None = None) -> None:
+        self.n, self.k = arm.n, len(obstacles)
+        self.scale = scale
+        self.clearance = (ClearanceEvaluator(obstacles, metric, scale, arm.n,
+                                             arm.vertices_per_link) if obstacles else None)
+        self.tasks = [TrackingTask(path, gains), SelfMotionDamping(gains)]
+        if avoid and obstacles:
+            centroids = [np.mean(np.asarray(v, float), axis=0) * scale for v, _ in obstacles]
+            motion = [(c, np.asarray(u, float) * scale)
+                      for c, (_, u) in zip(centroids, obstacles, strict=True)]
+            self.tasks.append(AvoidanceChannels(arm.n, motion, j_min, band, gains))
+        self.pairs = max(self.n * self.k, 1)
+        kin_f, law_f = functions or (kinematics_function(arm),
+                                     control_law(arm, self.tasks, self.pairs))
+        self.kinematics = KinematicsEvaluator(arm, kin_f)
+        self.law = law_f
+        self._law = Buffered(law_f)
+        self.state = np.concatenate([t.initial_state() for t in self.tasks])
+        self._outputs = law_f.name_out()
+
     def step(self, t: float, q: FloatArray, qd: FloatArray, dt: float) -> ControlOutput:
-        """Torque for the sample at time t (s) from measured q (rad), qd (rad/s)."""
+        """Torque for the sample at time t (s) from measured q (rad), qd (rad/s); advances
+        the adaptation states by dt (s)."""
         kin = self.kinematics(q, qd)
-        parts = [self.tracking.contribution(kin, t, dt), self.damping.contribution(kin)]
-        clearance = None
-        if self.obstacles is not None and self.obstacle_velocity:
-            clearance = self.clearance(kin, t)
-            if self.avoidance is not None:
-                centroids = np.array([np.mean(o, axis=0) for o in self.obstacles(t)]) * self.scale
-                parts += self.avoidance.contributions(kin, clearance, self.obstacle_velocity,
-                                                      centroids, dt)
-        torque = np.sum([p.torque for p in parts], axis=0)
-        return ControlOutput(torque, tuple(parts), clearance, self.tracking.path(t)[0],
-                             len(parts) - 2, kin)
+        clearance = self.clearance(kin.vertices, t) if self.clearance is not None else None
+        args = self._law.args
+        args[0][:], args[1][:], args[2][...], args[3][...] = q, qd, t, dt
+        args[4][:] = self.state
+        if clearance is not None:
+            args[5][:] = clearance.values.ravel()
+            args[6][:] = clearance.link_points.reshape(-1, 2).T  # column-major (pairs x 2)
+            args[7][:] = clearance.directions.reshape(-1, 2).T
+            args[8][:] = clearance.located.ravel()
+        res = dict(zip(self._outputs, self._law(), strict=True))
+        self.state = res["state_next"].copy()
+        parts = {name.removeprefix("torque_"): res[name].copy() for name in self._outputs
+                 if name.startswith("torque_")}
+        forces = res["avoidance_forces"].copy()[: self.n * self.k].reshape(self.n, self.k)
+        return ControlOutput(res["tau"].copy(), parts, clearance, res["desired"].copy(),
+                             round(float(res["active"][0])), forces, kin)

@@ -39,6 +39,7 @@ import daqp
 import numpy as np
 from numpy.typing import NDArray
 
+from planner._casadi import Buffered
 from planner.errors import InputError, SolverError
 from planner.geometry import as_points
 
@@ -55,6 +56,7 @@ __all__ = [
     "dual_bounds",
     "dual_constraints",
     "primal_lp",
+    "solve_padded",
 ]
 
 Form = Literal["paper", "l1"]
@@ -439,19 +441,19 @@ class DescribingWorkspace:
     """
 
     form: str = "paper"
-    _models: dict[tuple[int, int], Any] = field(default_factory=dict, repr=False)
+    _models: dict[int, Any] = field(default_factory=dict, repr=False)
     _key: tuple[Any, ...] | None = field(default=None, repr=False)
 
-    def solve(self, i, j, hess, g, a, bu, bl, key):
+    def solve(self, pair, hess, g, a, bu, bl, key):
         if self._key != key:
             self._models.clear()
             self._key = key
-        model = self._models.get((i, j))
+        model = self._models.get(pair)
         if model is None:
             model = daqp.Model()
             model.settings = {**model.settings, **_DAQP}
             model.setup(hess, g, a, bu, bl)
-            self._models[(i, j)] = model
+            self._models[pair] = model
         else:
             model.update(A=a, bupper=bu, blower=bl)
         return model.solve()
@@ -491,130 +493,261 @@ def describing_matrix(
         raise InputError("workspace: a workspace serves the 'daqp' back-end and its own form")
     sizes = (tuple(h.shape[0] for h in hs), tuple(f.shape[0] for f in fs))
     hp, fp = _pad(hs, max(sizes[0])), _pad(fs, max(sizes[1]))
-    if name == "daqp":
-        values, beta, mu, slack, znorm, w, dual_viol = _all_pairs_daqp(hp, fp, form, workspace)
+    return solve_padded(hp, fp, sizes, form=form, backend=name, workspace=workspace)
+
+
+def solve_padded(
+    hp: NDArray[np.float64], fp: NDArray[np.float64],
+    sizes: tuple[tuple[int, ...], tuple[int, ...]], *, form: str = "paper",
+    backend: str = DEFAULT_BACKEND, workspace: DescribingWorkspace | None = None,
+) -> DescribingMatrix:
+    """The all-pairs solve behind :func:`describing_matrix`, for data already checked.
+
+    The control loop's entry point: ``hp`` (n, s_max, p) and ``fp`` (K, k_max, p) are finite,
+    padded by repeating each set's last vertex (``sizes`` gives the true counts), and ``form``
+    and ``backend`` are valid; nothing is validated again. The LP data, the unpacking of the
+    dual and the optimality certificate are CasADi Functions (:class:`_Batch`), so the Python
+    work per call is the loop of daqp solves.
+    """
+    n, s, p = hp.shape
+    nk, k, _ = fp.shape
+    batch = _batch(n, nk, s, k, p, form, sizes)
+    batch.set_points(hp, fp)
+    if backend == "daqp":
+        batch.solve_daqp(workspace)
     else:
-        values, beta, mu, slack, znorm, w = _all_pairs_loop(hp, fp, sizes, form, name)
-        dual_viol = np.zeros_like(values)
-    bad = _certify(hp, fp, form, values, beta, mu, slack, znorm) | (dual_viol > _FEAS_TOL)
-    if name == "daqp":
+        batch.solve_each(backend, hp, fp)
+    score = batch.certify()
+    bad = ~(np.isfinite(score) & (score <= 1.0)) | ~np.isfinite(batch.values)
+    if bad.any() and backend == "daqp":
         # Rare near-degenerate pairs (measured: about 1 in 1000 random touching pairs) where
         # daqp's vertex is off by ~1e-7: solve them again, exactly, on the primal.
-        for i, j in zip(*np.nonzero(bad), strict=True):
-            si, kj = sizes[0][i], sizes[1][j]
-            values[i, j], beta[i, j, :si], mu[i, j, :kj], slack[i, j], znorm[i, j], w[i, j] = (
-                BACKENDS[_FALLBACK](hp[i, :si], fp[j, :kj], form, (int(i), int(j))))
-            beta[i, j, si:] = 0.0
-            mu[i, j, kj:] = 0.0
-        bad = _certify(hp, fp, form, values, beta, mu, slack, znorm)
+        for pair in np.flatnonzero(bad):
+            i, j = divmod(int(pair), nk)
+            batch.store(pair, BACKENDS[_FALLBACK](hp[i, : sizes[0][i]], fp[j, : sizes[1][j]],
+                                                  form, (i, j)), sizes[0][i], sizes[1][j])
+        score = batch.certify()
+        bad = ~(np.isfinite(score) & (score <= 1.0)) | ~np.isfinite(batch.values)
     if bad.any():
-        i, j = (int(v[0]) for v in np.nonzero(bad))
-        raise SolverError(name, "answer fails the optimality check (primal residual or "
+        i, j = divmod(int(np.flatnonzero(bad)[0]), nk)
+        raise SolverError(backend, "answer fails the optimality check (primal residual or "
                           "duality gap above 1e-7)", (i, j))
-    for i, si in enumerate(sizes[0]):  # fold the padding's weight onto the repeated vertex
-        beta[i, :, si - 1] += beta[i, :, si:].sum(axis=1)
-        beta[i, :, si:] = 0.0
-    for j, kj in enumerate(sizes[1]):
-        mu[:, j, kj - 1] += mu[:, j, kj:].sum(axis=1)
-        mu[:, j, kj:] = 0.0
-    sb, sm = beta.sum(axis=2), mu.sum(axis=2)
-    located = (sb > _POINT_TOL) & (sm > _POINT_TOL)
-    link_points = np.einsum("ijs,isp->ijp", beta, hp) / np.where(located, sb, 1.0)[..., None]
-    obstacle_points = np.einsum("ijk,jkp->ijp", mu, fp) / np.where(located, sm, 1.0)[..., None]
-    link_points[~located] = 0.0
-    obstacle_points[~located] = 0.0
-    gradient = -sb[..., None] * w
-    return DescribingMatrix(values, beta, mu, slack, link_points, obstacle_points, located,
-                            gradient, sizes, form, name)
+    return batch.result(backend)
 
 
-def _all_pairs_loop(hp, fp, sizes, form, name):
-    n, s, p = hp.shape
-    nk, k, _ = fp.shape
-    values = np.empty((n, nk))
-    beta, mu = np.zeros((n, nk, s)), np.zeros((n, nk, k))
-    slack = np.zeros((n, nk, p + 2 if form == "paper" else p))
-    znorm = np.zeros((n, nk))
-    w = np.zeros((n, nk, p))
-    solve = BACKENDS[name]
-    for i in range(n):
-        for j in range(nk):
-            si, kj = sizes[0][i], sizes[1][j]
-            values[i, j], beta[i, j, :si], mu[i, j, :kj], slack[i, j], znorm[i, j], w[i, j] = solve(
-                hp[i, :si], fp[j, :kj], form, (i, j))
-    return values, beta, mu, slack, znorm, w
+class _Batch:
+    """CasADi Functions and buffers for all n x K pairs of one shape (see solve_padded).
 
+    ``data``: vertices -> the conditioned dual rows A of every pair and the bounds;
+    ``unpack``: daqp's (z, multipliers) -> J, beta, mu, slack, |z'|, w, dual infeasibility;
+    ``finish``: -> the certificate score (<= 1 certifies), the padding folded back, critical
+    points and the gradient. Arrays are laid out pair-major (pair = i * K + j).
+    """
 
-def _all_pairs_daqp(hp, fp, form, workspace):
-    n, s, p = hp.shape
-    nk, k, _ = fp.shape
-    centre, scale = _conditioning(np.concatenate([hp.reshape(-1, p), fp.reshape(-1, p)]), form)
-    a = np.zeros((n, nk, s + k, p + 2))
-    a[:, :, :s, :p] = ((hp - centre) / scale)[:, None]
-    a[:, :, :s, p] = 1.0
-    a[:, :, s:, :p] = -((fp - centre) / scale)[None]
-    a[:, :, s:, p + 1] = 1.0
-    lower, upper = _scaled_bounds(form, p, scale)
-    bu = np.r_[upper, np.zeros(s + k)]
-    bl = np.r_[lower, np.full(s + k, -_INF)]
-    hess = _REG * np.eye(p + 2)
-    g = np.r_[np.zeros(p), -1.0, -1.0]
-    z = np.empty((n, nk, p + 2))
-    lam = np.empty((n, nk, p + 2 + s + k))
-    key = (n, nk, s, k, p)
-    for i in range(n):
-        for j in range(nk):
+    def __init__(self, n, nk, s, k, p, form, sizes) -> None:
+        self.n, self.nk, self.s, self.k, self.p, self.form = n, nk, s, k, p, form
+        self.pairs, self.m = n * nk, s + k
+        self.ns = p + 2 if form == "paper" else p
+        data, unpack, finish = _batch_functions(n, nk, s, k, p, form, sizes)
+        self.data, self.unpack, self.finish = Buffered(data), Buffered(unpack), Buffered(finish)
+        self.hess = _REG * np.eye(p + 2)
+        self.g = np.r_[np.zeros(p), -1.0, -1.0]
+        self.key = (n, nk, s, k, p, form)
+        self.sizes = sizes
+        # Pair-major views of the buffers (a (dim, pairs) CasADi matrix is a C-ordered
+        # (pairs, dim) array; with one pair the buffer is flat, hence the reshapes).
+        self.z = self.unpack.args[2].reshape(self.pairs, p + 2)
+        self.lam = self.unpack.args[3].reshape(self.pairs, p + 2 + self.m)
+        fa = self.finish.args
+        dims = (1, s, k, self.ns, 1, p, 1)  # values, beta, mu, slack, znorm, w, viol
+        self.inputs = [fa[2 + i].reshape(self.pairs, d) for i, d in enumerate(dims)]
+
+    def set_points(self, hp, fp) -> None:
+        for buf in (self.data, self.unpack, self.finish):
+            buf.args[0][:] = hp.reshape(-1, self.p)
+            buf.args[1][:] = fp.reshape(-1, self.p)
+        self.inputs[6][:] = 0.0  # dual infeasibility: only the daqp path sets it
+
+    def solve_daqp(self, workspace) -> None:
+        a, bu, bl, scale = self.data()
+        self.unpack.args[4][...] = scale
+        m = self.m
+        for pair in range(self.pairs):
+            rows = a[pair * m : (pair + 1) * m]
             if workspace is None:
-                x, _, flag, info = daqp.solve(hess, g, a[i, j], bu, bl, **_DAQP)
+                x, _, flag, info = daqp.solve(self.hess, self.g, rows, bu, bl, **_DAQP)
             else:
-                x, _, flag, info = workspace.solve(i, j, hess, g, a[i, j], bu, bl, key)
+                x, _, flag, info = workspace.solve(pair, self.hess, self.g, rows, bu, bl,
+                                                   self.key)
             if flag < 1:
-                raise SolverError("daqp", f"exitflag {flag}", (i, j))
-            z[i, j] = x
-            lam[i, j] = info["lam"]
-    # Dual feasibility of every z (rows are O(1) after conditioning): with primal feasibility and
-    # a zero gap (checked in _certify) it certifies each pair's optimum.
-    viol = np.maximum(np.einsum("ijmc,ijc->ijm", a, z).max(axis=2),
-                      np.maximum(z - upper, lower - z).max(axis=2))
-    box = lam[..., : p + 2].copy()
-    box[..., :p] *= scale
-    values = (z[..., p] + z[..., p + 1]) * _value_scale(form, scale)
-    beta = np.maximum(lam[..., p + 2 : p + 2 + s], 0.0)
-    mu = np.maximum(lam[..., p + 2 + s :], 0.0)
-    slack = np.maximum(box, 0.0) if form == "paper" else box[..., :p]
-    w = z[..., :p] / scale if form == "paper" else z[..., :p].copy()
-    return values, beta, mu, slack, np.abs(z).max(axis=2), w, viol
+                raise SolverError("daqp", f"exitflag {flag}", divmod(pair, self.nk))
+            self.z[pair] = x
+            self.lam[pair] = info["lam"]
+        for target, v in zip(self.inputs, self.unpack(), strict=True):
+            target.reshape(-1)[:] = v.reshape(-1)
+
+    def solve_each(self, backend, hp, fp) -> None:
+        solve = BACKENDS[backend]
+        for pair in range(self.pairs):
+            i, j = divmod(pair, self.nk)
+            self.store(pair, solve(hp[i], fp[j], self.form, (i, j)), self.s, self.k)
+
+    def store(self, pair, sol, si, kj) -> None:
+        """Put one pair's (value, beta, mu, slack, |z|, w) into the certificate's inputs."""
+        values, beta, mu, slack, znorm, w, viol = self.inputs
+        values[pair], beta[pair], mu[pair] = sol[0], 0.0, 0.0
+        beta[pair, :si], mu[pair, :kj] = sol[1], sol[2]
+        slack[pair], znorm[pair], w[pair], viol[pair] = sol[3], sol[4], sol[5], 0.0
+
+    @property
+    def values(self):
+        return self.inputs[0][:, 0]
+
+    def certify(self):
+        self._out = self.finish()
+        return self._out[0]
+
+    def result(self, backend: str) -> DescribingMatrix:
+        _, beta, mu, located, link, obstacle, gradient = self._out
+        n, nk = self.n, self.nk
+        return DescribingMatrix(
+            self.inputs[0].reshape(n, nk).copy(), beta.reshape(n, nk, self.s).copy(),
+            mu.reshape(n, nk, self.k).copy(), self.inputs[3].reshape(n, nk, self.ns).copy(),
+            link.reshape(n, nk, self.p).copy(), obstacle.reshape(n, nk, self.p).copy(),
+            located.reshape(n, nk) > 0.5, gradient.reshape(n, nk, self.p).copy(),
+            self.sizes, self.form, backend)
+
+
+@functools.lru_cache(maxsize=32)
+def _batch(n, nk, s, k, p, form, sizes) -> _Batch:
+    return _Batch(n, nk, s, k, p, form, sizes)
+
+
+def _fold(weights: ca.SX, size: int, padded: int) -> ca.SX:
+    """Weights of a set padded from ``size`` to ``padded`` points, the padding's weight moved
+    onto the repeated last point (CasADi slices of 1 x 1 matrices misbehave: no empty slices)."""
+    parts = [weights[i] for i in range(size - 1)]
+    parts.append(ca.sum1(weights[size - 1 : padded]) if padded > 1 else weights[0])
+    parts += [ca.SX(0.0)] * (padded - size)
+    return ca.vertcat(*parts)
+
+
+def _conditioning_sx(h: ca.SX, f: ca.SX, form: str):
+    """:func:`_conditioning` on (p, *) matrices of points as columns: (centre, scale)."""
+    pts = ca.horzcat(h, f)
+    p = pts.shape[0]
+    if form == "l1":
+        centre = ca.sum2(pts) / pts.shape[1]
+    else:
+        centre = ca.DM.zeros(p, 1)
+    scale = ca.mmax(ca.fabs(pts - ca.repmat(centre, 1, pts.shape[1])))
+    return centre, ca.if_else(scale > 0, scale, 1.0)
+
+
+@functools.lru_cache(maxsize=32)
+def _batch_functions(n, nk, s, k, p, form, sizes):
+    m, pairs = s + k, n * nk
+    ns = p + 2 if form == "paper" else p
+    # Points enter as (p, count) matrices so that a C-ordered (count, p) array fills them.
+    ht, ft = ca.SX.sym("h", p, n * s), ca.SX.sym("f", p, nk * k)
+    centre, scale = _conditioning_sx(ht, ft, form)
+    hc = (ht - ca.repmat(centre, 1, n * s)) / scale
+    fc = (ft - ca.repmat(centre, 1, nk * k)) / scale
+    blocks = []
+    for i in range(n):
+        link = ca.vertcat(hc[:, i * s : (i + 1) * s], ca.DM.ones(1, s), ca.DM.zeros(1, s))
+        for j in range(nk):
+            obs = ca.vertcat(-fc[:, j * k : (j + 1) * k], ca.DM.zeros(1, k), ca.DM.ones(1, k))
+            blocks.append(ca.horzcat(link, obs))
+    a_t = ca.horzcat(*blocks)  # (p + 2, pairs * m): row r of pair P is column P * m + r
+    lower, upper = dual_bounds(form, p)
+    upper_s = ca.DM(upper)
+    if form == "paper":
+        upper_s = ca.vertcat(scale * ca.DM.ones(p, 1), ca.DM.ones(2, 1))
+    bu = ca.vertcat(upper_s, ca.DM.zeros(m, 1))
+    bl = ca.vertcat(ca.DM(lower), -_INF * ca.DM.ones(m, 1))
+    data = ca.Function("describing_lp_data", [ht, ft], [a_t, bu, bl, scale],
+                       ["h", "f"], ["A", "bu", "bl", "scale"], {"cse": True})
+
+    zt, lamt = ca.SX.sym("z", p + 2, pairs), ca.SX.sym("lam", p + 2 + m, pairs)
+    sc = ca.SX.sym("scale")
+    value_scale = sc if form == "l1" else 1.0
+    values = (zt[p, :] + zt[p + 1, :]).T * value_scale
+    beta = ca.fmax(lamt[p + 2 : p + 2 + s, :], 0.0)
+    mu = ca.fmax(lamt[p + 2 + s :, :], 0.0)
+    box = ca.vertcat(lamt[:p, :] * sc, lamt[p : p + 2, :])
+    slack = ca.fmax(box, 0.0) if form == "paper" else box[:p, :]
+    w = zt[:p, :] / sc if form == "paper" else zt[:p, :]
+    znorm = ca.vertcat(*[ca.mmax(ca.fabs(zt[:, q])) for q in range(pairs)])
+    cen, scl = _conditioning_sx(ht, ft, form)
+    hc2 = (ht - ca.repmat(cen, 1, n * s)) / scl
+    fc2 = (ft - ca.repmat(cen, 1, nk * k)) / scl
+    lo, up = dual_bounds(form, p)
+    viol = []
+    for i in range(n):
+        for j in range(nk):
+            q = i * nk + j
+            zq = zt[:, q]
+            rows = ca.vertcat(hc2[:, i * s : (i + 1) * s].T @ zq[:p] + zq[p],
+                              -fc2[:, j * k : (j + 1) * k].T @ zq[:p] + zq[p + 1])
+            upq = ca.vertcat(scl * ca.DM.ones(p, 1), ca.DM.ones(2, 1)) if form == "paper" \
+                else ca.DM(up)
+            viol.append(ca.fmax(ca.mmax(rows), ca.mmax(ca.vertcat(zq - upq, ca.DM(lo) - zq))))
+    unpack = ca.Function(
+        "describing_unpack", [ht, ft, zt, lamt, sc],
+        [values, beta, mu, slack, znorm, w, ca.vertcat(*viol)],
+        ["h", "f", "z", "lam", "scale"], ["values", "beta", "mu", "slack", "znorm", "w", "viol"],
+        {"cse": True})
+
+    v_in = ca.SX.sym("values", pairs)
+    b_in, m_in = ca.SX.sym("beta", s, pairs), ca.SX.sym("mu", k, pairs)
+    sl_in, zn_in = ca.SX.sym("slack", ns, pairs), ca.SX.sym("znorm", pairs)
+    w_in, viol_in = ca.SX.sym("w", p, pairs), ca.SX.sym("viol", pairs)
+    _, scale_f = _conditioning_sx(ht, ft, form)
+    vscale = scale_f if form == "l1" else 1.0
+    outs = {name: [] for name in ("score", "beta", "mu", "located", "link", "obstacle", "grad")}
+    for i in range(n):
+        for j in range(nk):
+            q = i * nk + j
+            h, f = ht[:, i * s : (i + 1) * s], ft[:, j * k : (j + 1) * k]
+            bq, mq, sq = b_in[:, q], m_in[:, q], sl_in[:, q]
+            resid = ca.mmax(ca.fabs(h @ bq - f @ mq + sq[:p])) / scale_f
+            sb, sm = ca.sum1(bq), ca.sum1(mq)
+            if form == "paper":
+                err = ca.fmax(resid, ca.fmax(ca.fabs(sb + sq[p] - 1), ca.fabs(sm + sq[p + 1] - 1)))
+                err = ca.fmax(err, ca.fmax(-ca.mmin(sq), 0.0))
+                objective = ca.sum1(sq)
+            else:
+                err = ca.fmax(resid, ca.fmax(ca.fabs(sb - 1), ca.fabs(sm - 1)))
+                objective = ca.sum1(ca.fabs(sq))
+            gap = ca.fabs(objective - v_in[q]) / ca.fmax(vscale, ca.fabs(v_in[q]))
+            noise = 10.0 * _REG * zn_in[q]
+            outs["score"].append(ca.fmax(ca.fmax(err / (_FEAS_TOL + noise),
+                                                 gap / (_GAP_TOL + noise * (1.0 + zn_in[q]))),
+                                         viol_in[q] / _FEAS_TOL))
+            si, kj = sizes[0][i], sizes[1][j]
+            bf, mf = _fold(bq, si, s), _fold(mq, kj, k)
+            located = ca.logic_and(sb > _POINT_TOL, sm > _POINT_TOL)
+            outs["beta"].append(bf)
+            outs["mu"].append(mf)
+            outs["located"].append(located)
+            outs["link"].append(ca.if_else(located, (h @ bq) / ca.fmax(sb, _POINT_TOL),
+                                           ca.DM.zeros(p, 1)))
+            outs["obstacle"].append(ca.if_else(located, (f @ mq) / ca.fmax(sm, _POINT_TOL),
+                                               ca.DM.zeros(p, 1)))
+            outs["grad"].append(-sb * w_in[:, q])
+    finish = ca.Function(
+        "describing_certify", [ht, ft, v_in, b_in, m_in, sl_in, zn_in, w_in, viol_in],
+        [ca.vertcat(*outs["score"]), ca.horzcat(*outs["beta"]), ca.horzcat(*outs["mu"]),
+         ca.vertcat(*outs["located"]), ca.horzcat(*outs["link"]), ca.horzcat(*outs["obstacle"]),
+         ca.horzcat(*outs["grad"])],
+        ["h", "f", "values", "beta", "mu", "slack", "znorm", "w", "viol"],
+        ["score", "beta_folded", "mu_folded", "located", "link_points", "obstacle_points",
+         "gradient"],
+        {"cse": True})
+    return data, unpack, finish
 
 
 _FALLBACK = "casadi:highs"
 _FEAS_TOL = 1e-7  # on O(1)-scaled rows and on the equality constraints of eq. 17-18
 _DAQP = {"primal_tol": 1e-10}  # its default 1e-6 leaves the vertex visibly infeasible
-
-
-def _certify(hp, fp, form, values, beta, mu, slack, znorm) -> NDArray[np.bool_]:
-    """Flag (True) any pair whose (beta, mu, slack) is not primal feasible or whose value is not its
-    objective: with the dual feasibility checked by the dual back-ends, that certifies optimality.
-
-    The dual back-ends solve with a Hessian _REG * I, whose KKT conditions put _REG * z' into the
-    multipliers; the tolerances grow by exactly that (``znorm`` = |z'|_inf, 0 for the primal
-    back-ends), so a wrong vertex is still caught while regularisation noise is not.
-    """
-    p = hp.shape[-1]
-    _, scale = _conditioning(np.concatenate([hp.reshape(-1, p), fp.reshape(-1, p)]), form)
-    y = slack[..., :p]
-    resid = np.abs(np.einsum("ijs,isp->ijp", beta, hp) - np.einsum("ijk,jkp->ijp", mu, fp) + y)
-    err = resid.max(axis=2) / scale
-    sb, sm = beta.sum(axis=2), mu.sum(axis=2)
-    if form == "paper":
-        err = np.maximum(err, np.abs(sb + slack[..., p] - 1.0))
-        err = np.maximum(err, np.abs(sm + slack[..., p + 1] - 1.0))
-        objective = slack.sum(axis=2)
-        err = np.maximum(err, np.maximum(-slack.min(axis=2), 0.0))
-    else:
-        err = np.maximum(err, np.maximum(np.abs(sb - 1.0), np.abs(sm - 1.0)))
-        objective = np.abs(slack).sum(axis=2)
-    # In the conditioned units (J / L for the l1 form), where the solvers' tolerances live.
-    gap = np.abs(objective - values) / np.maximum(_value_scale(form, scale), np.abs(values))
-    noise = 10.0 * _REG * znorm
-    score = np.maximum(err / (_FEAS_TOL + noise), gap / (_GAP_TOL + noise * (1.0 + znorm)))
-    return ~(np.isfinite(score) & (score <= 1.0)) | ~np.isfinite(values)

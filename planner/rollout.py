@@ -58,11 +58,9 @@ def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = N
     gains = Gains.for_arm(float(np.sum(problem.robot.masses)), arm.reach, problem.control,
                           arm.n)
     av = problem.avoidance
-    obstacles = problem.obstacles
     return ConfigurationController(
         arm, path, gains,
-        obstacles=(lambda t: [o.vertices_at(t) for o in obstacles]) if obstacles else None,
-        obstacle_velocity=[np.asarray(o.velocity) for o in obstacles],
+        obstacles=[(np.asarray(o.vertices), np.asarray(o.velocity)) for o in problem.obstacles],
         metric=av.metric, j_min=av.j_min, band=av.band,
         avoid=av.enabled if avoid is None else avoid, scale=s,
     )
@@ -210,7 +208,7 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
     controller = build_controller(problem, arm, avoid=avoidance)
     s = problem.scale
     dt = 1.0 / problem.control.rate_hz
-    total = int(round(problem.simulation.duration / dt))
+    total = round(problem.simulation.duration / dt)
     n = arm.n
     plant = _Plant(arm, dt)
     x = np.concatenate([problem.robot.q0, problem.robot.dq0]).astype(float)

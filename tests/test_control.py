@@ -10,13 +10,12 @@ import pytest
 
 import planner.control as control
 from planner.control import (
-    AdaptiveLaw,
-    AvoidanceChannels,
     ConfigurationController,
     Gains,
     LinePath,
-    SelfMotionDamping,
+    adaptive_update,
     planar_point_jacobian,
+    smoothstep_weight,
 )
 from planner.describing import describing_matrix
 from planner.problem import ControlSpec
@@ -46,10 +45,9 @@ def test_controller_never_reads_the_dynamic_model():
     imported = {n.module for n in ast.walk(ast.parse(source)) if isinstance(n, ast.ImportFrom)}
     assert "planner.robot" not in imported
     path = LinePath(np.array([0.28, 0.0]), np.array([0.28, 0.08]), 1.0)
+    box = np.array([[175, 105], [235, 105], [235, 135], [175, 135.0]])
     ctl = ConfigurationController(KinematicsOnly(ARM), path, GAINS,
-                                  obstacles=lambda t: [np.array([[175, 105], [235, 105],
-                                                                 [235, 135], [175, 135.0]])],
-                                  obstacle_velocity=[np.zeros(2)], scale=1e-3)
+                                  obstacles=[(box, np.zeros(2))], scale=1e-3)
     q = np.array([np.pi / 4, -np.pi / 2, np.pi / 2, -np.pi / 2])
     out = ctl.step(0.0, q, np.zeros(4), 1e-3)
     assert out.torque.shape == (4,) and np.all(np.isfinite(out.torque))
@@ -61,7 +59,7 @@ def test_point_jacobian_matches_the_robot_models_derived_one():
         joints = ARM.joint_positions(q)
         link = int(RNG.integers(0, 4))
         x = joints[link] + RNG.uniform(0, 1) * (joints[link + 1] - joints[link])
-        assert np.allclose(planar_point_jacobian(joints, link, x),
+        assert np.allclose(np.array(planar_point_jacobian(joints, link, x)),
                            ARM.link_point_jacobian(q, link, x), atol=1e-12)
 
 
@@ -71,7 +69,7 @@ def test_line_path_velocity_and_acceleration_are_its_derivatives(profile):
                     np.array([0.287, 0.094]))
     h = 1e-5
     for t in np.linspace(0.01, 2.55, 37):
-        x0, v0, a0 = path(t)
+        _, v0, a0 = path(t)
         xp, vp, _ = path(t + h)
         xm, vm, _ = path(t - h)
         assert np.allclose((xp - xm) / (2 * h), v0, atol=1e-6)
@@ -81,20 +79,21 @@ def test_line_path_velocity_and_acceleration_are_its_derivatives(profile):
 
 
 def test_adaptive_law_integrates_f_and_keeps_gains_within_their_bounds():
-    law = AdaptiveLaw(100.0, 10.0, 0.0, 10.0, 50.0, 1e6, 1e6, 1e6, kj_max=2.0)
+    state = [0.0, 100.0, 10.0, 0.0]
+    params = dict(kp0=100.0, kv0=10.0, kj0=0.0, kj_max=2.0, wp=10.0, d1=50.0, a1=1e6, b1=1e6,
+                  g1=1e6)
     for _ in range(1000):
-        law.force(0.01, 0.001, 1.0, 1e-3)
-    assert law.f == pytest.approx(50.0 * (10 * 0.01 + 0.001) * 1.0, rel=1e-9)
-    assert law.kp == pytest.approx(200.0) and law.kv == pytest.approx(20.0)
-    assert law.kj == pytest.approx(2.0)
-    law.decay(0.5)
-    assert law.f == pytest.approx(50.0 * 0.101 * 0.5)
+        force, state = adaptive_update(state, 0.01, 0.001, 1.0, 1.0, 1e-3, **params)
+    f, kp, kv, kj = (float(v) for v in state)
+    assert f == pytest.approx(50.0 * (10 * 0.01 + 0.001) * 1.0, rel=1e-9)
+    assert kp == pytest.approx(200.0) and kv == pytest.approx(20.0) and kj == pytest.approx(2.0)
+    force, _ = adaptive_update(state, 0.01, 0.001, 1.0, 1.0, 1e-3, **params)
+    assert float(force) == pytest.approx(f + 200 * 0.01 + 20 * 0.001 + 2.0)
 
 
 def test_avoidance_weight_is_zero_above_j_min_one_deep_inside_and_continuous():
-    ch = AvoidanceChannels(4, 1, 0.05, 0.25, GAINS)
     j = np.linspace(0.0, 0.08, 801)
-    w = np.array([ch.weight(v) for v in j])
+    w = np.array([float(smoothstep_weight(v, 0.05, 0.25)) for v in j])
     assert np.all(w[j >= 0.05] == 0.0) and np.all(w[j <= 0.0375] == 1.0)
     assert np.all(np.diff(w) <= 1e-15)  # falls as J rises
     assert np.max(np.abs(np.diff(w))) < 0.02  # no jump anywhere (step 1e-4 in J)
@@ -111,33 +110,40 @@ def test_avoidance_torque_raises_the_clearance_it_acts_on(metric):
     q, box = scene_pair()
     j_min = 0.6 if metric == "describing" else 30.0  # paper J: only link 1 is in range here
     path = LinePath(ARM.end_effector(q), ARM.end_effector(q), 1.0)
-    ctl = ConfigurationController(ARM, path, GAINS, obstacles=lambda t: [box],
-                                  obstacle_velocity=[np.zeros(2)], metric=metric,
-                                  j_min=j_min, scale=1e-3)
+    ctl = ConfigurationController(ARM, path, GAINS, obstacles=[(box, np.zeros(2))],
+                                  metric=metric, j_min=j_min, scale=1e-3)
     out = ctl.step(0.0, q, np.zeros(4), 1e-3)
-    avoid = [c for c in out.contributions if c.name.startswith("avoid")]
-    assert avoid and out.active == len(avoid)
+    assert out.active >= 1 and np.count_nonzero(out.avoidance_forces) == out.active
     form = "paper" if metric == "describing" else "l1"
 
     def clearance(qq):
         links = [v * 1e3 for v in ARM.link_vertices(qq)]
         return describing_matrix(links, [box], form=form).values.min()
 
-    tau = sum(c.torque for c in avoid)
+    tau = out.contributions["avoidance"]
     step = 1e-4 * tau / np.linalg.norm(tau)
     assert clearance(q + step) > clearance(q) > 0.0
 
 
 def test_self_motion_damping_produces_no_end_effector_force():
-    damping = SelfMotionDamping(GAINS)
     ctl = ConfigurationController(ARM, LinePath(np.zeros(2), np.zeros(2), 1.0), GAINS)
     for _ in range(10):
         q, qd = RNG.uniform(-2, 2, 4), RNG.normal(size=4)
-        kin = ctl.kinematics(q, qd)
-        tau = damping.contribution(kin).torque
+        out = ctl.step(0.0, q, qd, 1e-3)
+        tau = out.contributions["self_motion_damping"]
         # tau lies in the null space of Je: it maps to no Cartesian force through Je tau = 0
-        assert np.linalg.norm(kin.jacobian @ tau) < 1e-4 * np.linalg.norm(tau) + 1e-12
+        assert np.linalg.norm(ARM.jacobian(q) @ tau) < 1e-4 * np.linalg.norm(tau) + 1e-12
         assert tau @ qd <= 1e-12  # it only dissipates
+
+
+def test_contributions_sum_to_the_torque():
+    q, box = scene_pair()
+    path = LinePath(ARM.end_effector(q), ARM.end_effector(q) + [0, 0.05], 1.0)
+    ctl = ConfigurationController(ARM, path, GAINS, obstacles=[(box, np.zeros(2))],
+                                  metric="l1", j_min=30.0, scale=1e-3)
+    out = ctl.step(0.3, q, RNG.normal(size=4), 1e-3)
+    assert set(out.contributions) == {"tracking", "self_motion_damping", "avoidance"}
+    assert np.allclose(sum(out.contributions.values()), out.torque, atol=1e-12)
 
 
 def test_gains_scale_with_the_arms_mass_and_reach():
