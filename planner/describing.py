@@ -65,8 +65,8 @@ DEFAULT_BACKEND = "daqp"
 
 _INF = 1e30  # daqp's infinity
 # A tiny Hessian makes daqp solve the LP as a strictly convex QP (its proximal LP mode leaves
-# ~1e-6 in beta). Where the optimum is not a vertex the multipliers absorb _REG * z, which
-# _conditioning keeps O(1) so that the certificate's 1e-7 holds.
+# ~1e-6 in beta). The multipliers then absorb _REG * z' (z' is O(L), not O(1), wherever a bound
+# w' <= L is active), so they solve eq. 17-18 only approximately: _polish re-solves them exactly.
 _REG = 1e-9
 _GAP_TOL = 1e-7  # primal-dual gap accepted before an answer is called wrong
 _POINT_TOL = 1e-12  # sum of weights below which a hull takes no part (no critical point)
@@ -358,7 +358,9 @@ def describing_function(
         >>> round(describing_function(rect, tri).value, 6)
         0.083333
     """
-    m = describing_matrix([as_points("h", h)], [as_points("f", f)], form=form, backend=backend)
+    h = as_points("h", h)
+    f = as_points("f", f, dim=h.shape[1])  # a mixed dimension is f's fault, named as such
+    m = describing_matrix([h], [f], form=form, backend=backend)
     return m.pair(0, 0)
 
 
@@ -519,9 +521,18 @@ def solve_padded(
         batch.solve_each(backend, hp, fp)
     score = batch.certify()
     bad = ~(np.isfinite(score) & (score <= 1.0)) | ~np.isfinite(batch.values)
-    if bad.any() and backend == "daqp":
-        # Rare near-degenerate pairs (measured: about 1 in 1000 random touching pairs) where
-        # daqp's vertex is off by ~1e-7: solve them again, exactly, on the primal.
+    if bad.any():
+        # The dual back-ends' weights carry their regularisation (see _REG): re-solve eq. 17-18
+        # exactly on their support. Right answers then pass; wrong ones still fail.
+        for pair in np.flatnonzero(bad):
+            i, j = divmod(int(pair), nk)
+            batch.polish(int(pair), hp[i], fp[j])
+        score = batch.certify()
+        bad = ~(np.isfinite(score) & (score <= 1.0)) | ~np.isfinite(batch.values)
+    if bad.any() and backend in _DUAL_BACKENDS:
+        # Where the regularised dual's optimum is not the LP's (|z'| large: a pair separated
+        # by a plane through the origin by a thin margin, J near its jump to 2), solve the
+        # pair again, exactly, on the primal.
         for pair in np.flatnonzero(bad):
             i, j = divmod(int(pair), nk)
             batch.store(pair, BACKENDS[_FALLBACK](hp[i, : sizes[0][i]], fp[j, : sizes[1][j]],
@@ -598,6 +609,12 @@ class _Batch:
         values[pair], beta[pair], mu[pair] = sol[0], 0.0, 0.0
         beta[pair, :si], mu[pair, :kj] = sol[1], sol[2]
         slack[pair], znorm[pair], w[pair], viol[pair] = sol[3], sol[4], sol[5], 0.0
+
+    def polish(self, pair, h, f) -> None:
+        """Replace one pair's (beta, mu, slack) by :func:`_polish` of them (h, f padded)."""
+        _, beta, mu, slack, *_ = self.inputs
+        beta[pair], mu[pair], slack[pair] = _polish(h, f, self.form, beta[pair], mu[pair],
+                                                    slack[pair])
 
     @property
     def values(self):
@@ -677,6 +694,7 @@ def _batch_functions(n, nk, s, k, p, form, sizes):
     mu = ca.fmax(lamt[p + 2 + s :, :], 0.0)
     box = ca.vertcat(lamt[:p, :] * sc, lamt[p : p + 2, :])
     slack = ca.fmax(box, 0.0) if form == "paper" else box[:p, :]
+
     w = zt[:p, :] / sc if form == "paper" else zt[:p, :]
     znorm = ca.vertcat(*[ca.mmax(ca.fabs(zt[:, q])) for q in range(pairs)])
     cen, scl = _conditioning_sx(ht, ft, form)
@@ -721,10 +739,16 @@ def _batch_functions(n, nk, s, k, p, form, sizes):
                 err = ca.fmax(resid, ca.fmax(ca.fabs(sb - 1), ca.fabs(sm - 1)))
                 objective = ca.sum1(ca.fabs(sq))
             gap = ca.fabs(objective - v_in[q]) / ca.fmax(vscale, ca.fabs(v_in[q]))
-            noise = 10.0 * _REG * zn_in[q]
-            outs["score"].append(ca.fmax(ca.fmax(err / (_FEAS_TOL + noise),
-                                                 gap / (_GAP_TOL + noise * (1.0 + zn_in[q]))),
-                                         viol_in[q] / _FEAS_TOL))
+            # Fixed tolerances. They used to grow with the regularisation, 10 _REG |z'| (and
+            # |z'|^2 for the gap): with |z'| ~ 400 that let J = 0.0002 through for a true 2 (a
+            # point and a tiny set 1300 units from the origin, where the regularised optimum is
+            # not the LP's). _polish takes the regularisation out of right answers instead.
+            score = ca.fmax(ca.fmax(err / _FEAS_TOL, gap / _GAP_TOL), viol_in[q] / _FEAS_TOL)
+            if form == "paper":
+                # J <= 2 always (beta = mu = 0 is feasible), and a dual-feasible z bounds J from
+                # below by its objective: a dual value of 2 is certified without the primal.
+                score = ca.if_else(v_in[q] >= 2.0 - _GAP_TOL, viol_in[q] / _FEAS_TOL, score)
+            outs["score"].append(score)
             si, kj = sizes[0][i], sizes[1][j]
             bf, mf = _fold(bq, si, s), _fold(mq, kj, k)
             located = ca.logic_and(sb > _POINT_TOL, sm > _POINT_TOL)
@@ -748,6 +772,58 @@ def _batch_functions(n, nk, s, k, p, form, sizes):
     return data, unpack, finish
 
 
+def _polish_sx(h, f, form: str, beta, mu, slack):
+    """(beta, mu, slack) re-solved exactly from eq. 17-18 on the support of the given ones.
+
+    An optimal vertex is fixed by its support. The dual back-ends' multipliers have the right
+    support but carry their regularisation (measured: y_2 off by 2e-5 on the Fig. 1 pair at
+    d = 6.5), so solving the equalities on that support gives the vertex back; on a wrong
+    support the result is infeasible or not optimal, and the certificate still rejects it.
+    ``h`` (p, s) and ``f`` (p, k) hold points as columns; works on CasADi expressions.
+    The masked normal equations (D A^T A D + I - D) x = D A^T b, rows equilibrated, are the
+    least-squares solve on the support written without data-dependent shapes.
+    """
+    p, s, k = h.shape[0], h.shape[1], f.shape[1]
+    extra = p + 2 if form == "paper" else 2 * p
+    top = [h, -f, ca.DM.eye(p)] + ([ca.DM.zeros(p, 2)] if form == "paper" else [-ca.DM.eye(p)])
+    row_a = [ca.DM.ones(1, s), ca.DM.zeros(1, k + extra)]
+    row_b = [ca.DM.zeros(1, s), ca.DM.ones(1, k), ca.DM.zeros(1, extra)]
+    a = ca.vertcat(ca.horzcat(*top), ca.horzcat(*row_a), ca.horzcat(*row_b))
+    if form == "paper":
+        a[p, s + k + p] = 1
+        a[p + 1, s + k + p + 1] = 1
+    b = ca.vertcat(ca.DM.zeros(p, 1), 1.0, 1.0)
+    rows = ca.fmax(ca.mmax(ca.fabs(a[:p, :])), 1.0)  # coordinate rows against the sum rows
+    a = ca.vertcat(a[:p, :] / rows, a[p:, :])
+    b = ca.vertcat(b[:p] / rows, b[p:])
+    y = slack if form == "paper" else ca.vertcat(ca.fmax(slack, 0.0), ca.fmax(-slack, 0.0))
+    x0 = ca.vertcat(beta, mu, y)
+    d = x0 > 0.0
+    nx = x0.shape[0]
+    dmat = ca.diag(d)
+    normal = dmat @ (a.T @ a) @ dmat + ca.diag(1.0 - d) + 1e-14 * ca.DM.eye(nx)
+    x = ca.fmax(ca.solve(normal, dmat @ (a.T @ b)), 0.0) * d
+    yy = x[s + k :]
+    return x[:s], x[s : s + k], yy if form == "paper" else yy[:p] - yy[p:]
+
+
+@functools.lru_cache(maxsize=64)
+def _polish_function(s: int, k: int, p: int, form: str) -> ca.Function:
+    ns = p + 2 if form == "paper" else p
+    h, f = ca.SX.sym("h", p, s), ca.SX.sym("f", p, k)
+    beta, mu, slack = ca.SX.sym("beta", s), ca.SX.sym("mu", k), ca.SX.sym("slack", ns)
+    return ca.Function("describing_polish", [h, f, beta, mu, slack],
+                       list(_polish_sx(h, f, form, beta, mu, slack)))
+
+
+def _polish(h, f, form, beta, mu, slack):
+    """:func:`_polish_sx` on NumPy arrays: h (s, p), f (k, p) as rows."""
+    s, p = h.shape
+    out = _polish_function(s, f.shape[0], p, form)(h.T, f.T, beta, mu, slack)
+    return tuple(np.asarray(v).ravel() for v in out)
+
+
 _FALLBACK = "casadi:highs"
+_DUAL_BACKENDS = ("daqp", "qpsolvers:daqp", "qpsolvers:highs")
 _FEAS_TOL = 1e-7  # on O(1)-scaled rows and on the equality constraints of eq. 17-18
 _DAQP = {"primal_tol": 1e-10}  # its default 1e-6 leaves the vertex visibly infeasible

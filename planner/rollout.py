@@ -190,19 +190,30 @@ class _Plant:
         return self._f()[0].copy()
 
 
+ENGINES = ("auto", "plain", "fused", "compiled")
+
+
 def rollout(problem: Problem, *, avoidance: bool | None = None,
-            progress: Callable[[int, int], None] | None = None) -> Trajectory:
+            progress: Callable[[int, int], None] | None = None,
+            engine: str = "auto") -> Trajectory:
     """Roll the configuration controller out over ``problem.simulation.duration``.
 
     Args:
         problem: the validated problem.
         avoidance: override ``problem.avoidance.enabled`` (``False`` for ``--no-avoidance``).
         progress: called as ``progress(k, total)`` after each sample (for a progress bar).
+        engine: "plain" evaluates kinematics, LP certificate, law and plant as separate
+            Functions from Python; "fused" runs :class:`planner.step.FusedStep` (two Functions
+            around the daqp loop, same math); "compiled" is "fused" code-generated to C (needs
+            a C compiler); "auto" is "fused" where it applies (an LP metric and at least one
+            obstacle), "plain" otherwise.
 
     Returns:
         The :class:`Trajectory`. A non-finite state or torque stops the run with status
         "diverged" (the rows computed so far are kept); Ctrl-C stops it with "interrupted".
     """
+    if engine not in ENGINES:
+        raise InputError(f"engine: must be one of {', '.join(ENGINES)}, got {engine!r}")
     start_wall = time.perf_counter()
     arm = build_arm(problem)
     controller = build_controller(problem, arm, avoid=avoidance)
@@ -211,8 +222,14 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
     total = round(problem.simulation.duration / dt)
     n = arm.n
     plant = _Plant(arm, dt)
+    fusable = controller.clearance is not None and controller.clearance.metric != "distance"
+    fused = None
+    if engine in ("fused", "compiled") or (engine == "auto" and fusable):
+        from planner.step import FusedStep
+
+        fused = FusedStep(arm, controller, compiled=engine == "compiled")
     x = np.concatenate([problem.robot.q0, problem.robot.dq0]).astype(float)
-    rows_t, rows_x, rows_tau, rows_ee, rows_xd, rows_j, rows_act, rows_v = ([] for _ in range(8))
+    rec = _Recorder(total + 1, n, arm.vertices_per_link)
     status, message = "completed", ""
     try:
         for k in range(total + 1):
@@ -221,38 +238,66 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                 status = "diverged"
                 message = f"the state became non-finite at t = {t:.4f} s (sample {k})"
                 break
-            out = controller.step(t, x[:n], x[n:], dt)
-            tau = out.torque
+            out = fused(x, t, dt, controller.state) if fused is not None else None
+            if out is not None and np.all(out[6] <= 1.0):
+                x_next, state_next, tau, desired, active, values, _, ee, verts = out
+                controller.state = state_next.copy()
+                j_min, vertices = float(values.min()), verts.reshape(n, -1, 2)
+            else:  # the plain path; also redoes a fused sample whose certificate failed
+                step = controller.step(t, x[:n], x[n:], dt)
+                tau, desired, active, ee = step.torque, step.desired, step.active, \
+                    step.kinematics.end_effector
+                vertices = step.kinematics.vertices
+                j_min = float(np.min(step.clearance.values)) if step.clearance is not None \
+                    else math.inf
+                x_next = plant(x, tau) if k < total else x
             if not np.all(np.isfinite(tau)):
                 status = "diverged"
                 message = f"the torque became non-finite at t = {t:.4f} s (sample {k})"
                 break
-            kin_joints = out.kinematics
-            rows_t.append(t)
-            rows_x.append(x.copy())
-            rows_tau.append(tau)
-            rows_ee.append(kin_joints.end_effector / s)
-            rows_xd.append(out.desired / s)
-            rows_j.append(float(np.min(out.clearance.values)) if out.clearance is not None
-                          else math.inf)
-            rows_act.append(out.active)
-            rows_v.append(kin_joints.vertices / s)
+            rec.add(t, x, tau, ee / s, np.asarray(desired) / s, j_min, active, vertices / s)
             if k < total:
-                x = plant(x, tau)
+                x = np.array(x_next, dtype=float)
             if progress is not None:
                 progress(k + 1, total + 1)
     except KeyboardInterrupt:
-        status, message = "interrupted", f"interrupted at t = {len(rows_t) * dt:.4f} s"
-    states = np.array(rows_x).reshape(-1, 2 * n)
-    verts = np.array(rows_v).reshape(len(rows_t), n, -1, 2)
-    return Trajectory(
-        problem=problem, t=np.array(rows_t), q=states[:, :n], dq=states[:, n:],
-        tau=np.array(rows_tau).reshape(-1, n), x=np.array(rows_ee).reshape(-1, 2),
-        x_d=np.array(rows_xd).reshape(-1, 2), J=np.array(rows_j),
-        clearance=geometric_clearance(problem, np.array(rows_t), verts),
-        active=np.array(rows_act, dtype=np.int64), status=status, message=message,
-        wall_time=time.perf_counter() - start_wall, link_vertices=verts,
-    )
+        status, message = "interrupted", f"interrupted at t = {rec.count * dt:.4f} s"
+    return rec.trajectory(problem, status, message, time.perf_counter() - start_wall)
+
+
+class _Recorder:
+    """Preallocated rows of a rollout."""
+
+    def __init__(self, rows: int, n: int, v: int) -> None:
+        self.count, self.n = 0, n
+        self.t = np.zeros(rows)
+        self.x = np.zeros((rows, 2 * n))
+        self.tau = np.zeros((rows, n))
+        self.ee = np.zeros((rows, 2))
+        self.xd = np.zeros((rows, 2))
+        self.j = np.zeros(rows)
+        self.active = np.zeros(rows, dtype=np.int64)
+        self.vertices = np.zeros((rows, n, v, 2))
+
+    def add(self, t, x, tau, ee, xd, j, active, vertices) -> None:
+        k = self.count
+        self.t[k], self.x[k], self.tau[k], self.ee[k], self.xd[k] = t, x, tau, ee, xd
+        self.j[k], self.active[k], self.vertices[k] = j, round(float(np.ravel(active)[0])), \
+            vertices
+        self.count += 1
+
+    def trajectory(self, problem: Problem, status: str, message: str, wall: float
+                   ) -> Trajectory:
+        k, n = self.count, self.n
+        t = self.t[:k].copy()
+        verts = self.vertices[:k].copy()
+        return Trajectory(
+            problem=problem, t=t, q=self.x[:k, :n].copy(), dq=self.x[:k, n:].copy(),
+            tau=self.tau[:k].copy(), x=self.ee[:k].copy(), x_d=self.xd[:k].copy(),
+            J=self.j[:k].copy(), clearance=geometric_clearance(problem, t, verts),
+            active=self.active[:k].copy(), status=status, message=message, wall_time=wall,
+            link_vertices=verts,
+        )
 
 
 def geometric_clearance(problem: Problem, t: FloatArray, link_vertices: FloatArray
