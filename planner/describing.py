@@ -625,11 +625,11 @@ class _Batch:
         return self._out[0]
 
     def result(self, backend: str) -> DescribingMatrix:
-        _, beta, mu, located, link, obstacle, gradient = self._out
+        _, beta, mu, located, link, obstacle, gradient, slack = self._out
         n, nk = self.n, self.nk
         return DescribingMatrix(
             self.inputs[0].reshape(n, nk).copy(), beta.reshape(n, nk, self.s).copy(),
-            mu.reshape(n, nk, self.k).copy(), self.inputs[3].reshape(n, nk, self.ns).copy(),
+            mu.reshape(n, nk, self.k).copy(), slack.reshape(n, nk, self.ns).copy(),
             link.reshape(n, nk, self.p).copy(), obstacle.reshape(n, nk, self.p).copy(),
             located.reshape(n, nk) > 0.5, gradient.reshape(n, nk, self.p).copy(),
             self.sizes, self.form, backend)
@@ -723,7 +723,8 @@ def _batch_functions(n, nk, s, k, p, form, sizes):
     w_in, viol_in = ca.SX.sym("w", p, pairs), ca.SX.sym("viol", pairs)
     _, scale_f = _conditioning_sx(ht, ft, form)
     vscale = scale_f if form == "l1" else 1.0
-    outs = {name: [] for name in ("score", "beta", "mu", "located", "link", "obstacle", "grad")}
+    outs = {name: [] for name in ("score", "beta", "mu", "located", "link", "obstacle", "grad",
+                                  "slack")}
     for i in range(n):
         for j in range(nk):
             q = i * nk + j
@@ -744,13 +745,19 @@ def _batch_functions(n, nk, s, k, p, form, sizes):
             # point and a tiny set 1300 units from the origin, where the regularised optimum is
             # not the LP's). _polish takes the regularisation out of right answers instead.
             score = ca.fmax(ca.fmax(err / _FEAS_TOL, gap / _GAP_TOL), viol_in[q] / _FEAS_TOL)
-            if form == "paper":
-                # J <= 2 always (beta = mu = 0 is feasible), and a dual-feasible z bounds J from
-                # below by its objective: a dual value of 2 is certified without the primal.
-                score = ca.if_else(v_in[q] >= 2.0 - _GAP_TOL, viol_in[q] / _FEAS_TOL, score)
-            outs["score"].append(score)
             si, kj = sizes[0][i], sizes[1][j]
-            bf, mf = _fold(bq, si, s), _fold(mq, kj, k)
+            bf, mf, slack_out = _fold(bq, si, s), _fold(mq, kj, k), sq
+            if form == "paper":
+                # J <= 2 always (beta = mu = 0, y = (0, .., 1, 1) is feasible), and a
+                # dual-feasible z bounds J from below by its objective: a dual value of 2 is
+                # certified without the primal, and that feasible point is the answer.
+                two = v_in[q] >= 2.0 - _GAP_TOL
+                score = ca.if_else(two, viol_in[q] / _FEAS_TOL, score)
+                bf, mf = ca.if_else(two, ca.DM.zeros(s), bf), ca.if_else(two, ca.DM.zeros(k), mf)
+                slack_out = ca.if_else(two, ca.vertcat(ca.DM.zeros(p), 1.0, 1.0), sq)
+                bq, mq, sb, sm = bf, mf, ca.sum1(bf), ca.sum1(mf)
+            outs["score"].append(score)
+            outs["slack"].append(slack_out)
             located = ca.logic_and(sb > _POINT_TOL, sm > _POINT_TOL)
             outs["beta"].append(bf)
             outs["mu"].append(mf)
@@ -764,10 +771,10 @@ def _batch_functions(n, nk, s, k, p, form, sizes):
         "describing_certify", [ht, ft, v_in, b_in, m_in, sl_in, zn_in, w_in, viol_in],
         [ca.vertcat(*outs["score"]), ca.horzcat(*outs["beta"]), ca.horzcat(*outs["mu"]),
          ca.vertcat(*outs["located"]), ca.horzcat(*outs["link"]), ca.horzcat(*outs["obstacle"]),
-         ca.horzcat(*outs["grad"])],
+         ca.horzcat(*outs["grad"]), ca.horzcat(*outs["slack"])],
         ["h", "f", "values", "beta", "mu", "slack", "znorm", "w", "viol"],
         ["score", "beta_folded", "mu_folded", "located", "link_points", "obstacle_points",
-         "gradient"],
+         "gradient", "slack_out"],
         {"cse": True})
     return data, unpack, finish
 

@@ -7,7 +7,6 @@ atomically. Nothing here runs a simulation.
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -21,7 +20,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
-from planner.errors import InputError
+from planner._io import atomic_write
 from planner.rollout import Trajectory
 
 __all__ = ["animate", "plot_run", "plot_scene", "plot_timeseries", "save_figure"]
@@ -146,18 +145,10 @@ def animate(traj: Trajectory, *, frames: int = 60, interval: int = 50):
 
 def save_figure(fig: Figure, path: str | Path, **kwargs) -> Path:
     """Save atomically: a temporary file in the same folder, then moved into place."""
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise InputError(f"plot: folder {str(folder)!r} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=folder)
-    os.close(fd)
+    dpi = kwargs.pop("dpi", 110)
+    fmt = Path(path).suffix.lstrip(".") or "png"
     try:
-        fig.savefig(tmp, dpi=kwargs.pop("dpi", 110), **kwargs)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format=fmt, **kwargs),
+                            "plot")
     finally:
         plt.close(fig)
-    return path

@@ -17,7 +17,7 @@ import math
 import re
 import sys
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -148,7 +148,6 @@ class Problem:
     description: str = ""
     length_unit: str = "m"
     source: str = "<dict>"
-    notes: str = field(default="", compare=False)
 
     @property
     def scale(self) -> float:

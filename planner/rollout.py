@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import csv
 import math
-import os
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -26,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planner._casadi import Buffered
+from planner._io import atomic_write
 from planner.control import ConfigurationController, Gains, LinePath
 from planner.errors import InputError
 from planner.geometry import planar_clearance
@@ -157,23 +156,17 @@ class Trajectory:
 
 def write_csv(traj: Trajectory, path: str | Path) -> Path:
     """Write ``traj`` to ``path``: the old file stays untouched until the new one is complete."""
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise InputError(f"csv: folder {str(folder)!r} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
+    rows = traj.rows()
+    last = rows.shape[1] - 1  # "active" is an integer column
+
+    def write(tmp: str) -> None:
+        with open(tmp, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(traj.columns())
-            n_int = traj.rows().shape[1] - 1
-            for row in traj.rows():
-                w.writerow([f"{v:.10g}" for v in row[:n_int]] + [str(int(row[n_int]))])
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+            for row in rows:
+                w.writerow([f"{v:.10g}" for v in row[:last]] + [str(int(row[last]))])
+
+    return atomic_write(path, write, "csv")
 
 
 class _Plant:
@@ -215,8 +208,10 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
     if engine not in ENGINES:
         raise InputError(f"engine: must be one of {', '.join(ENGINES)}, got {engine!r}")
     start_wall = time.perf_counter()
+    if avoidance is not None:  # the trajectory records the problem as it was run
+        problem = problem.with_avoidance(avoidance)
     arm = build_arm(problem)
-    controller = build_controller(problem, arm, avoid=avoidance)
+    controller = build_controller(problem, arm)
     s = problem.scale
     dt = 1.0 / problem.control.rate_hz
     total = round(problem.simulation.duration / dt)

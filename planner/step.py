@@ -80,8 +80,8 @@ class FusedStep:
         lam = ca.SX.sym("lam", 4 + self.m, self.pairs)
         sc = ca.SX.sym("scale")
         values, beta, mu, slack, znorm, w, viol = unpack(ht, ft, z, lam, sc)
-        score, _, _, located, link, _, grad = finish(ht, ft, values, beta, mu, slack, znorm,
-                                                     w, viol)
+        score, _, _, located, link, _, grad, _ = finish(ht, ft, values, beta, mu, slack, znorm,
+                                                        w, viol)
         norm = ca.sqrt(ca.sum1(grad**2))
         directions = grad / ca.repmat(ca.fmax(norm, 1e-300), 2, 1) * ca.repmat(norm > 0, 2, 1)
         law = controller.law(q=q, qd=qd, t=t, dt=dt, state=state, values=values,

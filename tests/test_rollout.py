@@ -146,13 +146,14 @@ def test_csv_write_is_atomic_and_leaves_the_old_file_on_failure(runs, tmp_path, 
     target = tmp_path / "out.csv"
     target.write_text("previous good file\n")
 
-    def broken_rows():
-        raise RuntimeError("disk full")
+    with pytest.raises(InputError, match="does not exist"):
+        write_csv(on, tmp_path / "no" / "such" / "out.csv")
 
-    monkeypatch.setattr(type(on), "rows", lambda self: broken_rows())
+    def broken_columns():
+        raise RuntimeError("disk full")  # fails after the temporary file was opened
+
+    monkeypatch.setattr(type(on), "columns", lambda self: broken_columns())
     with pytest.raises(RuntimeError):
         write_csv(on, target)
     assert target.read_text() == "previous good file\n"
     assert [p.name for p in tmp_path.iterdir()] == ["out.csv"]
-    with pytest.raises(InputError, match="does not exist"):
-        write_csv(on, tmp_path / "no" / "such" / "out.csv")

@@ -1,0 +1,35 @@
+"""Atomic output files: written beside the target, then moved into place."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+from planner.errors import InputError
+
+
+def atomic_write(path: str | Path, write: Callable[[str], None], what: str) -> Path:
+    """Call ``write(tmp_path)`` then move the temporary file onto ``path``.
+
+    A failure (or Ctrl-C) at any point leaves ``path`` as it was and removes the temporary
+    file. A missing or unwritable folder is an :class:`InputError` naming ``what``.
+    """
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise InputError(f"{what}: folder {str(folder)!r} does not exist")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix or ".tmp",
+                                   dir=folder)
+    except OSError as exc:
+        raise InputError(f"{what}: cannot write in {str(folder)!r}: {exc.strerror}") from None
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
