@@ -40,10 +40,10 @@ def as_points(name: str, points: Any, *, dim: int | None = None) -> NDArray[np.f
         arr = np.array(points, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise InputError(f"{name}: not an array of numbers ({exc})") from None
+    if arr.size == 0:
+        raise InputError(f"{name}: empty point set")
     if arr.ndim != 2:
         raise InputError(f"{name}: expected an (s, p) array of points, got shape {arr.shape}")
-    if arr.shape[0] == 0:
-        raise InputError(f"{name}: empty point set")
     if arr.shape[1] not in (2, 3):
         raise InputError(f"{name}: points must have p = 2 or 3 coordinates, got {arr.shape[1]}")
     if dim is not None and arr.shape[1] != dim:

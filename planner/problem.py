@@ -235,7 +235,7 @@ class _Reader:
     def numbers(self, name: str, default: Any = ..., *, length: int | None = None,
                 low: float | None = None, strict: bool = False) -> tuple[float, ...] | None:
         value = self.get(name, default)
-        if value is None:
+        if value is None and name not in self.table:  # optional and absent
             return None
         if not isinstance(value, list):
             raise self.fail(name, f"expected a list of numbers, got {type(value).__name__}")
@@ -269,13 +269,11 @@ class _Reader:
 
 def _point(reader: _Reader, name: str, value: Any = ...) -> tuple[float, float]:
     pts = reader.numbers(name, value, length=2)
-    assert pts is not None
     return (pts[0], pts[1])
 
 
 def _robot(r: _Reader) -> RobotSpec:
     lengths = r.numbers("lengths", low=0.0, strict=True)
-    assert lengths is not None
     n = len(lengths)
     masses = r.numbers("masses", length=n, low=0.0, strict=True)
     inertias = r.numbers("inertias", None, length=n, low=0.0)
@@ -290,7 +288,6 @@ def _robot(r: _Reader) -> RobotSpec:
         raise r.fail("q0", f"expected {n} angles (one per link), got {got}")
     q0 = tuple(parse_angle(v, r.key(f"q0[{i}]"), r.file) for i, v in enumerate(q0_raw))
     dq0 = r.numbers("dq0", [0.0] * n, length=n)
-    assert masses is not None and dq0 is not None
     spec = RobotSpec(lengths=lengths, masses=masses, q0=q0, dq0=dq0, inertias=inertias, com=com,
                      gravity=r.number("gravity", 0.0, low=0.0),
                      link_width=r.number("link_width", 0.0, low=0.0))
