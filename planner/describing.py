@@ -70,6 +70,7 @@ _INF = 1e30  # daqp's infinity
 _REG = 1e-9
 _GAP_TOL = 1e-7  # primal-dual gap accepted before an answer is called wrong
 _POINT_TOL = 1e-12  # sum of weights below which a hull takes no part (no critical point)
+_EXTENT_FLOOR = 1e-6  # conditioning scale >= this times the largest coordinate
 
 
 @dataclass(frozen=True)
@@ -187,7 +188,9 @@ def _conditioning(points: NDArray[np.float64], form: str) -> tuple[NDArray[np.fl
     p = points.shape[-1]
     flat = points.reshape(-1, p)
     centre = flat.mean(axis=0) if form == "l1" else np.zeros(p)
-    scale = float(np.abs(flat - centre).max())
+    # An extent below 1e-6 of the coordinates is rounding (all points coincide): without the
+    # floor the certificate divided rounding residuals by ~1e-15 and every back-end "failed".
+    scale = max(float(np.abs(flat - centre).max()), _EXTENT_FLOOR * float(np.abs(flat).max()))
     return centre, scale if scale > 0.0 else 1.0
 
 
@@ -225,7 +228,12 @@ def _qpsolvers_backend(solver: str) -> Callable[..., tuple]:
         box[:p] *= scale
         value, beta, mu, slack = _primal_from_dual(z, np.asarray(sol.z), box, s, form)
         w = z[:p] / scale if form == "paper" else z[:p]
-        return (value * _value_scale(form, scale), beta, mu, slack, float(np.abs(z).max()), w)
+        # Dual feasibility, as the daqp path checks it (the certificate needs it: without it a
+        # z infeasible by 1e-7 gave J = 2.7e-7 for touching hulls, unnoticed).
+        viol = max(float((problem.G @ z).max()), float(np.max(z - upper)),
+                   float(np.max(lower - z)))
+        return (value * _value_scale(form, scale), beta, mu, slack, float(np.abs(z).max()), w,
+                viol)
 
     return solve
 
@@ -251,6 +259,10 @@ def _casadi_solver(plugin: str, s: int, k: int, p: int, form: str) -> ca.Functio
     opts: dict[str, Any] = {"error_on_fail": False}
     if plugin == "highs":
         opts["highs"] = {"output_flag": False}
+    if plugin == "clp":
+        # CLP's default tolerances (1e-7, absolute) are the certificate's own: its vertices then
+        # fail it on ~1 in 1000 ordinary pairs (residual 4.8e-7 on a separated planar pair).
+        opts["clp"] = {"PrimalTolerance": 1e-10, "DualTolerance": 1e-10}
     sparsity = {"h": ca.Sparsity(nx, nx), "a": casadi_primal_data(s, k, p, form).sparsity_out(0)}
     return ca.conic("describing_lp", plugin, sparsity, opts)
 
@@ -487,9 +499,9 @@ def describing_matrix(
         raise InputError("links: need at least one link vertex set")
     if len(obstacles) == 0:
         raise InputError("obstacles: need at least one obstacle vertex set")
-    hs = [as_points(f"links[{i}]", h) for i, h in enumerate(links)]
-    p = hs[0].shape[1]
-    hs = [as_points(f"links[{i}]", h, dim=p) for i, h in enumerate(hs)]
+    first = as_points("links[0]", links[0])
+    p = first.shape[1]
+    hs = [first] + [as_points(f"links[{i}]", h, dim=p) for i, h in enumerate(links[1:], 1)]
     fs = [as_points(f"obstacles[{j}]", f, dim=p) for j, f in enumerate(obstacles)]
     if workspace is not None and (name != "daqp" or workspace.form != form):
         raise InputError("workspace: a workspace serves the 'daqp' back-end and its own form")
@@ -540,9 +552,10 @@ def solve_padded(
         score = batch.certify()
         bad = ~(np.isfinite(score) & (score <= 1.0)) | ~np.isfinite(batch.values)
     if bad.any():
-        i, j = divmod(int(np.flatnonzero(bad)[0]), nk)
-        raise SolverError(backend, "answer fails the optimality check (primal residual or "
-                          "duality gap above 1e-7)", (i, j))
+        pair = int(np.flatnonzero(bad)[0])
+        status = batch.failed.get(pair, "answer fails the optimality check (primal residual or "
+                                  "duality gap above 1e-7)")
+        raise SolverError(backend, status, divmod(pair, nk))
     return batch.result(backend)
 
 
@@ -578,6 +591,7 @@ class _Batch:
             buf.args[0][:] = hp.reshape(-1, self.p)
             buf.args[1][:] = fp.reshape(-1, self.p)
         self.inputs[6][:] = 0.0  # dual infeasibility: only the daqp path sets it
+        self.failed: dict[int, str] = {}  # pair -> the dual back-end's failure status
 
     def solve_daqp(self, workspace) -> None:
         a, bu, bl, scale = self.data()
@@ -590,8 +604,9 @@ class _Batch:
             else:
                 x, _, flag, info = workspace.solve(pair, self.hess, self.g, rows, bu, bl,
                                                    self.key)
-            if flag < 1:
-                raise SolverError("daqp", f"exitflag {flag}", divmod(pair, self.nk))
+            if flag < 1:  # left to the exact fallback (solve_padded); NaN fails the certificate
+                self.failed[pair] = f"exitflag {flag}"
+                x, info = np.full(self.p + 2, np.nan), {"lam": np.full(self.lam.shape[1], np.nan)}
             self.z[pair] = x
             self.lam[pair] = info["lam"]
         for target, v in zip(self.inputs, self.unpack(), strict=True):
@@ -601,14 +616,21 @@ class _Batch:
         solve = BACKENDS[backend]
         for pair in range(self.pairs):
             i, j = divmod(pair, self.nk)
-            self.store(pair, solve(hp[i], fp[j], self.form, (i, j)), self.s, self.k)
+            try:
+                self.store(pair, solve(hp[i], fp[j], self.form, (i, j)), self.s, self.k)
+            except SolverError as exc:
+                if backend not in _DUAL_BACKENDS:
+                    raise
+                self.failed[pair] = exc.status  # left to the exact fallback, as for daqp
+                self.store(pair, (np.nan, 0.0, 0.0, np.nan, 0.0, np.nan), self.s, self.k)
 
     def store(self, pair, sol, si, kj) -> None:
         """Put one pair's (value, beta, mu, slack, |z|, w) into the certificate's inputs."""
         values, beta, mu, slack, znorm, w, viol = self.inputs
         values[pair], beta[pair], mu[pair] = sol[0], 0.0, 0.0
         beta[pair, :si], mu[pair, :kj] = sol[1], sol[2]
-        slack[pair], znorm[pair], w[pair], viol[pair] = sol[3], sol[4], sol[5], 0.0
+        slack[pair], znorm[pair], w[pair] = sol[3], sol[4], sol[5]
+        viol[pair] = sol[6] if len(sol) > 6 else 0.0  # dual back-ends report it
 
     def polish(self, pair, h, f) -> None:
         """Replace one pair's (beta, mu, slack) by :func:`_polish` of them (h, f padded)."""
@@ -657,7 +679,8 @@ def _conditioning_sx(h: ca.SX, f: ca.SX, form: str):
         centre = ca.sum2(pts) / pts.shape[1]
     else:
         centre = ca.DM.zeros(p, 1)
-    scale = ca.mmax(ca.fabs(pts - ca.repmat(centre, 1, pts.shape[1])))
+    scale = ca.fmax(ca.mmax(ca.fabs(pts - ca.repmat(centre, 1, pts.shape[1]))),
+                    _EXTENT_FLOOR * ca.mmax(ca.fabs(pts)))  # see _conditioning
     return centre, ca.if_else(scale > 0, scale, 1.0)
 
 
@@ -824,10 +847,29 @@ def _polish_function(s: int, k: int, p: int, form: str) -> ca.Function:
 
 
 def _polish(h, f, form, beta, mu, slack):
-    """:func:`_polish_sx` on NumPy arrays: h (s, p), f (k, p) as rows."""
-    s, p = h.shape
-    out = _polish_function(s, f.shape[0], p, form)(h.T, f.T, beta, mu, slack)
-    return tuple(np.asarray(v).ravel() for v in out)
+    """:func:`_polish_sx` on NumPy arrays (h (s, p), f (k, p) as rows), by least squares.
+
+    Not through the masked normal equations: they square the condition number, and on small
+    sets far from the origin (size 0.005 at 341) returned mu = 4905. The l1 form is solved
+    centred (it is translation invariant once sum beta = sum mu = 1), so that the coordinates'
+    magnitude does not drown the differences that fix the vertex.
+    """
+    s, k, p = h.shape[0], f.shape[0], h.shape[1]
+    if form == "l1":
+        centre = np.vstack([h, f]).mean(axis=0)
+        h, f = h - centre, f - centre
+    _, a, b = primal_lp(h, f, form)
+    rows = np.abs(a).max(axis=1)
+    rows[rows == 0.0] = 1.0
+    x = np.r_[beta, mu, slack] if form == "paper" else np.r_[
+        beta, mu, np.maximum(slack, 0.0), np.maximum(-slack, 0.0)]
+    cols = np.flatnonzero(x > 0.0)  # NaN (a failed solve) is not in the support
+    x = np.zeros_like(x)
+    if cols.size:
+        sol = np.linalg.lstsq(a[:, cols] / rows[:, None], b / rows, rcond=None)[0]
+        x[cols] = np.maximum(sol, 0.0)
+    y = x[s + k :]
+    return x[:s], x[s : s + k], y if form == "paper" else y[:p] - y[p:]
 
 
 _FALLBACK = "casadi:highs"
