@@ -112,7 +112,8 @@ class KinematicsEvaluator:
 
     def __init__(self, arm, function: ca.Function | None = None) -> None:
         self.n, self.v = arm.n, arm.vertices_per_link
-        self._f = Buffered(function if function is not None else kinematics_function(arm))
+        self.function = function if function is not None else kinematics_function(arm)
+        self._f = Buffered(self.function)
 
     def __call__(self, q: FloatArray, qd: FloatArray) -> Kinematics:
         self._f.args[0][:] = q

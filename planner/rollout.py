@@ -14,6 +14,7 @@ controller used.
 from __future__ import annotations
 
 import csv
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -37,17 +38,39 @@ FloatArray = NDArray[np.float64]
 
 
 def build_arm(problem: Problem) -> PlanarArm:
-    """The plant's arm in SI units (lengths scaled by ``problem.scale``)."""
-    rb, s = problem.robot, problem.scale
+    """The plant's arm in SI units (lengths scaled by ``problem.scale``).
+
+    Arms are immutable, so one is built per distinct robot and reused (building the CasADi
+    model takes tens of milliseconds, more than a short rollout).
+    """
+    return _arm(problem.robot, problem.scale, problem.simulation.substeps)
+
+
+@functools.lru_cache(maxsize=16)
+def _arm(rb, s: float, substeps: int) -> PlanarArm:
     return PlanarArm(
         np.asarray(rb.lengths) * s, rb.masses, inertias=rb.inertias,
         com=None if rb.com is None else np.asarray(rb.com) * s, gravity=rb.gravity,
-        link_width=rb.link_width * s, rk4_substeps=problem.simulation.substeps,
+        link_width=rb.link_width * s, rk4_substeps=substeps,
     )
 
 
-def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = None
-                     ) -> ConfigurationController:
+@functools.lru_cache(maxsize=16)
+def _functions(problem: Problem, compiled: bool):
+    """The CasADi Functions of a problem's loop, built once per problem (they hold no state):
+    (kinematics, law) for the controller and (lp_data, closed_loop) for the fused step."""
+    from planner.step import FusedStep
+
+    arm = build_arm(problem)
+    ctl = build_controller(problem, arm, functions=None)
+    law = (ctl.kinematics.function, ctl.law)
+    fusable = ctl.clearance is not None and ctl.clearance.metric != "distance"
+    fused = FusedStep(arm, ctl, compiled=compiled).functions if fusable or compiled else None
+    return law, fused
+
+
+def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = None,
+                     functions=None) -> ConfigurationController:
     """The configuration controller of a problem (gains resolved for its arm)."""
     s = problem.scale
     tr = problem.trajectory
@@ -61,7 +84,7 @@ def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = N
         arm, path, gains,
         obstacles=[(np.asarray(o.vertices), np.asarray(o.velocity)) for o in problem.obstacles],
         metric=av.metric, j_min=av.j_min, band=av.band,
-        avoid=av.enabled if avoid is None else avoid, scale=s,
+        avoid=av.enabled if avoid is None else avoid, scale=s, functions=functions,
     )
 
 
@@ -211,7 +234,8 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
     if avoidance is not None:  # the trajectory records the problem as it was run
         problem = problem.with_avoidance(avoidance)
     arm = build_arm(problem)
-    controller = build_controller(problem, arm)
+    law_functions, fused_functions = _functions(problem, engine == "compiled")
+    controller = build_controller(problem, arm, functions=law_functions)
     s = problem.scale
     dt = 1.0 / problem.control.rate_hz
     total = round(problem.simulation.duration / dt)
@@ -222,7 +246,7 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
     if engine in ("fused", "compiled") or (engine == "auto" and fusable):
         from planner.step import FusedStep
 
-        fused = FusedStep(arm, controller, compiled=engine == "compiled")
+        fused = FusedStep(arm, controller, functions=fused_functions)
     x = np.concatenate([problem.robot.q0, problem.robot.dq0]).astype(float)
     rec = _Recorder(total + 1, n, arm.vertices_per_link)
     status, message = "completed", ""

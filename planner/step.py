@@ -53,15 +53,29 @@ class FusedStep:
             compiler and load the shared library (raises :class:`PlannerError` without one).
     """
 
-    def __init__(self, arm, controller: ConfigurationController, *,
-                 compiled: bool = False) -> None:
+    def __init__(self, arm, controller: ConfigurationController, *, compiled: bool = False,
+                 functions: tuple[ca.Function, ca.Function] | None = None) -> None:
         clr = controller.clearance
         if clr is None or clr.metric == "distance":
             raise PlannerError("the fused step needs obstacles and an LP metric (describing "
                                "or l1); the distance metric runs on the plain path")
         n, v = arm.n, arm.vertices_per_link
         nk, kmax = clr.base.shape[0], clr.base.shape[1]
-        self.pairs, self.m, self.p = n * nk, v + kmax, 2
+        self.pairs, self.m, self.p, self.n = n * nk, v + kmax, 2, n
+        self.functions = functions or self._build(arm, controller, compiled)
+        self.lp_data, self.closed_loop = self.functions
+        self._data, self._loop = Buffered(self.lp_data), Buffered(self.closed_loop)
+        self.workspace = DescribingWorkspace(clr.form)
+        self._hess = _REG * np.eye(4)
+        self._g = np.array([0.0, 0.0, -1.0, -1.0])
+        self._z = self._loop.args[4].reshape(self.pairs, 4)
+        self._lam = self._loop.args[5].reshape(self.pairs, 4 + self.m)
+        self._key = ("fused", self.pairs, self.m)
+
+    def _build(self, arm, controller, compiled: bool) -> tuple[ca.Function, ca.Function]:
+        clr = controller.clearance
+        n, v = arm.n, arm.vertices_per_link
+        nk, kmax = clr.base.shape[0], clr.base.shape[1]
         data, unpack, finish = _batch_functions(n, nk, v, kmax, 2, clr.form, clr.sizes)
         scale = controller.scale
 
@@ -96,15 +110,7 @@ class FusedStep:
              "vertices"], {"cse": True})
         if compiled:
             lp_data, closed_loop = compile_functions([lp_data, closed_loop])
-        self.lp_data, self.closed_loop = lp_data, closed_loop
-        self._data, self._loop = Buffered(lp_data), Buffered(closed_loop)
-        self.workspace = DescribingWorkspace(clr.form)
-        self._hess = _REG * np.eye(4)
-        self._g = np.array([0.0, 0.0, -1.0, -1.0])
-        self._z = self._loop.args[4].reshape(self.pairs, 4)
-        self._lam = self._loop.args[5].reshape(self.pairs, 4 + self.m)
-        self._key = ("fused", self.pairs, self.m)
-        self.n = n
+        return lp_data, closed_loop
 
     def __call__(self, x: np.ndarray, t: float, dt: float, state: np.ndarray):
         """One sample. Returns the output arrays of ``closed_loop`` (views; copy to keep)."""

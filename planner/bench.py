@@ -1,0 +1,823 @@
+"""Benchmarks behind ``planner bench``: medians, ranges and same-run ratios, as rows.
+
+Each item is one function returning :class:`Row` objects, registered in :data:`ITEMS`:
+
+* ``j``: all-pairs J of a 4-link segment arm against 3 boxes (12 pairs, mm) in one
+  :func:`~planner.describing.describing_matrix` call, cold and with a reused
+  :class:`~planner.describing.DescribingWorkspace` over slowly changing poses, against scipy's
+  ``linprog`` (HiGHS) and CasADi's conic HiGHS on the same 12 LPs (and coal's GJK distance
+  when ``coal`` is importable).
+* ``scaling``: J of one pair as the total vertex count grows, with the fitted growth exponent.
+* ``model``: the robot model (joint positions, Je, link vertices, H, l + g) at one state.
+* ``step``: one control step of the paper's Fig. 4 problem, broken down into its parts, next
+  to the rollout's fused engine (:class:`planner.step.FusedStep`) where the package has it.
+* ``rollout``: wall time and real-time factor of the Fig. 4 rollout, its fixed cost and (full
+  mode) each engine; peak memory and real-time factor of a 10 s rollout at 1 kHz in a fresh
+  process (peak = the process's own VmHWM: on Linux ru_maxrss is inherited across fork/exec).
+
+The machine is shared and noisy, so every number is a median over many timed calls (each call
+timed alone with :func:`time.perf_counter_ns`, after a warm-up, with the garbage collector
+off), and every ratio compares contenders measured in the same run, interleaved round by round
+(alternating their order), so that a slow spell of the machine hits all of them alike. A
+ratio is always this row's median over the median of the row named in ``ratio_to``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+import importlib.metadata
+import importlib.util
+import inspect
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from planner.errors import InputError
+
+__all__ = ["ITEMS", "Row", "format_table", "machine", "run", "write_json"]
+
+
+@dataclass(frozen=True)
+class Row:
+    """One measured quantity.
+
+    Attributes:
+        item: the bench item that produced it (a key of :data:`ITEMS`).
+        what: what was measured.
+        median, min, max: over the timed repeats, in ``unit``.
+        unit: e.g. ``"us"``, ``"s"``, ``"MB"``; ``""`` for a pure number.
+        ratio: this row's median / the median of the row named ``ratio_to`` (same run), or None.
+        ratio_to: the ``what`` of the reference row, or None.
+        note: repeats, targets (met or missed, by how much) and caveats.
+    """
+
+    item: str
+    what: str
+    median: float
+    min: float
+    max: float
+    unit: str
+    ratio: float | None = None
+    ratio_to: str | None = None
+    note: str = ""
+
+
+# --------------------------------------------------------------------------- timing
+
+
+def _time_calls(fn: Callable[[], object], reps: int) -> list[int]:
+    out = []
+    for _ in range(reps):
+        t0 = time.perf_counter_ns()
+        fn()
+        out.append(time.perf_counter_ns() - t0)
+    return out
+
+
+def _interleaved(contenders: dict[str, tuple[Callable[[], object], int]], rounds: int,
+                 warmup: int = 3) -> dict[str, np.ndarray]:
+    """Time each contender ``reps`` calls per round, the order reversed every other round.
+
+    Returns each contender's per-call times in nanoseconds, all rounds concatenated (round r's
+    calls are ``[r * reps, (r + 1) * reps)``).
+    """
+    for fn, _ in contenders.values():
+        for _ in range(warmup):
+            fn()
+    samples: dict[str, list[int]] = {name: [] for name in contenders}
+    order = list(contenders.items())
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for r in range(rounds):
+            for name, (fn, reps) in order if r % 2 == 0 else reversed(order):
+                samples[name] += _time_calls(fn, reps)
+    finally:
+        if enabled:
+            gc.enable()
+    return {name: np.asarray(v, dtype=float) for name, v in samples.items()}
+
+
+def _cycle(fns: Sequence[Callable[[], object]]) -> Callable[[], object]:
+    """A callable that calls fns[0], fns[1], ... in turn, wrapping around."""
+    state = [0]
+
+    def call() -> object:
+        k = state[0]
+        state[0] = k + 1 if k + 1 < len(fns) else 0
+        return fns[k]()
+
+    return call
+
+
+def _row(item: str, what: str, samples_ns: np.ndarray, *, unit: str = "us", per: float = 1.0,
+         note: str = "", ref: Row | None = None) -> Row:
+    """A Row from raw call times (ns), divided by ``per`` (e.g. the number of pairs)."""
+    scale = {"ns": 1.0, "us": 1e3, "ms": 1e6, "s": 1e9}[unit] * per
+    v = np.asarray(samples_ns, dtype=float) / scale
+    median = float(np.median(v))
+    ratio = median / ref.median if ref is not None else None
+    text = f"n={v.size}, mean {_number(float(v.mean()))}" + (f"; {note}" if note else "")
+    return Row(item, what, median, float(v.min()), float(v.max()), unit, ratio,
+               ref.what if ref is not None else None, text)
+
+
+def _target(value: float, op: str, limit: float, unit: str, label: str = "target") -> str:
+    """``"target <= 5 us: met"`` or ``"target <= 5 us: MISSED by 5.1x"``."""
+    ok = {"<": value < limit, "<=": value <= limit, ">": value > limit,
+          ">=": value >= limit}[op]
+    unit_text = f" {unit}" if unit else ""
+    head = f"{label} {op} {limit:g}{unit_text}"
+    if ok:
+        return f"{head}: met"
+    if op in ("<", "<="):
+        factor = value / limit if limit > 0 else math.inf
+    else:
+        factor = limit / value if value > 0 else math.inf
+    return f"{head}: MISSED by {factor:.3g}x"
+
+
+# --------------------------------------------------------------------------- machine
+
+
+def _revision() -> str:
+    """The package version and, in a git checkout, its commit and how many files differ."""
+    text = importlib.metadata.version("planner")
+    root = Path(__file__).resolve().parent.parent
+    env = {**os.environ, "GIT_OPTIONAL_LOCKS": "0"}  # read-only: never touch the index
+    try:
+        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, env=env,
+                             capture_output=True, text=True, timeout=10, check=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=root, env=env, capture_output=True, text=True, timeout=10,
+                               check=True)
+    except (OSError, subprocess.SubprocessError):
+        return text
+    changed = len(dirty.stdout.splitlines())
+    return f"{text} at {sha.stdout.strip()}" + (f" + {changed} modified files" if changed else "")
+
+
+def machine() -> dict[str, str]:
+    """The machine and the versions that the numbers depend on."""
+    cpu = platform.processor() or "unknown"
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                key, _, value = line.partition(":")
+                if key.strip() == "model name":
+                    cpu = value.strip()
+                elif key.strip() == "cpu MHz":
+                    cpu += f" @ {float(value):.0f} MHz"
+                    break
+    except OSError:
+        pass
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        usable = os.cpu_count() or 0
+    info = {
+        "platform": platform.platform(),
+        "cpu": cpu,
+        "cores": f"{os.cpu_count()} ({usable} usable)",
+        "python": platform.python_version(),
+    }
+    for dist in ("numpy", "scipy", "casadi", "daqp", "highspy", "coal"):
+        try:
+            info[dist] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            info[dist] = "not installed" if importlib.util.find_spec(dist) is None else \
+                "importable, no package metadata"
+    info["planner"] = _revision()
+    try:
+        info["load average"] = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:  # pragma: no cover
+        pass
+    return info
+
+
+# --------------------------------------------------------------------------- item: j
+
+
+_Q0 = np.array([np.pi / 4, -np.pi / 2, np.pi / 2, -np.pi / 2])  # the Fig. 4 start pose
+
+
+def _box(x0: float, y0: float, w: float, h: float) -> np.ndarray:
+    return np.array([[x0, y0], [x0 + w, y0], [x0 + w, y0 + h], [x0, y0 + h]], dtype=float)
+
+
+# Three boxes (mm) around the arm's Fig. 4 workspace: the paper's block, one below the arm and
+# one beyond the tip. Over the pose sequence the pairs range from contact (J = 0) to J = 2.
+_J_OBSTACLES = (_box(175, 105, 60, 30), _box(60, -70, 60, 40), _box(300, 20, 40, 60))
+
+
+def _arm_poses(count: int) -> list[list[np.ndarray]]:
+    """Link vertex sets (mm) of a 4-link segment arm (0.1 m links) at ``count`` poses.
+
+    Each joint swings 0.25 rad about the Fig. 4 start pose with a period of ``count`` poses
+    (at most 1.6 mrad from one pose to the next: what a 1 kHz loop sees at ~1.6 rad/s).
+    """
+    from planner.robot import PlanarArm
+
+    arm = PlanarArm([0.1] * 4, [1.0] * 4)
+    k = np.arange(count)[:, None]
+    qs = _Q0 + 0.25 * np.sin(2 * np.pi * k / count + np.arange(4))
+    return [[v * 1000.0 for v in arm.link_vertices(q)] for q in qs]
+
+
+def _coal_pairs(links: list[np.ndarray], obstacles: Sequence[np.ndarray]
+                ) -> Callable[[], object]:
+    """GJK distance of every (segment, box) pair with coal, the plane embedded in 3D.
+
+    A segment is a capsule of radius 0 lying in the z = 0 plane, a box a coal Box of height
+    1 mm centred on that plane; the distance is the same planar Euclidean distance.
+    """
+    import coal
+
+    request, result = coal.DistanceRequest(), coal.DistanceResult()
+    shapes = []
+    for h in links:
+        a, b = h[0], h[-1]
+        d = b - a
+        length = float(np.hypot(*d))
+        angle = math.atan2(d[1], d[0])
+        c, s = math.cos(angle), math.sin(angle)
+        # Capsule axis is local z: rotate z onto the link direction in the xy plane.
+        rot = np.array([[0.0, -s, c], [0.0, c, s], [-1.0, 0.0, 0.0]])
+        tf = coal.Transform3s(rot, np.r_[(a + b) / 2, 0.0])
+        shapes.append((coal.Capsule(0.0, length), tf))
+    targets = []
+    for f in obstacles:
+        lo, hi = f.min(axis=0), f.max(axis=0)
+        tf = coal.Transform3s(np.eye(3), np.r_[(lo + hi) / 2, 0.0])
+        targets.append((coal.Box(float(hi[0] - lo[0]), float(hi[1] - lo[1]), 1.0), tf))
+
+    def call() -> list[float]:
+        out = []
+        for shape, tf in shapes:
+            for box, tf_box in targets:
+                result.clear()
+                out.append(coal.distance(shape, tf, box, tf_box, request, result))
+        return out
+
+    return call
+
+
+def bench_j(quick: bool) -> list[Row]:
+    """All-pairs J (12 pairs) against linprog, CasADi's conic HiGHS and (if present) coal."""
+    from scipy.optimize import linprog
+
+    from planner import describing
+    from planner.describing import DescribingWorkspace, describing_matrix, primal_lp
+
+    poses = _arm_poses(1000)
+    obstacles = list(_J_OBSTACLES)
+    pairs = len(poses[0]) * len(obstacles)
+    workspace = DescribingWorkspace("paper")
+    s, p = poses[0][0].shape
+    k = obstacles[0].shape[0]
+    slow_poses = poses[::10]  # the slow contenders walk the same path in coarser steps
+    lps = [[primal_lp(h, f, "paper") for h in links for f in obstacles] for links in slow_poses]
+
+    def ours(links, ws=None):
+        return lambda: describing_matrix(links, obstacles, workspace=ws)
+
+    def with_linprog(lp):
+        return lambda: [linprog(c, A_eq=a, b_eq=b, bounds=(0, None), method="highs")
+                        for c, a, b in lp]
+
+    def with_casadi(links):
+        return lambda: describing_matrix(links, obstacles, backend="casadi:highs")
+
+    def conic_only(conic, items):
+        return lambda: [conic(g=c, a=a, lba=b, uba=b, lbx=0.0, ubx=np.inf) for c, a, b in items]
+
+    names = {"cold": "J, 12 pairs, one describing_matrix call, cold (per pair)",
+             "warm": "J, same, reused DescribingWorkspace over moving poses (per pair)",
+             "linprog": "scipy linprog(highs) on the same 12 primal LPs (per pair)",
+             "casadi": "describing_matrix(backend='casadi:highs') (per pair)",
+             "conic": "casadi conic highs solver call only, data prebuilt (per pair)",
+             "coal": "coal GJK distance, same segment-box pairs (per pair)"}
+    fast, slow = (5, 1) if quick else (20, 1)
+    contenders = {
+        "cold": (_cycle([ours(links) for links in poses]), fast),
+        "warm": (_cycle([ours(links, workspace) for links in poses]), fast),
+        "linprog": (_cycle([with_linprog(lp) for lp in lps]), slow),
+        "casadi": (_cycle([with_casadi(links) for links in slow_poses]), slow),
+    }
+    notes = []
+    # The bare solver call, through the private helpers that describing's casadi back-end uses
+    # (skipped with a note should they be renamed).
+    solver = getattr(describing, "_casadi_solver", None)
+    data = getattr(describing, "casadi_primal_data", None)
+    if solver is not None and data is not None:
+        conic, build = solver("highs", s, k, p, "paper"), data(s, k, p, "paper")
+        conic_data = [[(c, build(h, f), b) for (c, _, b), (h, f) in
+                       zip(lp, [(h, f) for h in links for f in obstacles], strict=True)]
+                      for lp, links in zip(lps, slow_poses, strict=True)]
+        contenders["conic"] = (_cycle([conic_only(conic, items) for items in conic_data]), slow)
+    else:
+        notes.append("bare casadi conic call skipped: describing._casadi_solver is gone")
+    if importlib.util.find_spec("coal") is not None:
+        try:
+            _coal_pairs(poses[0], obstacles)()
+            contenders["coal"] = (_cycle([_coal_pairs(links, obstacles) for links in poses]),
+                                  fast)
+        except Exception as exc:  # an optional comparison must not sink the bench
+            notes.append(f"coal comparison skipped: {type(exc).__name__}: {exc}")
+    else:
+        notes.append("coal not installed: GJK comparison skipped")
+
+    # Same answers, checked once outside the timing: ours against linprog on the first pose.
+    ref = np.array([linprog(c, A_eq=a, b_eq=b, bounds=(0, None), method="highs").fun
+                    for c, a, b in lps[0]])
+    agree = float(np.abs(describing_matrix(slow_poses[0], obstacles).values.ravel() - ref).max())
+
+    t = _interleaved(contenders, rounds=3 if quick else 100)
+    cold = _row("j", names["cold"], t["cold"], per=pairs, note="; ".join(filter(None, [
+        _target(float(np.median(t["cold"])) / 1e3 / pairs, "<=", 5, "us", "issue target"),
+        _target(float(np.median(t["cold"])) / 1e3 / pairs, "<=", 3, "us", "later target"),
+        *notes])))
+    warm = _row("j", names["warm"], t["warm"], per=pairs, ref=cold, note="; ".join([
+        _target(float(np.median(t["warm"])) / 1e3 / pairs, "<=", 5, "us", "issue target"),
+        _target(float(np.median(t["warm"])) / 1e3 / pairs, "<=", 3, "us", "later target")]))
+    rows = [cold, warm]
+    for name in ("linprog", "casadi", "conic"):
+        if name not in t:
+            continue
+        # Long calls absorb more of a loaded machine's preemptions than short ones, so the
+        # ratio of the minima (the uncontended costs) is given beside the ratio of medians.
+        row = _row("j", names[name], t[name], per=pairs, ref=cold,
+                   note=f"ratio of minima {min(t[name]) / min(t['cold']):.3g}x")
+        if name == "linprog":
+            vs_warm = row.median / warm.median
+            row = dataclasses.replace(row, note=f"{row.note}; "
+                                      + _target(row.ratio, ">=", 200, "x", "speed-up target")
+                                      + f"; {vs_warm:.3g}x vs warm; max |J - J_linprog| = "
+                                      f"{agree:.1e}")
+        rows.append(row)
+    if "coal" in t:
+        from planner.geometry import polygon_distance
+
+        gjk = np.maximum(_coal_pairs(poses[0], obstacles)(), 0.0)  # < 0: penetration depth
+        exact = np.array([polygon_distance(h, f) for h in poses[0] for f in obstacles])
+        rows.append(_row("j", names["coal"], t["coal"], per=pairs, ref=cold,
+                         note="Euclidean distance, a different quantity; max |d - closed "
+                         f"form| = {np.abs(gjk - exact).max():.1e} mm"))
+    return rows
+
+
+# --------------------------------------------------------------------------- item: scaling
+
+
+def _sphere_points(rng: np.random.Generator, count: int, centre: Sequence[float],
+                   radius: float) -> np.ndarray:
+    """``count`` random points on a circle (p = 2) or sphere (p = 3): all are hull vertices."""
+    p = len(centre)
+    if p == 2:
+        angle = np.sort(rng.uniform(0.0, 2 * np.pi, count))
+        d = np.column_stack([np.cos(angle), np.sin(angle)])
+    else:
+        d = rng.standard_normal((count, p))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return np.asarray(centre, dtype=float) + radius * d
+
+
+def _slope(sizes: Sequence[int], times: Sequence[float]) -> float:
+    """Least-squares slope of log(time) against log(size)."""
+    return float(np.polyfit(np.log(sizes), np.log(times), 1)[0])
+
+
+def _scaling_rows(p: int, sizes: Sequence[int], quick: bool) -> list[Row]:
+    from planner.describing import describing_matrix
+
+    rng = np.random.default_rng(1)
+    centres = ((100.0, 100.0), (170.0, 130.0)) if p == 2 else \
+        ((100.0, 100.0, 100.0), (170.0, 130.0, 110.0))
+    reps, rounds = (3, 3) if quick else (10, 30)
+    contenders = {}
+    for n in sizes:
+        h = _sphere_points(rng, n // 2, centres[0], 30.0)
+        f = _sphere_points(rng, n - n // 2, centres[1], 30.0)
+        contenders[n] = ((lambda h=h, f=f: describing_matrix([h], [f])), reps)
+    t = _interleaved(contenders, rounds)
+    rows = [_row("scaling", f"J, one pair, p = {p}, {n} vertices in all", t[n]) for n in sizes]
+    medians = dict(zip(sizes, (r.median for r in rows), strict=True))
+    fits = [("all sizes", list(sizes))]
+    if p == 2:
+        fits.append(("sizes >= 128", [n for n in sizes if n >= 128]))
+    for label, subset in fits:
+        slope = _slope(subset, [medians[n] for n in subset])
+        per_round = [_slope(subset, [np.median(t[n][r * reps:(r + 1) * reps]) for n in subset])
+                     for r in range(rounds)]
+        added = (medians[subset[-1]] - medians[subset[0]]) / (subset[-1] - subset[0])
+        exponent = float(np.median(per_round))
+        rows.append(Row("scaling", f"growth exponent, p = {p}, {label} ({subset[0]}-{subset[-1]})",
+                        exponent, float(min(per_round)), float(max(per_round)), "", None, None,
+                        f"n={rounds} rounds, each fitted (log time vs log vertices); fit of the "
+                        f"medians {slope:.3g}; {added:.3g} us per added vertex; "
+                        + _target(max(exponent, slope), "<=", 1.2, "")))
+    return rows
+
+
+def bench_scaling(quick: bool) -> list[Row]:
+    """J of one pair as the vertex count grows (2D: 8..1024; 3D: a few sizes)."""
+    sizes_2d = [8, 32, 128, 512] if quick else [8, 16, 32, 64, 128, 256, 512, 1024]
+    sizes_3d = [8, 64] if quick else [8, 32, 128, 512]
+    return _scaling_rows(2, sizes_2d, quick) + _scaling_rows(3, sizes_3d, quick)
+
+
+# --------------------------------------------------------------------------- item: model
+
+
+def bench_model(quick: bool) -> list[Row]:
+    """The whole robot model at one state (n = 4): model_buffer against a plain call."""
+    from planner.robot import PlanarArm
+
+    arm = PlanarArm([0.1] * 4, [1.0] * 4, gravity=9.81)
+    rng = np.random.default_rng(2)
+    states = [(rng.uniform(-np.pi, np.pi, 4), rng.uniform(-2.0, 2.0, 4)) for _ in range(64)]
+    buf = arm.model_buffer()
+    model = arm.functions.model
+
+    def checked(q, qd):
+        return lambda: buf(q, qd)
+
+    def in_place(q, qd):
+        def call():
+            buf.q[:] = q
+            buf.qd[:] = qd
+            return buf.evaluate()
+        return call
+
+    def plain(q, qd):
+        return lambda: model(q, qd)
+
+    reps, rounds = (20, 3) if quick else (200, 10)
+    t = _interleaved({
+        "buffer": (_cycle([checked(*s) for s in states]), reps),
+        "evaluate": (_cycle([in_place(*s) for s in states]), reps),
+        "plain": (_cycle([plain(*s) for s in states]), reps),
+    }, rounds)
+    what = "P, Je, link vertices, H, l+g at one state"
+    buffer = _row("model", f"model_buffer buf(q, qd): {what}", t["buffer"], note=_target(
+        float(np.median(t["buffer"])) / 1e3, "<", 20, "us"))
+    return [
+        buffer,
+        _row("model", "model_buffer: write buf.q, buf.qd in place + buf.evaluate()",
+             t["evaluate"], ref=buffer),
+        _row("model", "plain arm.functions.model(q, qd) call (DM outputs)", t["plain"],
+             ref=buffer),
+    ]
+
+
+# --------------------------------------------------------------------------- item: step
+
+
+def _fig4(duration: float | None = None):
+    from planner.problem import load
+
+    p = load("paper-fig4")
+    if duration is not None:
+        p = p.replace(simulation=dataclasses.replace(p.simulation, duration=duration))
+    return p
+
+
+def _clearance_of(ctl) -> Callable[[Any, float], object]:
+    """``(kin, t) -> Clearance`` of a controller: ``ctl.clearance(kin, t)`` when it is a
+    method, or its clearance evaluator called on the link vertices, ``(kin.vertices, t)``."""
+    clearance = ctl.clearance
+    if clearance is None:
+        return lambda kin, t: None
+    if inspect.ismethod(clearance):
+        return clearance
+    return lambda kin, t: clearance(kin.vertices, t)
+
+
+def _replay(actions: Sequence[Callable[[float, Any, Any], tuple[int, ...]]],
+            states: Sequence[tuple[float, Any, Any]]) -> list[list[tuple[int, ...]]]:
+    """Each action ``(t, q, qd) -> its timings (ns)`` at every state in order, gc off.
+
+    The actions' order rotates from one state to the next, so none always runs first.
+    """
+    out: list[list[tuple[int, ...]]] = [[] for _ in actions]
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for k, (t, q, qd) in enumerate(states):
+            for i in range(len(actions)):
+                a = (i + k) % len(actions)
+                out[a].append(actions[a](t, q, qd))
+    finally:
+        if enabled:
+            gc.enable()
+    return out
+
+
+def _step_actions(p, arm, dt: float) -> tuple[list[Callable], list[str]]:
+    """Timed actions on fresh controllers: the whole ``ctl.step``, its parts and, where the
+    package has it, the rollout's fused engine (:class:`planner.step.FusedStep`)."""
+    from planner.rollout import build_controller
+
+    whole, parts = build_controller(p, arm), build_controller(p, arm)
+    clearance = _clearance_of(parts)
+
+    def run_whole(t, q, qd):
+        t0 = time.perf_counter_ns()
+        whole.step(t, q, qd, dt)
+        return (time.perf_counter_ns() - t0,)
+
+    def run_parts(t, q, qd):
+        t0 = time.perf_counter_ns()
+        kin = parts.kinematics(q, qd)
+        t1 = time.perf_counter_ns()
+        clearance(kin, t)
+        return t1 - t0, time.perf_counter_ns() - t1
+
+    actions, notes = [run_whole, run_parts], []
+    try:
+        from planner.step import FusedStep
+
+        ctl = build_controller(p, arm)
+        fused = FusedStep(arm, ctl)
+    except Exception as exc:  # the fused engine is optional here
+        notes.append(f"fused step skipped: {type(exc).__name__}: {exc}")
+    else:
+        state = [ctl.state.copy()]
+
+        def run_fused(t, q, qd):
+            x = np.concatenate([q, qd])
+            t0 = time.perf_counter_ns()
+            out = fused(x, t, dt, state[0])
+            elapsed = time.perf_counter_ns() - t0
+            state[0] = np.array(out[1])
+            return (elapsed,)
+
+        actions.append(run_fused)
+    return actions, notes
+
+
+def bench_step(quick: bool) -> list[Row]:
+    """One control step of the Fig. 4 problem at the states of its rollout, and its parts.
+
+    Fresh controllers replay the rollout's states in order: one runs whole steps, another its
+    parts (so each one's warm starts and adaptation see the sequence once, as in the loop),
+    and the rollout's fused engine, where present, runs the same states too.
+    """
+    from planner.rollout import build_arm, rollout
+
+    p = _fig4(0.2 if quick else None)
+    traj = rollout(p)
+    arm = build_arm(p)
+    dt = 1.0 / p.control.rate_hz
+    states = list(zip(traj.t.tolist(), traj.q, traj.dq, strict=True))
+    timings: list[list[tuple[int, ...]]] = []
+    for _ in range(1 if quick else 3):
+        actions, notes = _step_actions(p, arm, dt)
+        _replay(_step_actions(p, arm, dt)[0], states[:5])  # warm-up on throwaway controllers
+        for i, times in enumerate(_replay(actions, states)):
+            if i < len(timings):
+                timings[i] += times
+            else:
+                timings.append(times)
+    step_ns = np.array([t[0] for t in timings[0]], dtype=float)
+    kin_ns = np.array([t[0] for t in timings[1]], dtype=float)
+    clr_ns = np.array([t[1] for t in timings[1]], dtype=float)
+    step = _row("step", "controller step ctl.step(t, q, qd, dt), Fig. 4 states", step_ns,
+                note="; ".join([_target(float(np.median(step_ns)) / 1e3, "<=", 50, "us",
+                                        "later target"), *notes]))
+    rows = [
+        step,
+        _row("step", "  kinematics ctl.kinematics(q, qd)", kin_ns, ref=step),
+        _row("step", "  clearance: J of the 4 link-obstacle pairs + directions", clr_ns,
+             ref=step),
+        _row("step", "  the rest (the control law: tracking, damping, avoidance; outputs)",
+             step_ns - kin_ns - clr_ns, ref=step,
+             note="per state: step - kinematics - clearance (separate calls)"),
+    ]
+    if len(timings) > 2:
+        fused_ns = np.array([t[0] for t in timings[2]], dtype=float)
+        rows.append(_row("step", "fused step (rollout engine): LP data, daqp, law + plant RK4",
+                         fused_ns, ref=step, note=_target(float(np.median(fused_ns)) / 1e3,
+                                                          "<=", 50, "us", "later target")))
+    return rows
+
+
+# --------------------------------------------------------------------------- item: rollout
+
+
+_MEMORY_SCRIPT = """
+import dataclasses, json, resource
+from planner.problem import load
+from planner.rollout import rollout
+
+def peak():
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024, "VmHWM"
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, "ru_maxrss"
+
+p = load("paper-fig4")
+p = p.replace(simulation=dataclasses.replace(p.simulation, duration={duration!r}))
+before, source = peak()
+traj = rollout(p)
+after, _ = peak()
+print(json.dumps({{"before": before, "after": after, "source": source, "wall": traj.wall_time,
+                   "simulated": float(traj.t[-1]),
+                   "ru_maxrss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+                   "samples": int(traj.t.size), "status": traj.status}}))
+"""
+
+
+def _peak_memory(duration: float) -> dict[str, Any]:
+    """Peak resident memory (bytes) of a fresh Python process rolling Fig. 4 out.
+
+    Linux: the process's own high-water mark VmHWM (/proc/self/status), because ru_maxrss
+    survives fork and exec there, so a child of a big parent reports at least the parent's RSS
+    (measured: a 10 MB child of a 310 MB parent reports 312 MB). Elsewhere ru_maxrss.
+    """
+    out = subprocess.run([sys.executable, "-c", _MEMORY_SCRIPT.format(duration=duration)],
+                         capture_output=True, text=True, check=True, timeout=1800)
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    if result["source"] == "ru_maxrss" and sys.platform != "darwin":  # KiB except on macOS
+        result["before"] *= 1024
+        result["after"] *= 1024
+    return result
+
+
+def bench_rollout(quick: bool) -> list[Row]:
+    """Wall time and real-time factor of the Fig. 4 rollout, its fixed cost, the engines
+    side by side (full mode); peak memory of a 10 s rollout."""
+    from planner import rollout as ro
+
+    p = _fig4(0.05 if quick else None)
+    tiny = _fig4(1.0 / p.control.rate_hz)  # one step: the build of arm, controller, engine
+    engines = [None]
+    if not quick and "engine" in inspect.signature(ro.rollout).parameters:
+        engines += [e for e in getattr(ro, "ENGINES", ()) if e != "auto"]
+    runs = 1 if quick else 9  # bimodal on a shared machine: enough runs for a median
+    walls: dict[str | None, list[int]] = {e: [] for e in engines}
+    builds: list[int] = []
+    failed: dict[str, str] = {}
+    simulated, samples = 0.0, 0
+    ro.rollout(tiny)  # warm-up: the process's first rollout also fills caches of Functions
+    for r in range(runs):  # interleaved: the fixed cost, then each engine, order rotating
+        t0 = time.perf_counter_ns()
+        ro.rollout(tiny)
+        builds.append(time.perf_counter_ns() - t0)
+        for i in range(len(engines)):
+            engine = engines[(i + r) % len(engines)]
+            if engine in failed:
+                continue
+            try:
+                t0 = time.perf_counter_ns()
+                traj = ro.rollout(p) if engine is None else ro.rollout(p, engine=engine)
+                walls[engine].append(time.perf_counter_ns() - t0)
+            except Exception as exc:  # e.g. no C compiler for "compiled"
+                failed[engine] = f"{type(exc).__name__}: {exc}"
+                continue
+            if engine is None:
+                simulated, samples = float(traj.t[-1]), int(traj.t.size)
+    wall = np.asarray(walls[None], dtype=float)
+    median_s = float(np.median(wall)) / 1e9
+    wall_row = _row("rollout", f"rollout({p.name}) wall time, build included", wall, unit="s",
+                    note="; ".join([
+                        f"{simulated:g} s simulated, {samples} samples, "
+                        f"{median_s / samples * 1e6:.0f} us wall per sample",
+                        _target(median_s, "<", simulated, "s", "faster than real time"),
+                        _target(median_s, "<=", 0.1, "s", "later target")]))
+    factor = simulated / (wall / 1e9)
+    rows = [
+        wall_row,
+        _row("rollout", "  fixed cost: rollout of a one-step problem (builds arm, controller, "
+             "engine)", np.asarray(builds, dtype=float), unit="s", ref=wall_row),
+        Row("rollout", "real-time factor (simulated / wall)", float(np.median(factor)),
+            float(factor.min()), float(factor.max()), "x", None, None,
+            f"n={runs}; " + _target(float(np.median(factor)), ">", 1.0, "x")),
+    ]
+    for engine in engines[1:]:
+        if walls[engine]:
+            rows.append(_row("rollout", f"  rollout(..., engine={engine!r}) wall time",
+                             np.asarray(walls[engine], dtype=float), unit="s", ref=wall_row))
+        else:
+            rows[0] = dataclasses.replace(rows[0], note=f"{rows[0].note}; engine {engine!r} "
+                                          f"failed: {failed.get(engine, '?')}")
+    duration = 0.05 if quick else 10.0
+    mem = _peak_memory(duration)
+    mb = 1024.0 * 1024.0
+    peak, before = mem["after"] / mb, mem["before"] / mb
+    rows.append(Row("rollout", f"peak RSS of a {duration:g} s rollout at 1 kHz (own process)",
+                    peak, peak, peak, "MB", None, None,
+                    f"n=1; {mem['samples']} samples, {mem['status']}, {mem['source']}; "
+                    + _target(peak, "<", 300, "MB")
+                    + ("; quick mode: a short rollout, not the 10 s one" if quick else "")))
+    rows.append(Row("rollout", "  of which reached before rollout() (imports, problem)",
+                    before, before, before, "MB", None, None, "n=1; same process"))
+    cold = mem["simulated"] / mem["wall"]
+    rows.append(Row("rollout", f"  real-time factor of that {duration:g} s rollout, fresh process",
+                    cold, cold, cold, "x", None, None, f"n=1; {mem['wall']:.3g} s wall, first "
+                    "rollout of its process (no warm caches)"))
+    return rows
+
+
+# --------------------------------------------------------------------------- API
+
+
+ITEMS: dict[str, Callable[[bool], list[Row]]] = {
+    "j": bench_j,
+    "scaling": bench_scaling,
+    "model": bench_model,
+    "step": bench_step,
+    "rollout": bench_rollout,
+}
+"""Bench items by name, in the order ``run(None)`` runs them."""
+
+
+def run(items: list[str] | None = None, quick: bool = False) -> list[Row]:
+    """Run the named items (None, [] or ["all"]: every item) and return their rows.
+
+    ``quick`` takes far fewer repeats (and a short rollout), for tests and smoke runs.
+
+    Raises:
+        InputError: an unknown item name.
+    """
+    names = list(ITEMS) if not items or "all" in items else list(dict.fromkeys(items))
+    unknown = [n for n in names if n not in ITEMS]
+    if unknown:
+        raise InputError(f"items: unknown bench item {unknown[0]!r}; choose from "
+                         f"{', '.join([*ITEMS, 'all'])}")
+    rows: list[Row] = []
+    for name in names:
+        rows += ITEMS[name](quick)
+    return rows
+
+
+def _number(value: float) -> str:
+    if not math.isfinite(value):
+        return str(value)
+    if abs(value) >= 1000:
+        return f"{value:.0f}"
+    return f"{value:.4g}"
+
+
+def format_table(rows: Sequence[Row]) -> str:
+    """The rows as a plain-text table, headed by the machine description."""
+    info = machine()
+    head = [f"machine: {info['platform']}; {info['cpu']}; {info['cores']} cores; "
+            f"load {info.get('load average', '?')}",
+            "versions: " + ", ".join(f"{k} {info[k]}" for k in
+                                     ("python", "numpy", "scipy", "casadi", "daqp", "highspy",
+                                      "coal")) + f"; planner {info['planner']}",
+            "median, min, max over n timed repeats; ratio = this row's median / row #k's "
+            "median, both measured interleaved in the same run"]
+    index = {r.what: k for k, r in enumerate(rows, 1)}
+    table = [("#", "item", "what", "median", "min", "max", "unit", "ratio", "note")]
+    for k, r in enumerate(rows, 1):
+        ratio = ""
+        if r.ratio is not None:
+            ref = f"#{index[r.ratio_to]}" if r.ratio_to in index else (r.ratio_to or "")
+            ratio = f"{r.ratio:.3g}x {ref}".rstrip()
+        table.append((str(k), r.item, r.what, _number(r.median), _number(r.min),
+                      _number(r.max), r.unit, ratio, r.note))
+    widths = [max(len(line[c]) for line in table) for c in range(len(table[0]) - 1)]
+    lines = []
+    for k, line in enumerate(table):
+        cells = [cell.rjust(w) if c == 0 or 3 <= c <= 5 else cell.ljust(w)
+                 for c, (cell, w) in enumerate(zip(line[:-1], widths, strict=True))]
+        lines.append("  ".join([*cells, line[-1]]).rstrip())
+        if k == 0:
+            lines.append("-" * len(lines[0]))
+    return "\n".join(head + [""] + lines)
+
+
+def _finite(value: Any) -> Any:
+    return value if not isinstance(value, float) or math.isfinite(value) else None
+
+
+def write_json(rows: Sequence[Row], path: str | os.PathLike[str]) -> Path:
+    """Write ``{"machine": ..., "created": ..., "rows": [...]}`` to ``path``; returns the path.
+
+    Each row is its :class:`Row` fields; non-finite numbers are written as null.
+    """
+    target = Path(path)
+    payload = {
+        "machine": machine(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "rows": [{k: _finite(v) for k, v in dataclasses.asdict(r).items()} for r in rows],
+    }
+    target.write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8")
+    return target

@@ -1,0 +1,584 @@
+"""Euclidean distance D_ij between a link and an obstacle, with the two closest points (eq. 23).
+
+For a link H_i = conv(h) and an obstacle F_j = conv(f) (eq. 13-15), h (s, p) and f (k, p),
+p = 2 or 3, the paper's Cartesian distance (eq. 23) is::
+
+    D_ij = min |h - f|  over h in H_i, f in F_j
+         = min |sum_s beta_s h_s - sum_k mu_k f_k|  s.t.  sum beta = sum mu = 1, beta, mu >= 0,
+
+the QP ``min 1/2 |H^T beta - F^T mu|^2`` over the convex-combination weights of eq. 14-15. D has
+the unit of the input coordinates, is 0 exactly when the hulls meet, and is invariant under
+translations and rotations of the scene and proportional to its scale (unlike J).
+
+Formulation. Its Hessian M^T M, M = [H^T, -F^T], has rank <= p, and its objective is D^2 / 2,
+so a solver that stops at an objective tolerance eps leaves an error up to sqrt(2 eps) in D at
+contact. Solved through qpsolvers on the weights themselves (centred and scaled, tight
+tolerances), measured on 450 random planar pairs against :func:`planner.geometry.polygon_distance`
+(max |D - D_ref| / L over 150 separated / 150 touching / 150 intersecting pairs, L = scene
+size)::
+
+    daqp (eps_prox)   2e-10 / 2.6e-4 / 2.1e-4, 1 not found     60 us
+    proxqp            2.9e-10 / 7.2e-9 / 5.7e-10                150 us
+    clarabel          1e-11 / 9.8e-7 / 8.7e-7, 9 not found      760 us
+    highs             1.2e-7 / 8.2e-6 / 2.6e-5, 4 time-outs     870 us
+    osqp (1e-12 tol)  181 of 450 not found; default tol: 2.3e-2  740-920 us
+
+None is exact at contact. This module therefore solves the Lagrange dual of that QP, in the
+p + 2 variables z = (w, lam_a, lam_b)::
+
+    min 1/2 |w|^2 - lam_a - lam_b  s.t.  -h_s . w + lam_a <= 0,  f_k . w + lam_b <= 0,
+
+whose multipliers are beta and mu (the weights come with the solution) and whose optimal
+w = sum beta h - sum mu f is the closest-point difference: its Hessian is the identity in w, so
+an active-set solver returns the exact face. lam is free and enters linearly; it gets a proximal
+term ``reg/2 |lam - c|^2`` (reg = 1e-5 in conditioned units) whose centre c is moved to the
+last lam and the QP re-solved (warm, about one active-set iteration) until sum beta = 1 to 1e-13:
+proximal-point iterations, two or three solves, exact in the limit (and one solve when the hulls
+meet, where lam = 0 = c). Coordinates are centred on the pair's centroid and divided by its
+size L, so every row is O(1). Measured on 1800 random pairs (2D and 3D, 600 each separated,
+touching, intersecting; gap of the certificate below, relative to L), all with the same dual
+and proximal loop::
+
+    daqp, direct                 max 1e-12 / 1e-14 / 1.5e-14, no failure      ~8 us a pair
+    qpsolvers "daqp"             max 1.7e-13 / 1e-14 / 1.5e-14                 ~80 us
+    qpsolvers "proxqp" (1e-12)   max 4e-12 / 1e-7 / 9e-10, 3 of 360 not found  ~310 us
+    qpsolvers "clarabel"         max 3e-12 / 9e-7 / 8e-7                       ~760 us
+    qpsolvers "highs"            19 of 360 not found, separated 1.4e-8         ~2400 us
+    qpsolvers "osqp"             156 of 360 not found                          ~2000 us
+
+So the default is daqp, called directly (``"daqp"``; fast path, batched over all pairs with
+reusable ``daqp.Model`` workspaces). ``"qpsolvers:<name>"`` solves the same dual through
+``qpsolvers.solve_problem``, the uniform API, with any installed solver; interior-point and
+ADMM solvers are not exact at contact and their answers may fail the certificate there.
+
+Certificate. With lp = sum beta h, op = sum mu f (weights clipped at 0 and normalised, so both
+points lie in their hulls) and n = (op - lp) / |op - lp|, every point of H_i lies below and every
+point of F_j above the slab between the planes n.x = max_s n.h_s and n.x = min_k n.f_k, so
+``lower = min_k n.f_k - max_s n.h_s <= D_ij <= |op - lp|``. An answer is accepted when
+``|op - lp| - max(lower, 0) <= 1e-9 L``; that certifies D to 1e-9 of the pair's size whichever
+solver produced it. A default-path pair that fails is solved again cold with a larger proximal
+weight and more iterations; if that also fails, :class:`~planner.errors.SolverError` names the
+solver, the status and the pair.
+
+Timing (2-core x86, Python 3, daqp 0.11): :func:`distance_matrix` for 4 segment links x 3 box
+obstacles, see the README of this module's tests and the final report; the median is about
+5-6 us a pair with a :class:`DistanceWorkspace` and 8-9 us without.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import daqp
+import numpy as np
+from numpy.typing import NDArray
+
+from planner.errors import InputError, SolverError
+from planner.geometry import as_points
+
+__all__ = [
+    "BACKENDS",
+    "DEFAULT_SOLVER",
+    "DistanceMatrix",
+    "DistanceResult",
+    "DistanceWorkspace",
+    "distance_matrix",
+    "dual_qp",
+    "euclidean_distance",
+]
+
+DEFAULT_SOLVER = "daqp"
+_INF = 1e30  # daqp's infinity
+_REG = 1e-5  # proximal weight on lam (conditioned units); larger is better conditioned for daqp
+_SUM_TOL = 1e-13  # stop the proximal loop when |sum beta - 1|, |sum mu - 1| <= this
+_MAX_PROX = 6  # proximal solves at most
+_GAP_TOL = 1e-9  # certificate: upper - lower bound on D, relative to the pair's size L
+_WEIGHT_TOL = 1e-12  # a hull whose multipliers sum below this has no closest point: failure
+_DAQP = {"primal_tol": 1e-12}  # daqp's default 1e-6 leaves visibly infeasible faces
+# daqp exit flags: 1 optimal; 4 "optimal" found on its noise floor, violating a constraint by
+# more than primal_tol (measured: a touching pair answered 1.1e-5 of its size): a failure here.
+_FALLBACK_REG = 1e-3
+_FALLBACK_PROX = 12
+
+
+@dataclass(frozen=True)
+class DistanceResult:
+    """D_ij of one link-obstacle pair and its closest points (eq. 23), in the input's frame.
+
+    Attributes:
+        value: D_ij, in the unit of the input coordinates; 0 (to 1e-9 of the scene size) when
+            the hulls meet.
+        beta: (s,) weights of the link vertices (eq. 14): beta >= 0, sum beta = 1.
+        mu: (k,) weights of the obstacle vertices (eq. 15): mu >= 0, sum mu = 1.
+        link_point: sum beta_s h_s, the point of the link closest to the obstacle (p,).
+        obstacle_point: sum mu_k f_k, the point of the obstacle closest to the link (p,).
+        solver: name of the back-end that produced the answer.
+        status: ``"optimal"`` (certified), or ``"optimal (fallback)"`` when the default path
+            had to solve the pair again.
+    """
+
+    value: float
+    beta: NDArray[np.float64]
+    mu: NDArray[np.float64]
+    link_point: NDArray[np.float64]
+    obstacle_point: NDArray[np.float64]
+    solver: str
+    status: str
+
+
+@dataclass(frozen=True)
+class DistanceMatrix:
+    """D_ij for every link i and obstacle j (eq. 23), with closest points, in the input's frame.
+
+    Attributes:
+        values: (n, K) D_ij, in the input's length unit.
+        link_points: (n, K, p) closest point on link i to obstacle j.
+        obstacle_points: (n, K, p) closest point on obstacle j to link i.
+        beta: (n, K, s_max) link weights; entries past link i's vertex count are 0.
+        mu: (n, K, k_max) obstacle weights, likewise.
+        fallback: (n, K) True where the default path re-solved the pair (see module notes).
+        sizes: (vertex counts of the links, vertex counts of the obstacles).
+        solver: the back-end's name.
+    """
+
+    values: NDArray[np.float64]
+    link_points: NDArray[np.float64]
+    obstacle_points: NDArray[np.float64]
+    beta: NDArray[np.float64]
+    mu: NDArray[np.float64]
+    fallback: NDArray[np.bool_]
+    sizes: tuple[tuple[int, ...], tuple[int, ...]]
+    solver: str
+
+    @property
+    def argmin(self) -> tuple[int, int]:
+        """(i, j) of the closest link-obstacle pair; the first one on ties."""
+        i, j = np.unravel_index(int(np.argmin(self.values)), self.values.shape)
+        return int(i), int(j)
+
+    @property
+    def value(self) -> float:
+        """D = min_ij D_ij, the clearance of the whole arm (same unit as the input)."""
+        return float(self.values.min())
+
+    def pair(self, i: int, j: int) -> DistanceResult:
+        """The :class:`DistanceResult` of link i against obstacle j."""
+        s, k = self.sizes[0][i], self.sizes[1][j]
+        fb = bool(self.fallback[i, j])
+        return DistanceResult(
+            value=float(self.values[i, j]), beta=self.beta[i, j, :s].copy(),
+            mu=self.mu[i, j, :k].copy(), link_point=self.link_points[i, j].copy(),
+            obstacle_point=self.obstacle_points[i, j].copy(), solver=self.solver,
+            status="optimal (fallback)" if fb else "optimal",
+        )
+
+
+# --------------------------------------------------------------------------- QP data
+
+
+def dual_qp(
+    h: NDArray[np.float64], f: NDArray[np.float64], reg: float = _REG
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """(P, q, G) of the dual QP ``min 1/2 z'Pz + q'z s.t. G z <= 0``, z = (w, lam_a, lam_b).
+
+    Rows: -h_s . w + lam_a <= 0 (multiplier beta_s), then f_k . w + lam_b <= 0 (mu_k). P is
+    diag(1, .., 1, reg, reg); q = (0, .., 0, -1, -1) with the proximal centre at lam = 0.
+    """
+    s, p = h.shape
+    k = f.shape[0]
+    g = np.zeros((s + k, p + 2))
+    g[:s, :p] = -h
+    g[:s, p] = 1.0
+    g[s:, :p] = f
+    g[s:, p + 1] = 1.0
+    return np.diag(np.r_[np.ones(p), reg, reg]), np.r_[np.zeros(p), -1.0, -1.0], g
+
+
+def _conditioning(
+    hp: NDArray[np.float64], fp: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per-pair centre (n, K, p) and size L (n, K): h' = (h - c) / L lies in [-1, 1]^p.
+
+    c is the centre of the pair's joint bounding box and L its largest half-width (1 where every
+    point coincides). D, the weights and the closest points do not depend on the choice.
+    """
+    hi = np.maximum(hp.max(axis=1)[:, None], fp.max(axis=1)[None])
+    lo = np.minimum(hp.min(axis=1)[:, None], fp.min(axis=1)[None])
+    size = 0.5 * (hi - lo).max(axis=2)
+    return 0.5 * (hi + lo), np.where(size == 0.0, 1.0, size)
+
+
+# --------------------------------------------------------------------------- back-ends
+
+
+@dataclass
+class DistanceWorkspace:
+    """Reusable daqp workspaces for repeated :func:`distance_matrix` calls on one scene shape.
+
+    Each pair keeps its ``daqp.Model`` and its last lam, so the next call starts from the last
+    active set and proximal centre (a control loop's next QP differs little from the last). A
+    workspace carries state: give each loop or thread its own.
+    """
+
+    _models: dict[tuple[int, int], Any] = field(default_factory=dict, repr=False)
+    _centres: dict[tuple[int, int], tuple[float, float]] = field(default_factory=dict,
+                                                                  repr=False)
+    _key: tuple[Any, ...] | None = field(default=None, repr=False)
+
+    def _reset(self, key: tuple[Any, ...]) -> None:
+        if self._key != key:
+            self._models.clear()
+            self._centres.clear()
+            self._key = key
+
+
+def _prox_loop(
+    solve_once: Callable[[NDArray[np.float64]], tuple[bool, str, Any, Any]], p: int,
+    centre: NDArray[np.float64], reg: float, max_solves: int,
+) -> tuple[bool, str, Any, NDArray[np.float64]]:
+    """Proximal-point iterations on lam; ``solve_once(q) -> (ok, status, x, lam_rows)``."""
+    q = np.zeros(p + 2)
+    c = centre.copy()
+    for _ in range(max_solves):
+        q[p:] = -1.0 - reg * c
+        ok, status, x, rows = solve_once(q)
+        if not ok:
+            return False, status, None, c
+        # KKT: sum beta = 1 - reg (lam_a - c_a); stop once that is 1 to _SUM_TOL.
+        done = reg * float(np.abs(x[p:] - c).max()) <= _SUM_TOL
+        c = x[p:].copy()
+        if done:
+            break
+    return True, "optimal", rows, c
+
+
+def _solve_daqp_pairs(
+    hc: NDArray[np.float64], fc: NDArray[np.float64], sizes: tuple[tuple[int, ...], ...],
+    workspace: DistanceWorkspace | None,
+) -> tuple[NDArray[np.float64], dict[tuple[int, int], str]]:
+    """Direct daqp on every pair; multiplier rows (n, K, s_max + k_max) and failures.
+
+    One ``daqp.Model`` per pair (kept in ``workspace``) or, without one, per vertex-count shape
+    (set up once, then updated pair by pair). The proximal loop of :func:`_prox_loop` is inlined:
+    this is the control loop's hot path.
+    """
+    n, nk, s_max, p = hc.shape
+    k_max = fc.shape[2]
+    g = np.zeros((n, nk, s_max + k_max, p + 2))
+    g[:, :, :s_max, :p] = -hc
+    g[:, :, :s_max, p] = 1.0
+    g[:, :, s_max:, :p] = fc
+    g[:, :, s_max:, p + 1] = 1.0
+    hess = np.diag(np.concatenate([np.ones(p), [_REG, _REG]]))
+    rows = np.zeros((n, nk, s_max + k_max))
+    failed: dict[tuple[int, int], str] = {}
+    models = workspace._models if workspace is not None else {}
+    centres = workspace._centres if workspace is not None else {}
+    q = np.zeros(p + 2)
+    full = all(si == s_max for si in sizes[0]) and all(kj == k_max for kj in sizes[1])
+    for i in range(n):
+        si = sizes[0][i]
+        for j in range(nk):
+            kj = sizes[1][j]
+            a = g[i, j] if full else np.concatenate([g[i, j, :si], g[i, j, s_max : s_max + kj]])
+            ca, cb = centres.get((i, j), (0.0, 0.0))
+            q[p] = -1.0 - _REG * ca
+            q[p + 1] = -1.0 - _REG * cb
+            key = (i, j) if workspace is not None else (si, kj)
+            model = models.get(key)
+            if model is None:
+                model = daqp.Model()
+                model.settings = {**model.settings, **_DAQP}
+                model.setup(hess, q, a, np.zeros(si + kj), np.full(si + kj, -_INF))
+                models[key] = model
+            else:
+                model.update(A=a, f=q)
+            for solve in range(_MAX_PROX):
+                if solve:
+                    q[p] = -1.0 - _REG * ca
+                    q[p + 1] = -1.0 - _REG * cb
+                    model.update(f=q)
+                x, _, flag, info = model.solve()
+                if flag != 1:  # 4: "optimal" on daqp's noise floor, measured wrong
+                    break
+                la, lb = float(x[p]), float(x[p + 1])
+                # KKT: sum beta = 1 - reg (lam_a - c_a), likewise mu: stop once both are 1.
+                done = _REG * max(abs(la - ca), abs(lb - cb)) <= _SUM_TOL
+                ca, cb = la, lb
+                if done:
+                    break
+            if flag != 1:  # the certificate rejects the pair; start it afresh next time
+                failed[(i, j)] = f"exitflag {flag}"
+                models.pop(key, None)
+                centres.pop((i, j), None)
+                continue
+            if workspace is not None:
+                centres[(i, j)] = (ca, cb)
+            lam = info["lam"]
+            if full:
+                rows[i, j] = lam
+            else:
+                rows[i, j, :si] = lam[:si]
+                rows[i, j, s_max : s_max + kj] = lam[si:]
+    return rows, failed
+
+
+def _solve_daqp_cold(h: NDArray[np.float64], f: NDArray[np.float64]) -> tuple[bool, str, Any]:
+    """One pair, cold, with a larger proximal weight: the default path's fallback."""
+    p = h.shape[1]
+    hess, _, g = dual_qp(h, f, _FALLBACK_REG)
+    bu, bl = np.zeros(g.shape[0]), np.full(g.shape[0], -_INF)
+
+    def once(q: NDArray[np.float64]) -> tuple[bool, str, Any, Any]:
+        x, _, flag, info = daqp.solve(hess, q, g, bu, bl, **_DAQP)
+        return flag == 1, f"exitflag {flag}", x, info["lam"]
+
+    ok, status, rows, _ = _prox_loop(once, p, np.zeros(2), _FALLBACK_REG, _FALLBACK_PROX)
+    return ok, status, rows
+
+
+_QPSOLVERS_OPTIONS: dict[str, dict[str, Any]] = {
+    "daqp": {"primal_tol": 1e-12},
+    "proxqp": {"eps_abs": 1e-12, "eps_rel": 0.0},
+    "clarabel": {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12},
+    "highs": {"primal_feasibility_tolerance": 1e-12, "dual_feasibility_tolerance": 1e-12,
+              "time_limit": 1.0},
+    "osqp": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 20000, "polish": True},
+}
+
+
+def _qpsolvers_backend(solver: str) -> Callable[..., tuple[bool, str, Any]]:
+    def solve(h: NDArray[np.float64], f: NDArray[np.float64]) -> tuple[bool, str, Any]:
+        import qpsolvers
+
+        p = h.shape[1]
+        hess, _, g = dual_qp(h, f)
+        zeros = np.zeros(g.shape[0])
+
+        def once(q: NDArray[np.float64]) -> tuple[bool, str, Any, Any]:
+            problem = qpsolvers.Problem(P=hess, q=q.copy(), G=g, h=zeros)
+            sol = qpsolvers.solve_problem(problem, solver=solver,
+                                          **_QPSOLVERS_OPTIONS.get(solver, {}))
+            if not sol.found or sol.x is None or sol.z is None:
+                return False, "not found", None, None
+            return True, "found", np.asarray(sol.x), np.asarray(sol.z)
+
+        ok, status, rows, _ = _prox_loop(once, p, np.zeros(2), _REG, _MAX_PROX)
+        return ok, status, rows
+
+    return solve
+
+
+BACKENDS: tuple[str, ...] = ("daqp", "qpsolvers:<solver>")
+"""Back-end names: ``"daqp"`` (default; direct, batched, reusable workspaces) or
+``"qpsolvers:<solver>"`` for any solver that ``qpsolvers.available_solvers`` lists. Every
+answer passes the separating-plane certificate (module notes) or raises SolverError."""
+
+
+def _check_solver(solver: str | None) -> str:
+    name = DEFAULT_SOLVER if solver is None else solver
+    if not isinstance(name, str):
+        raise InputError(f"solver: expected a string, got {type(name).__name__}")
+    if name == "daqp":
+        return name
+    if name.startswith("qpsolvers:"):
+        import qpsolvers
+
+        inner = name.split(":", 1)[1]
+        if inner in qpsolvers.available_solvers:
+            return name
+        raise InputError(f"solver: qpsolvers has no solver {inner!r}; installed: "
+                         f"{sorted(qpsolvers.available_solvers)}")
+    raise InputError(f"solver: unknown solver {name!r}; use 'daqp' or 'qpsolvers:<name>'")
+
+
+# --------------------------------------------------------------------------- public API
+
+
+def _pad(sets: Sequence[NDArray[np.float64]], size: int) -> NDArray[np.float64]:
+    """Stack point sets, repeating each set's last point up to ``size`` (hulls unchanged)."""
+    out = np.empty((len(sets), size, sets[0].shape[1]))
+    for i, v in enumerate(sets):
+        m = v.shape[0]
+        out[i, :m] = v
+        out[i, m:] = v[m - 1]
+    return out
+
+
+def _point_sets(name: str, sets: Sequence[Any], dim: int | None) -> list[NDArray[np.float64]]:
+    """Validate point sets; float (s, p) arrays skip the copy and are checked for NaN in bulk."""
+    out = []
+    for i, v in enumerate(sets):
+        if (type(v) is np.ndarray and v.dtype == np.float64 and v.ndim == 2 and v.shape[0] > 0
+                and v.shape[1] in (2, 3) and (dim is None or v.shape[1] == dim)):
+            out.append(v)
+        else:
+            out.append(as_points(f"{name}[{i}]", v, dim=dim))
+        dim = out[0].shape[1]
+    return out
+
+
+def distance_matrix(
+    links: Sequence[Any], obstacles: Sequence[Any], *, solver: str | None = None,
+    workspace: DistanceWorkspace | None = None,
+) -> DistanceMatrix:
+    """D_ij (eq. 23) of every link against every obstacle in one call, closest points included.
+
+    All inputs are in one Cartesian frame and one length unit; the outputs are in the same. The
+    conditioned QP data of all pairs are built in one vectorised step; with the default solver
+    each pair is a few warm-started ``daqp.Model`` solves, and all answers are certified at once.
+
+    Args:
+        links: n point sets, each (s_i, p), p = 2 or 3; link i is their convex hull (eq. 14).
+        obstacles: K point sets, each (k_j, p), same p (eq. 15).
+        solver: ``"daqp"`` (default) or ``"qpsolvers:<name>"``.
+        workspace: keep the daqp workspaces and proximal centres across calls (warm starts);
+            default solver only.
+
+    Raises:
+        InputError: no links or obstacles, empty or non-finite point sets, mixed p, unknown
+            solver (the message names the argument).
+        SolverError: a pair's QP failed or its answer failed the certificate, after the
+            fallback; names the solver, the status and (link i, obstacle j).
+    """
+    name = _check_solver(solver)
+    if len(links) == 0:
+        raise InputError("links: need at least one link vertex set")
+    if len(obstacles) == 0:
+        raise InputError("obstacles: need at least one obstacle vertex set")
+    hs = _point_sets("links", links, None)
+    p = hs[0].shape[1]
+    fs = _point_sets("obstacles", obstacles, p)
+    if workspace is not None and name != "daqp":
+        raise InputError("workspace: a DistanceWorkspace serves the 'daqp' solver only")
+    sizes = (tuple(h.shape[0] for h in hs), tuple(f.shape[0] for f in fs))
+    s_max, k_max = max(sizes[0]), max(sizes[1])
+    hp, fp = _pad(hs, s_max), _pad(fs, k_max)
+    if not (np.isfinite(hp).all() and np.isfinite(fp).all()):  # as_points names the culprit
+        for name_, sets in (("links", hs), ("obstacles", fs)):
+            for i, v in enumerate(sets):
+                as_points(f"{name_}[{i}]", v, dim=p)
+    n, nk = hp.shape[0], fp.shape[0]
+    centre, size = _conditioning(hp, fp)
+    hc = (hp[:, None] - centre[:, :, None]) / size[:, :, None, None]  # (n, K, s_max, p)
+    fc = (fp[None] - centre[:, :, None]) / size[:, :, None, None]  # (n, K, k_max, p)
+    if name == "daqp":
+        if workspace is not None:
+            workspace._reset((sizes, p))
+        rows, failed = _solve_daqp_pairs(hc, fc, sizes, workspace)
+    else:
+        rows, failed = _solve_loop(hc, fc, sizes, _qpsolvers_backend(name.split(":", 1)[1]))
+    fallback = np.zeros((n, nk), dtype=bool)
+    for (i, j), status in failed.items():
+        if name != "daqp":
+            raise SolverError(name, status, (i, j))
+    bad, d, beta, mu = _certify(hc, fc, rows, failed)
+    if name == "daqp" and bad.any():
+        for i, j in zip(*np.nonzero(bad), strict=True):
+            si, kj = sizes[0][i], sizes[1][j]
+            ok, status, r = _solve_daqp_cold(hc[i, j, :si], fc[i, j, :kj])
+            if not ok:
+                raise SolverError(name, f"{status} (fallback; first: "
+                                  f"{failed.get((int(i), int(j)), 'certificate failed')})",
+                                  (int(i), int(j)))
+            rows[i, j] = 0.0
+            rows[i, j, :si] = r[:si]
+            rows[i, j, s_max : s_max + kj] = r[si:]
+            fallback[i, j] = True
+            failed.pop((int(i), int(j)), None)
+        bad, d, beta, mu = _certify(hc, fc, rows, failed)
+    if bad.any():
+        i, j = (int(v[0]) for v in np.nonzero(bad))
+        again = " after the fallback" if name == "daqp" else ""
+        raise SolverError(name, "answer fails the separating-plane certificate (gap above "
+                          f"{_GAP_TOL:g} of the pair's size){again}", (i, j))
+    link_points = beta @ hp  # (n, K, s) @ (n, s, p): sum beta h, in the input frame
+    obstacle_points = (mu.transpose(1, 0, 2) @ fp).transpose(1, 0, 2)
+    return DistanceMatrix(d * size, link_points, obstacle_points, beta, mu, fallback, sizes, name)
+
+
+def _solve_loop(
+    hc: NDArray[np.float64], fc: NDArray[np.float64], sizes: tuple[tuple[int, ...], ...],
+    solve: Callable[..., tuple[bool, str, Any]],
+) -> tuple[NDArray[np.float64], dict[tuple[int, int], str]]:
+    n, nk, s_max, _ = hc.shape
+    k_max = fc.shape[2]
+    rows = np.zeros((n, nk, s_max + k_max))
+    failed: dict[tuple[int, int], str] = {}
+    for i in range(n):
+        for j in range(nk):
+            si, kj = sizes[0][i], sizes[1][j]
+            ok, status, r = solve(hc[i, j, :si], fc[i, j, :kj])
+            if not ok:
+                failed[(i, j)] = status
+                continue
+            rows[i, j, :si] = r[:si]
+            rows[i, j, s_max : s_max + kj] = r[si:]
+    return rows, failed
+
+
+def _weights(
+    rows: NDArray[np.float64], s_max: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Clipped, normalised (beta, mu) from the multiplier rows, and the raw sums before that."""
+    beta = np.maximum(rows[..., :s_max], 0.0)
+    mu = np.maximum(rows[..., s_max:], 0.0)
+    sb = beta.sum(axis=2)
+    sm = mu.sum(axis=2)
+    beta /= np.where(sb > 0, sb, 1.0)[..., None]
+    mu /= np.where(sm > 0, sm, 1.0)[..., None]
+    return beta, mu, np.minimum(sb, sm)
+
+
+def _certify(
+    hc: NDArray[np.float64], fc: NDArray[np.float64], rows: NDArray[np.float64],
+    failed: dict[tuple[int, int], str],
+) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """(bad, d, beta, mu): separating-plane check of every pair, in conditioned coordinates.
+
+    d = |op - lp| bounds D / L from above (both points lie in their hulls); the plane gap
+    min_k n.f_k - max_s n.h_s along n = (op - lp) / d bounds it from below. The padded vertices
+    repeat real ones, so they change neither hull nor the bounds.
+    """
+    beta, mu, least = _weights(rows, hc.shape[2])
+    diff = (mu[..., None, :] @ fc - beta[..., None, :] @ hc)[..., 0, :]  # op - lp, (n, K, p)
+    d = np.sqrt((diff * diff).sum(axis=2))
+    nrm = (diff / np.where(d > 0, d, 1.0)[..., None])[..., None]
+    lower = (fc @ nrm).min(axis=(2, 3)) - (hc @ nrm).max(axis=(2, 3))
+    gap = d - np.maximum(lower, 0.0)
+    bad = ~(gap <= _GAP_TOL) | (least < _WEIGHT_TOL)
+    for i, j in failed:
+        bad[i, j] = True
+    return bad, d, beta, mu
+
+
+def euclidean_distance(h: Any, f: Any, *, solver: str | None = None) -> DistanceResult:
+    """D_ij between the link conv(h) and the obstacle conv(f) (eq. 23), with closest points.
+
+    Args:
+        h: (s, p) link vertices, p = 2 or 3, in any Cartesian frame and length unit.
+        f: (k, p) obstacle vertices, same frame, unit and p.
+        solver: ``"daqp"`` (default; exact, fastest) or ``"qpsolvers:<name>"``.
+
+    Returns:
+        The :class:`DistanceResult`: D in the unit of ``h`` and ``f`` (0 when the hulls meet),
+        the weights of eq. 14-15 and the closest points in the input frame. The answer is
+        certified: the true distance is within 1e-9 of the pair's size of ``value``.
+
+    Raises:
+        InputError: bad points or solver (the message names the argument).
+        SolverError: the solver failed or its answer failed the certificate.
+
+    Example:
+        >>> rect = [(30, 20), (30, 50), (60, 50), (60, 20)]
+        >>> tri = [(10, 30), (20, 70), (30, 40)]
+        >>> round(euclidean_distance(rect, tri).value, 9)
+        0.0
+        >>> round(euclidean_distance(rect, [(x - 8, y) for x, y in tri]).value, 9)
+        8.0
+    """
+    h = as_points("h", h)
+    f = as_points("f", f, dim=h.shape[1])
+    return distance_matrix([h], [f], solver=solver).pair(0, 0)
