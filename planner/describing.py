@@ -238,6 +238,13 @@ def _qpsolvers_backend(solver: str) -> Callable[..., tuple]:
     return solve
 
 
+# HiGHS's default tolerances (1e-7, absolute) return vertices up to 1e-7 infeasible, with
+# negative entries: two points 1e-7 apart got J_l1 = -2e-7 (clipped to 0), which the certificate
+# then rejected, for the reference and for the exact fallback alike. At 1e-10 HiGHS gives up
+# ("Unknown") on a few badly scaled paper-form LPs far from the origin: those are solved again
+# at its defaults, and the certificate judges either answer.
+_HIGHS_TOLERANCES = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
+
 _QPSOLVERS_OPTIONS: dict[str, dict[str, Any]] = {
     "daqp": {"primal_tol": 1e-10},
     "highs": {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10},
@@ -253,13 +260,14 @@ def _primal_from_dual(z, lam_rows, lam_box, s, form):
 
 
 @functools.lru_cache(maxsize=64)
-def _casadi_solver(plugin: str, s: int, k: int, p: int, form: str) -> ca.Function:
+def _casadi_solver(plugin: str, s: int, k: int, p: int, form: str,
+                   tight: bool = True) -> ca.Function:
     extra = p + 2 if form == "paper" else 2 * p
     nx = s + k + extra
     opts: dict[str, Any] = {"error_on_fail": False}
     if plugin == "highs":
-        opts["highs"] = {"output_flag": False}
-    if plugin == "clp":
+        opts["highs"] = {"output_flag": False, **(_HIGHS_TOLERANCES if tight else {})}
+    if plugin == "clp" and tight:
         # CLP's default tolerances (1e-7, absolute) are the certificate's own: its vertices then
         # fail it on ~1 in 1000 ordinary pairs (residual 4.8e-7 on a separated planar pair).
         opts["clp"] = {"PrimalTolerance": 1e-10, "DualTolerance": 1e-10}
@@ -272,10 +280,13 @@ def _casadi_backend(plugin: str) -> Callable[..., tuple]:
         s, p = h.shape
         k = f.shape[0]
         c, _, b = primal_lp(h, f, form)
-        solver = _casadi_solver(plugin, s, k, p, form)
-        res = solver(g=c, a=casadi_primal_data(s, k, p, form)(h, f), lba=b, uba=b, lbx=0.0,
-                     ubx=np.inf)
-        stats = solver.stats()
+        for tight in (True, False):  # tight tolerances first (see _HIGHS_TOLERANCES)
+            solver = _casadi_solver(plugin, s, k, p, form, tight)
+            res = solver(g=c, a=casadi_primal_data(s, k, p, form)(h, f), lba=b, uba=b, lbx=0.0,
+                         ubx=np.inf)
+            stats = solver.stats()
+            if stats.get("success", False):
+                break
         if not stats.get("success", False):
             raise SolverError(f"casadi:{plugin}", str(stats.get("return_status", "failed")), pair)
         # casadi's multipliers enter the Lagrangian as + lam_a^T (A x - b): the dual is -lam_a.
@@ -298,7 +309,10 @@ def _solve_reference(h, f, form, pair=None):
 
     s, p = h.shape
     c, a, b = primal_lp(h, f, form)
-    res = linprog(c, A_eq=a, b_eq=b, bounds=(0, None), method="highs")
+    for options in (_HIGHS_TOLERANCES, {}):  # tight first (see _HIGHS_TOLERANCES)
+        res = linprog(c, A_eq=a, b_eq=b, bounds=(0, None), method="highs", options=options)
+        if res.status == 0:
+            break
     if res.status != 0:
         raise SolverError("reference", res.message, pair)
     return _primal_solution(res.x, s, f.shape[0], p, form, res.eqlin.marginals[:p])
