@@ -19,8 +19,8 @@ and compiled engines give the same trajectory to 1e-9.
 
 The controller part of ``closed_loop`` is :func:`planner.control.control_law` itself and the
 plant part is the arm's own ``step``; nothing is written twice. A pair whose certificate fails
-(score > 1) makes the rollout redo that sample through the plain path, whose exact fallback
-repairs it.
+(score > 1, or daqp reports failure) makes the rollout redo that sample through the plain
+path, whose polish and exact fallback repair it.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ import numpy as np
 from planner._casadi import Buffered
 from planner.control import ConfigurationController
 from planner.describing import _REG, DescribingWorkspace, _batch_functions
-from planner.errors import PlannerError, SolverError
+from planner.errors import PlannerError
 
 __all__ = ["FusedStep", "compile_functions"]
 
@@ -122,8 +122,10 @@ class FusedStep:
             sol, _, flag, info = self.workspace.solve(pair, self._hess, self._g,
                                                       a[pair * m : (pair + 1) * m], bu, bl,
                                                       self._key)
-            if flag < 1:
-                raise SolverError("daqp", f"exitflag {flag}", divmod(pair, self.pairs // self.n))
+            if flag < 1:  # NaN fails the certificate: the rollout redoes the sample exactly
+                self._z[pair] = np.nan
+                self._lam[pair] = np.nan
+                continue
             self._z[pair] = sol
             self._lam[pair] = info["lam"]
         args = self._loop.args

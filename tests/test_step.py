@@ -61,3 +61,19 @@ def test_fused_step_refuses_the_distance_metric():
 def test_unknown_engine_is_an_input_error():
     with pytest.raises(InputError, match="engine"):
         rollout(load("paper-fig4"), engine="gpu")
+
+
+def test_a_failing_daqp_solve_in_the_fused_step_is_redone_exactly(monkeypatch, plain):
+    import planner.describing as describing
+
+    real = describing.DescribingWorkspace.solve
+    calls = {"n": 0}
+
+    def flaky(self, *args):
+        calls["n"] += 1
+        x, f, flag, info = real(self, *args)
+        return (x, f, -2, info) if calls["n"] % 97 == 0 else (x, f, flag, info)
+
+    monkeypatch.setattr(describing.DescribingWorkspace, "solve", flaky)
+    traj = rollout(load("paper-fig4"), engine="fused")
+    assert traj.ok and np.max(np.abs(traj.q - plain.q)) <= 1e-9
