@@ -67,6 +67,7 @@ obstacles, see the README of this module's tests and the final report; the media
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -91,16 +92,16 @@ __all__ = [
 
 DEFAULT_SOLVER = "daqp"
 _INF = 1e30  # daqp's infinity
-_REG = 1e-5  # proximal weight on lam (conditioned units); larger is better conditioned for daqp
-_SUM_TOL = 1e-13  # stop the proximal loop when |sum beta - 1|, |sum mu - 1| <= this
-_MAX_PROX = 6  # proximal solves at most
+_REG = 1e-3  # proximal weight on lam (conditioned units); see the module notes for the choice
+_SUM_TOL = 1e-12  # stop the proximal loop when |sum beta - 1|, |sum mu - 1| <= this
+_MAX_PROX = 8  # proximal solves at most
 _GAP_TOL = 1e-9  # certificate: upper - lower bound on D, relative to the pair's size L
 _WEIGHT_TOL = 1e-12  # a hull whose multipliers sum below this has no closest point: failure
 _DAQP = {"primal_tol": 1e-12}  # daqp's default 1e-6 leaves visibly infeasible faces
 # daqp exit flags: 1 optimal; 4 "optimal" found on its noise floor, violating a constraint by
 # more than primal_tol (measured: a touching pair answered 1.1e-5 of its size): a failure here.
-_FALLBACK_REG = 1e-3
-_FALLBACK_PROX = 12
+_FALLBACK_REG = 1e-1
+_FALLBACK_PROX = 40
 
 
 @dataclass(frozen=True)
@@ -326,7 +327,7 @@ def _solve_daqp_pairs(
 
 
 def _solve_daqp_cold(h: NDArray[np.float64], f: NDArray[np.float64]) -> tuple[bool, str, Any]:
-    """One pair, cold, with a larger proximal weight: the default path's fallback."""
+    """One pair, cold, with a larger proximal weight (better conditioned, more solves)."""
     p = h.shape[1]
     hess, _, g = dual_qp(h, f, _FALLBACK_REG)
     bu, bl = np.zeros(g.shape[0]), np.full(g.shape[0], -_INF)
@@ -337,6 +338,73 @@ def _solve_daqp_cold(h: NDArray[np.float64], f: NDArray[np.float64]) -> tuple[bo
 
     ok, status, rows, _ = _prox_loop(once, p, np.zeros(2), _FALLBACK_REG, _FALLBACK_PROX)
     return ok, status, rows
+
+
+def _solve_by_faces(h: NDArray[np.float64], f: NDArray[np.float64]) -> tuple[bool, str, Any]:
+    """Exact D by enumeration: the closest points of every pair of vertex subsets.
+
+    An optimal pair of points has a representation on vertex subsets A of h and B of f with
+    independent edge directions and |A| + |B| <= p + 2 (p + 1 when D > 0); on such subsets
+    the closest points of the affine hulls are unique and solve a small least-squares problem.
+    Every subset pair whose solution has non-negative weights gives two points of the hulls,
+    so the smallest such distance is D. No tolerance decides which face is active, which makes
+    this the last resort for the near-degenerate pairs where daqp's active set goes wrong
+    (coincident or nearly coincident vertices, faces parallel to 1e-9). Cost grows like
+    s^(p+1) k: pairs beyond _FACES_MAX subset pairs are refused.
+    """
+    s, p = h.shape
+    k = f.shape[0]
+    best, best_rows = np.inf, None
+    for a in range(1, min(s, p + 1) + 1):
+        for b in range(1, min(k, p + 2 - a) + 1):
+            ia = np.array(list(itertools.combinations(range(s), a)))
+            ib = np.array(list(itertools.combinations(range(k), b)))
+            if ia.shape[0] * ib.shape[0] > _FACES_MAX:
+                return False, f"too many faces to enumerate (more than {_FACES_MAX})", None
+            ha, fb = h[ia], f[ib]  # (na, a, p), (nb, b, p)
+            r0 = ha[:, None, 0, :] - fb[None, :, 0, :]  # (na, nb, p)
+            m = np.concatenate([np.broadcast_to((ha[:, 1:] - ha[:, :1])[:, None],
+                                                (ia.shape[0], ib.shape[0], a - 1, p)),
+                                np.broadcast_to(-(fb[:, 1:] - fb[:, :1])[None],
+                                                (ia.shape[0], ib.shape[0], b - 1, p))],
+                               axis=2).swapaxes(2, 3)  # (na, nb, p, a + b - 2)
+            if a + b > 2:
+                x = -(np.linalg.pinv(m, rcond=1e-12) @ r0[..., None])[..., 0]
+            else:
+                x = np.zeros((ia.shape[0], ib.shape[0], 0))
+            resid = r0 + (m @ x[..., None])[..., 0]
+            wa = np.concatenate([1.0 - x[..., : a - 1].sum(axis=2, keepdims=True),
+                                 x[..., : a - 1]], axis=2)
+            wb = np.concatenate([1.0 - x[..., a - 1 :].sum(axis=2, keepdims=True),
+                                 x[..., a - 1 :]], axis=2)
+            ok = (wa >= -1e-12).all(axis=2) & (wb >= -1e-12).all(axis=2)
+            dist = np.where(ok, np.sqrt((resid * resid).sum(axis=2)), np.inf)
+            u, v = np.unravel_index(int(np.argmin(dist)), dist.shape)
+            if dist[u, v] < best:
+                best = float(dist[u, v])
+                best_rows = np.zeros(s + k)
+                np.add.at(best_rows, ia[u], np.maximum(wa[u, v], 0.0))
+                np.add.at(best_rows, s + ib[v], np.maximum(wb[u, v], 0.0))
+    if best_rows is None:  # pragma: no cover - single vertices always qualify
+        return False, "no face pair found", None
+    return True, "optimal", best_rows
+
+
+_FACES_MAX = 200_000
+
+
+def _fallback(h: NDArray[np.float64], f: NDArray[np.float64]) -> tuple[Any, str]:
+    """Rows of a certified answer for one conditioned pair, or (None, why not)."""
+    statuses = []
+    for name, solve in (("daqp cold", _solve_daqp_cold), ("faces", _solve_by_faces)):
+        ok, status, rows = solve(h, f)
+        if ok:
+            bad, *_ = _certify(h[None, None], f[None, None], rows[None, None], {})
+            if not bad[0, 0]:
+                return rows, "optimal"
+            status = "fails the certificate"
+        statuses.append(f"{name}: {status}")
+    return None, "fallback failed (" + "; ".join(statuses) + ")"
 
 
 _QPSOLVERS_OPTIONS: dict[str, dict[str, Any]] = {
@@ -477,23 +545,21 @@ def distance_matrix(
     bad, d, beta, mu = _certify(hc, fc, rows, failed)
     if name == "daqp" and bad.any():
         for i, j in zip(*np.nonzero(bad), strict=True):
+            pair = (int(i), int(j))
             si, kj = sizes[0][i], sizes[1][j]
-            ok, status, r = _solve_daqp_cold(hc[i, j, :si], fc[i, j, :kj])
-            if not ok:
-                raise SolverError(name, f"{status} (fallback; first: "
-                                  f"{failed.get((int(i), int(j)), 'certificate failed')})",
-                                  (int(i), int(j)))
+            first = failed.pop(pair, "certificate failed")
+            r, status = _fallback(hc[i, j, :si], fc[i, j, :kj])
+            if r is None:
+                raise SolverError(name, f"{status} (first try: {first})", pair)
             rows[i, j] = 0.0
             rows[i, j, :si] = r[:si]
             rows[i, j, s_max : s_max + kj] = r[si:]
             fallback[i, j] = True
-            failed.pop((int(i), int(j)), None)
         bad, d, beta, mu = _certify(hc, fc, rows, failed)
     if bad.any():
         i, j = (int(v[0]) for v in np.nonzero(bad))
-        again = " after the fallback" if name == "daqp" else ""
         raise SolverError(name, "answer fails the separating-plane certificate (gap above "
-                          f"{_GAP_TOL:g} of the pair's size){again}", (i, j))
+                          f"{_GAP_TOL:g} of the pair's size)", (i, j))
     link_points = beta @ hp  # (n, K, s) @ (n, s, p): sum beta h, in the input frame
     obstacle_points = (mu.transpose(1, 0, 2) @ fp).transpose(1, 0, 2)
     return DistanceMatrix(d * size, link_points, obstacle_points, beta, mu, fallback, sizes, name)
@@ -540,7 +606,8 @@ def _certify(
 
     d = |op - lp| bounds D / L from above (both points lie in their hulls); the plane gap
     min_k n.f_k - max_s n.h_s along n = (op - lp) / d bounds it from below. The padded vertices
-    repeat real ones, so they change neither hull nor the bounds.
+    repeat real ones, so they change neither hull nor the bounds. Pairs that fail get a second
+    look through :func:`_refined_lower` (near contact the rounding of a short op - lp tilts n).
     """
     beta, mu, least = _weights(rows, hc.shape[2])
     diff = (mu[..., None, :] @ fc - beta[..., None, :] @ hc)[..., 0, :]  # op - lp, (n, K, p)
@@ -551,7 +618,83 @@ def _certify(
     bad = ~(gap <= _GAP_TOL) | (least < _WEIGHT_TOL)
     for i, j in failed:
         bad[i, j] = True
+    for i, j in zip(*np.nonzero(bad & (least >= _WEIGHT_TOL)), strict=True):
+        if (int(i), int(j)) in failed:
+            continue
+        h, f = hc[i, j], fc[i, j]
+        for b, m in ((beta[i, j], mu[i, j]), _polish(h, f, beta[i, j], mu[i, j])):
+            diff_ij = m @ f - b @ h
+            d_ij = float(np.sqrt(diff_ij @ diff_ij))
+            if d_ij <= _GAP_TOL or d_ij - _refined_lower(h, f, b, m, diff_ij) <= _GAP_TOL:
+                beta[i, j], mu[i, j], d[i, j], bad[i, j] = b, m, d_ij, False
+                break
     return bad, d, beta, mu
+
+
+def _polish(h: NDArray[np.float64], f: NDArray[np.float64], beta: NDArray[np.float64],
+            mu: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The weights moved, as little as possible, to the exact closest points of their faces.
+
+    On the supports (weights above _SUPPORT) the closest points of the two affine hulls solve
+    a small least-squares problem, op - lp = r0 + M x with x the weights past each support's
+    first vertex; x = x0 + M^+ (-r0 - M x0) is the least-squares solution nearest the solver's
+    x0, computed by SVD to machine precision. Near contact daqp's multipliers are off by up
+    to ~1e-7 (measured), which this removes. Weights pushed below 0 are clipped (the
+    certificate then judges); the result is normalised like the solver's.
+    """
+    sh, sf = np.flatnonzero(beta > _SUPPORT), np.flatnonzero(mu > _SUPPORT)
+    if sh.size == 0 or sf.size == 0 or sh.size + sf.size == 2:
+        return beta, mu
+    a, b = h[sh], f[sf]
+    m = np.hstack([(a[1:] - a[0]).T, -(b[1:] - b[0]).T])
+    x0 = np.r_[beta[sh[1:]], mu[sf[1:]]] / np.r_[np.full(sh.size - 1, beta[sh].sum()),
+                                                  np.full(sf.size - 1, mu[sf].sum())]
+    x = x0 + np.linalg.lstsq(m, -(a[0] - b[0]) - m @ x0, rcond=1e-13)[0]
+    bw, mw = np.zeros_like(beta), np.zeros_like(mu)
+    bw[sh] = np.maximum(np.r_[1.0 - x[: sh.size - 1].sum(), x[: sh.size - 1]], 0.0)
+    mw[sf] = np.maximum(np.r_[1.0 - x[sh.size - 1 :].sum(), x[sh.size - 1 :]], 0.0)
+    return bw / bw.sum(), mw / mw.sum()
+
+
+_SUPPORT = 1e-9  # weight above which a vertex is part of the touching face
+_ACTIVE = 1e-10  # a vertex this close to its supporting plane (conditioned units) is on it
+
+
+def _refined_lower(h: NDArray[np.float64], f: NDArray[np.float64], beta: NDArray[np.float64],
+                   mu: NDArray[np.float64], diff: NDArray[np.float64]) -> float:
+    """A sharper lower bound on D / L for one pair, from a normal cleaned of rounding.
+
+    Near contact op - lp is short, and the ~1e-13 by which the solver's weights slide the
+    points along their faces tilts n = (op - lp) / d by ~1e-13 / d: vertices far along the
+    faces then cost the plane bound up to that times their distance, although D itself is
+    right to second order. The true normal is orthogonal to both touching faces (the vertices
+    with weight, and any others on the supporting planes), so op - lp is projected onto the
+    complement of the faces' directions, which removes the tilt; the faces are then grown by
+    the vertices found on the planes of the cleaner n, and the projection repeated. Every unit
+    n gives a valid bound (D >= min_k n.f_k - max_s n.h_s), so the best one seen is returned.
+    """
+    n = diff / np.linalg.norm(diff)
+    best = float((f @ n).min() - (h @ n).max())
+    on_h, on_f = beta[: h.shape[0]] > _SUPPORT, mu[: f.shape[0]] > _SUPPORT
+    for _ in range(3):
+        faces = np.vstack([h[on_h][1:] - h[on_h][0], f[on_f][1:] - f[on_f][0]])
+        if faces.shape[0]:
+            _, sv, vt = np.linalg.svd(faces)
+            rank = int((sv > 1e-12 * float(sv[0])).sum()) if sv[0] > 0.0 else 0
+            if rank >= n.size:
+                break
+            m = vt[rank:].T @ (vt[rank:] @ diff)
+            norm = float(np.linalg.norm(m))
+            if norm == 0.0:
+                break
+            n = m / norm
+        ph, pf = h @ n, f @ n
+        best = max(best, float(pf.min() - ph.max()))
+        grown_h, grown_f = on_h | (ph >= ph.max() - _ACTIVE), on_f | (pf <= pf.min() + _ACTIVE)
+        if (grown_h == on_h).all() and (grown_f == on_f).all():
+            break
+        on_h, on_f = grown_h, grown_f
+    return best
 
 
 def euclidean_distance(h: Any, f: Any, *, solver: str | None = None) -> DistanceResult:
