@@ -94,7 +94,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if out is not None and not Path(out).resolve().parent.is_dir():
             raise InputError(f"output: folder {str(Path(out).parent)!r} does not exist")
     update, bar = _progress(sys.stderr.isatty() and not args.quiet)
-    traj = rollout(problem, avoidance=False if args.no_avoidance else None, progress=update)
+    traj = rollout(problem, avoidance=False if args.no_avoidance else None, progress=update,
+                   engine=args.engine)
     if bar is not None:
         bar.close()
     s = traj.summary()
@@ -184,6 +185,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="override the problem's clearance measure")
     run.add_argument("--fail-on-collision", action="store_true",
                      help="exit 3 when any link touches an obstacle")
+    run.add_argument("--engine", choices=("auto", "plain", "fused", "compiled"), default="auto",
+                     help="how the loop is evaluated (same results); compiled needs a C compiler")
     run.add_argument("--json", action="store_true", help="print the summary as JSON")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_cmd_run)
