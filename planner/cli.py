@@ -86,10 +86,20 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from planner.rollout import rollout, write_csv
 
     problem = load(args.problem)
-    if args.metric is not None:
+    if args.metric is not None or args.j_min is not None:
         from dataclasses import replace
 
-        problem = problem.replace(avoidance=replace(problem.avoidance, metric=args.metric))
+        av = problem.avoidance
+        metric = args.metric or av.metric
+        if (metric == "describing") != (av.metric == "describing") and args.j_min is None:
+            kind = "the paper's dimensionless J" if av.metric == "describing" else \
+                f"a length in {problem.length_unit}"
+            raise InputError(f"--j-min: --metric {metric} changes what j_min means (the "
+                             f"problem's j_min = {av.j_min:g} is {kind}); give --j-min too")
+        j_min = av.j_min if args.j_min is None else args.j_min
+        if not j_min > 0 or (metric == "describing" and j_min >= 2):
+            raise InputError(f"--j-min: must be > 0 (and < 2 for the paper's J), got {j_min:g}")
+        problem = problem.replace(avoidance=replace(av, metric=metric, j_min=j_min))
     for out in (args.csv, args.plot):
         if out is not None and not Path(out).resolve().parent.is_dir():
             raise InputError(f"output: folder {str(Path(out).parent)!r} does not exist")
@@ -183,6 +193,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-avoidance", action="store_true", help="switch obstacle avoidance off")
     run.add_argument("--metric", choices=("describing", "l1", "distance"),
                      help="override the problem's clearance measure")
+    run.add_argument("--j-min", type=float, default=None,
+                     help="override the threshold (needed when --metric changes its meaning)")
     run.add_argument("--fail-on-collision", action="store_true",
                      help="exit 3 when any link touches an obstacle")
     run.add_argument("--engine", choices=("auto", "plain", "fused", "compiled"), default="auto",

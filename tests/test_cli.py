@@ -35,6 +35,8 @@ def test_j_json_and_l1_form(capsys):
     (["run", "no-such-problem"], "neither a file nor a bundled problem"),
     (["run", "missing.toml"], "no such file"),
     (["run", "paper-fig4", "--csv", "/no/such/folder/out.csv"], "does not exist"),
+    (["run", "paper-fig4", "--metric", "l1"], "--j-min: --metric l1 changes what j_min means"),
+    (["run", "paper-fig4", "--j-min", "3"], "--j-min: must be > 0 (and < 2"),
 ])
 def test_bad_input_exits_2_with_one_line(argv, words, capsys):
     assert main(argv) == 2
@@ -76,3 +78,9 @@ def test_console_script_is_installed():
     res = subprocess.run([sys.executable, "-m", "planner.cli", "j", "--link", RECT,
                           "--obstacle", TRI], capture_output=True, text=True, check=False)
     assert res.returncode == 0 and "J = 0 " in res.stdout
+
+
+def test_metric_override_with_a_length_threshold_runs(capsys):
+    assert main(["run", "paper-fig4", "--metric", "l1", "--j-min", "8", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["collided"] is False and data["min_j"] > 6.0  # mm, L1 >= Euclidean
