@@ -513,15 +513,33 @@ def describing_matrix(
         raise InputError("links: need at least one link vertex set")
     if len(obstacles) == 0:
         raise InputError("obstacles: need at least one obstacle vertex set")
+    if workspace is not None and (name != "daqp" or workspace.form != form):
+        raise InputError("workspace: a workspace serves the 'daqp' back-end and its own form")
+    hp, p = _uniform(links, "links", None)
+    fp, _ = _uniform(obstacles, "obstacles", p)
+    if hp is not None and fp is not None:  # the common case: one array each, checked at once
+        sizes = ((hp.shape[1],) * hp.shape[0], (fp.shape[1],) * fp.shape[0])
+        return solve_padded(hp, fp, sizes, form=form, backend=name, workspace=workspace)
     first = as_points("links[0]", links[0])
     p = first.shape[1]
     hs = [first] + [as_points(f"links[{i}]", h, dim=p) for i, h in enumerate(links[1:], 1)]
     fs = [as_points(f"obstacles[{j}]", f, dim=p) for j, f in enumerate(obstacles)]
-    if workspace is not None and (name != "daqp" or workspace.form != form):
-        raise InputError("workspace: a workspace serves the 'daqp' back-end and its own form")
     sizes = (tuple(h.shape[0] for h in hs), tuple(f.shape[0] for f in fs))
     hp, fp = _pad(hs, max(sizes[0])), _pad(fs, max(sizes[1]))
     return solve_padded(hp, fp, sizes, form=form, backend=name, workspace=workspace)
+
+
+def _uniform(sets, name, dim):
+    """All sets as one (count, size, p) array when they share a shape and pass every check
+    of :func:`as_points`; (None, p) otherwise, and the per-set path names what is wrong."""
+    try:
+        arr = np.asarray(sets, dtype=np.float64)
+    except (TypeError, ValueError):
+        return None, dim
+    if (arr.ndim != 3 or arr.shape[1] == 0 or arr.shape[2] not in (2, 3)
+            or (dim is not None and arr.shape[2] != dim) or not np.isfinite(arr).all()):
+        return None, dim
+    return arr, arr.shape[2]
 
 
 def solve_padded(
