@@ -6,63 +6,83 @@ p = 2 or 3, the paper's Cartesian distance (eq. 23) is::
     D_ij = min |h - f|  over h in H_i, f in F_j
          = min |sum_s beta_s h_s - sum_k mu_k f_k|  s.t.  sum beta = sum mu = 1, beta, mu >= 0,
 
-the QP ``min 1/2 |H^T beta - F^T mu|^2`` over the convex-combination weights of eq. 14-15. D has
-the unit of the input coordinates, is 0 exactly when the hulls meet, and is invariant under
-translations and rotations of the scene and proportional to its scale (unlike J).
+the QP ``min 1/2 |H^T beta - F^T mu|^2`` over the convex-combination weights of eq. 14-15. All
+points are in one Cartesian frame (any); D has the unit of the input coordinates, the closest
+points are in the input frame, D is 0 exactly when the hulls meet, and it is invariant under
+translations and rotations and proportional to the length unit (unlike J, describing.py).
 
-Formulation. Its Hessian M^T M, M = [H^T, -F^T], has rank <= p, and its objective is D^2 / 2,
-so a solver that stops at an objective tolerance eps leaves an error up to sqrt(2 eps) in D at
-contact. Solved through qpsolvers on the weights themselves (centred and scaled, tight
-tolerances), measured on 450 random planar pairs against :func:`planner.geometry.polygon_distance`
-(max |D - D_ref| / L over 150 separated / 150 touching / 150 intersecting pairs, L = scene
-size)::
+Formulation. The weights QP has a Hessian M^T M, M = [H^T, -F^T], of rank <= p, and its
+objective is D^2 / 2: a solver that stops at an objective tolerance eps leaves up to
+sqrt(2 eps) in D at contact. Solved through ``qpsolvers.solve_problem`` on the weights (centred
+and scaled, tight tolerances), measured against :func:`planner.geometry.polygon_distance` on 450
+random planar pairs (max |D - D_ref| / L, L = scene size, over 150 separated / 150 touching /
+150 intersecting pairs; median time a pair)::
 
-    daqp (eps_prox)   2e-10 / 2.6e-4 / 2.1e-4, 1 not found     60 us
-    proxqp            2.9e-10 / 7.2e-9 / 5.7e-10                150 us
-    clarabel          1e-11 / 9.8e-7 / 8.7e-7, 9 not found      760 us
-    highs             1.2e-7 / 8.2e-6 / 2.6e-5, 4 time-outs     870 us
-    osqp (1e-12 tol)  181 of 450 not found; default tol: 2.3e-2  740-920 us
+    daqp (eps_prox)    2.0e-10 / 2.6e-4 / 2.1e-4, 1 not found          60 us
+    proxqp (1e-12)     2.9e-10 / 7.2e-9 / 5.7e-10                     150 us
+    clarabel (1e-12)   1.0e-11 / 9.8e-7 / 8.7e-7, 9 not found         760 us
+    highs (1e-12)      1.2e-7 / 8.2e-6 / 2.6e-5, 4 time-outs          870 us
+    osqp               default tolerances 2.3e-2; at 1e-12, 181 of 450 not found
 
-None is exact at contact. This module therefore solves the Lagrange dual of that QP, in the
-p + 2 variables z = (w, lam_a, lam_b)::
+None is exact at contact, and proximal-point iterations on the weights converge slowly there
+(the curvature along the touching faces is ~0). This module solves instead the Lagrange dual
+of that QP, in the p + 2 variables z = (w, lam_a, lam_b)::
 
     min 1/2 |w|^2 - lam_a - lam_b  s.t.  -h_s . w + lam_a <= 0,  f_k . w + lam_b <= 0,
 
-whose multipliers are beta and mu (the weights come with the solution) and whose optimal
-w = sum beta h - sum mu f is the closest-point difference: its Hessian is the identity in w, so
-an active-set solver returns the exact face. lam is free and enters linearly; it gets a proximal
-term ``reg/2 |lam - c|^2`` (reg = 1e-5 in conditioned units) whose centre c is moved to the
-last lam and the QP re-solved (warm, about one active-set iteration) until sum beta = 1 to 1e-13:
-proximal-point iterations, two or three solves, exact in the limit (and one solve when the hulls
-meet, where lam = 0 = c). Coordinates are centred on the pair's centroid and divided by its
-size L, so every row is O(1). Measured on 1800 random pairs (2D and 3D, 600 each separated,
-touching, intersecting; gap of the certificate below, relative to L), all with the same dual
-and proximal loop::
+whose multipliers are beta and mu (the weights come with the solution) and whose optimum
+w = sum beta h - sum mu f is the closest-point difference, with Hessian I in w, so that an
+active-set solver lands on the exact faces. lam is free and enters linearly: it gets a proximal
+term ``reg/2 |lam - c|^2`` and the QP is re-solved, warm (one active-set iteration), with c
+moved to the last lam until sum beta = sum mu = 1 to 1e-12 (the KKT residual is exactly
+reg |lam - c|): proximal-point iterations, converging by a factor ~reg a solve, one solve when
+the hulls meet (lam = 0 = c), about four from cold otherwise, two or three warm. Coordinates
+are centred on each pair's bounding box and divided by its half-width L, so rows are O(1).
+reg = 1e-3 (conditioned units) is measured: on 8000 near-contact pairs (gaps 1e-11..1e-3 of L,
+faces parallel, vertices on the contact planes) daqp needed the fallback below for 17 pairs at
+reg = 1e-5, 3 at 1e-4, none at 1e-3 or 1e-2 (1e-2 costs ~20 % more time).
 
-    daqp, direct                 max 1e-12 / 1e-14 / 1.5e-14, no failure      ~8 us a pair
-    qpsolvers "daqp"             max 1.7e-13 / 1e-14 / 1.5e-14                 ~80 us
-    qpsolvers "proxqp" (1e-12)   max 4e-12 / 1e-7 / 9e-10, 3 of 360 not found  ~310 us
-    qpsolvers "clarabel"         max 3e-12 / 9e-7 / 8e-7                       ~760 us
-    qpsolvers "highs"            19 of 360 not found, separated 1.4e-8         ~2400 us
-    qpsolvers "osqp"             156 of 360 not found                          ~2000 us
+Solvers, all on that dual with the same loop, polish and certificate, measured on 800 random
+pairs (2D and 3D; separated, touching, intersecting, degenerate: duplicated, collinear,
+identical sets, single points; 200 pairs for highs and osqp); "failed" = SolverError (not found,
+or the certificate below rejected the answer); error = max |D - polygon_distance| / L in 2D::
 
-So the default is daqp, called directly (``"daqp"``; fast path, batched over all pairs with
-reusable ``daqp.Model`` workspaces). ``"qpsolvers:<name>"`` solves the same dual through
-``qpsolvers.solve_problem``, the uniform API, with any installed solver; interior-point and
-ADMM solvers are not exact at contact and their answers may fail the certificate there.
+    daqp, direct        0 failed,              error 8e-14          default (fast path)
+    qpsolvers "daqp"    0 failed,              error 2e-14          ~170 us a pair
+    qpsolvers "proxqp"  2 of 800 not found,    error 5e-10          ~330 us
+    qpsolvers "clarabel" 232 of 800 rejected (touching, intersecting: ~1e-6 off)  ~1100 us
+    qpsolvers "highs"   11 of 200 failed                            ~1200 us
+    qpsolvers "osqp"    61 of 200 not found                         ~2000 us
+
+The default, ``"daqp"``, calls daqp directly through reusable ``daqp.Model`` workspaces, all
+pairs of a :func:`distance_matrix` call from one vectorised data build: that is the fast path.
+``"qpsolvers:<name>"`` solves the same dual through ``qpsolvers.solve_problem``, the uniform API,
+with any installed solver. Larger default-path scans: 8000 random pairs (as above) and 64000
+pairs in batched calls, none needed the fallback, max 2D error 1.2e-11 / 3e-13; 16000
+near-contact pairs against their constructed distance, 2 fallbacks, every answer within
+1e-9 L + 1e-14 |x|_max (the rounding of the input itself).
 
 Certificate. With lp = sum beta h, op = sum mu f (weights clipped at 0 and normalised, so both
-points lie in their hulls) and n = (op - lp) / |op - lp|, every point of H_i lies below and every
-point of F_j above the slab between the planes n.x = max_s n.h_s and n.x = min_k n.f_k, so
-``lower = min_k n.f_k - max_s n.h_s <= D_ij <= |op - lp|``. An answer is accepted when
-``|op - lp| - max(lower, 0) <= 1e-9 L``; that certifies D to 1e-9 of the pair's size whichever
-solver produced it. A default-path pair that fails is solved again cold with a larger proximal
-weight and more iterations; if that also fails, :class:`~planner.errors.SolverError` names the
-solver, the status and the pair.
+points lie in their hulls) and a unit n, every point of H_i lies on one side of the slab
+between the planes n.x = max_s n.h_s and n.x = min_k n.f_k and every point of F_j on the other,
+so ``lower = min_k n.f_k - max_s n.h_s <= D_ij <= |op - lp|``. An answer is accepted when
+``|op - lp| - max(lower, 0) <= 1e-9 L``, which certifies D to 1e-9 of the pair's size whatever
+produced it. n = (op - lp) / |op - lp| first; for a pair that fails, (1) the weights are
+polished: moved, least-squares, to the exact closest points of the faces they support (near
+contact daqp's multipliers are off by up to ~1e-7; D itself only to second order); (2) n is
+cleaned of the rounding of a short op - lp by projecting it off the touching faces. A default
+path pair that still fails is solved again: cold, with reg = 0.1; then exactly, by enumerating
+vertex subsets (:func:`_solve_by_faces`, for pairs where daqp's active set goes wrong: nearly
+coincident vertices, exit flags -2 and 4). If that fails too, or for an explicit
+``"qpsolvers:<name>"``, :class:`~planner.errors.SolverError` names the solver, the status and
+the pair.
 
-Timing (2-core x86, Python 3, daqp 0.11): :func:`distance_matrix` for 4 segment links x 3 box
-obstacles, see the README of this module's tests and the final report; the median is about
-5-6 us a pair with a :class:`DistanceWorkspace` and 8-9 us without.
+Timing (2-core x86, Python 3.11, daqp 0.11, numpy 2.4): :func:`distance_matrix` on 4 segment
+links x 3 boxes, a 4-link arm moving 3000 control steps (median of the per-call wall time,
+first 100 calls dropped, divided by the 12 pairs): 3D boxes (8 vertices) 18 us a pair with a
+:class:`DistanceWorkspace`, 22.5 us without; planar boxes (4 vertices) 17.5 / 21.5 us. About a
+third of it is daqp (~2 us a warm solve); the rest is Python and numpy. The qpsolvers path
+costs ~170 us a pair with daqp.
 """
 
 from __future__ import annotations
@@ -218,14 +238,15 @@ def _conditioning(
 class DistanceWorkspace:
     """Reusable daqp workspaces for repeated :func:`distance_matrix` calls on one scene shape.
 
-    Each pair keeps its ``daqp.Model`` and its last lam, so the next call starts from the last
-    active set and proximal centre (a control loop's next QP differs little from the last). A
+    Each pair keeps its ``daqp.Model`` and its last two lam, so the next call starts from the
+    last active set and a proximal centre extrapolated from them (a control loop's next QP
+    differs little from the last): about two warm solves a pair instead of four cold ones. A
     workspace carries state: give each loop or thread its own.
     """
 
     _models: dict[tuple[int, int], Any] = field(default_factory=dict, repr=False)
-    _centres: dict[tuple[int, int], tuple[float, float]] = field(default_factory=dict,
-                                                                  repr=False)
+    _centres: dict[tuple[int, int], tuple[float, float, float, float]] = field(
+        default_factory=dict, repr=False)
     _key: tuple[Any, ...] | None = field(default=None, repr=False)
 
     def _reset(self, key: tuple[Any, ...]) -> None:
@@ -284,7 +305,10 @@ def _solve_daqp_pairs(
         for j in range(nk):
             kj = sizes[1][j]
             a = g[i, j] if full else np.concatenate([g[i, j, :si], g[i, j, s_max : s_max + kj]])
-            ca, cb = centres.get((i, j), (0.0, 0.0))
+            # The proximal centre: lam of the last call, extrapolated through the one before
+            # (a moving arm's lam drifts smoothly), or 0, where a pair in contact has it.
+            ca, cb, ca0, cb0 = centres.get((i, j), (0.0, 0.0, 0.0, 0.0))
+            ca, cb = 2.0 * ca - ca0, 2.0 * cb - cb0
             q[p] = -1.0 - _REG * ca
             q[p + 1] = -1.0 - _REG * cb
             key = (i, j) if workspace is not None else (si, kj)
@@ -296,6 +320,7 @@ def _solve_daqp_pairs(
                 models[key] = model
             else:
                 model.update(A=a, f=q)
+            last_step = 0.0
             for solve in range(_MAX_PROX):
                 if solve:
                     q[p] = -1.0 - _REG * ca
@@ -306,17 +331,22 @@ def _solve_daqp_pairs(
                     break
                 la, lb = float(x[p]), float(x[p + 1])
                 # KKT: sum beta = 1 - reg (lam_a - c_a), likewise mu: stop once both are 1.
-                done = _REG * max(abs(la - ca), abs(lb - cb)) <= _SUM_TOL
-                ca, cb = la, lb
-                if done:
+                step = max(abs(la - ca), abs(lb - cb))
+                if _REG * step <= _SUM_TOL:
+                    ca, cb = la, lb
                     break
+                # The steps shrink by a factor rho ~ reg a solve: jump to the limit (Aitken).
+                rho = step / last_step if solve else 0.0
+                jump = rho / (1.0 - rho) if rho < 0.5 else 0.0
+                ca, cb, last_step = la + jump * (la - ca), lb + jump * (lb - cb), step
             if flag != 1:  # the certificate rejects the pair; start it afresh next time
                 failed[(i, j)] = f"exitflag {flag}"
                 models.pop(key, None)
                 centres.pop((i, j), None)
                 continue
             if workspace is not None:
-                centres[(i, j)] = (ca, cb)
+                previous = centres.get((i, j))
+                centres[(i, j)] = (ca, cb, *(previous[:2] if previous else (ca, cb)))
             lam = info["lam"]
             if full:
                 rows[i, j] = lam
@@ -512,6 +542,10 @@ def distance_matrix(
             fallback; names the solver, the status and (link i, obstacle j).
     """
     name = _check_solver(solver)
+    for arg, sets in (("links", links), ("obstacles", obstacles)):
+        if not hasattr(sets, "__len__") or isinstance(sets, str):
+            raise InputError(f"{arg}: expected a sequence of point sets, got "
+                             f"{type(sets).__name__}")
     if len(links) == 0:
         raise InputError("links: need at least one link vertex set")
     if len(obstacles) == 0:
@@ -589,12 +623,11 @@ def _weights(
     rows: NDArray[np.float64], s_max: int
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Clipped, normalised (beta, mu) from the multiplier rows, and the raw sums before that."""
-    beta = np.maximum(rows[..., :s_max], 0.0)
-    mu = np.maximum(rows[..., s_max:], 0.0)
-    sb = beta.sum(axis=2)
-    sm = mu.sum(axis=2)
-    beta /= np.where(sb > 0, sb, 1.0)[..., None]
-    mu /= np.where(sm > 0, sm, 1.0)[..., None]
+    w = np.maximum(rows, 0.0)
+    beta, mu = w[..., :s_max], w[..., s_max:]
+    sb, sm = beta.sum(axis=2), mu.sum(axis=2)
+    beta /= np.maximum(sb, 1e-300)[..., None]
+    mu /= np.maximum(sm, 1e-300)[..., None]
     return beta, mu, np.minimum(sb, sm)
 
 
