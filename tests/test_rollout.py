@@ -157,3 +157,12 @@ def test_csv_write_is_atomic_and_leaves_the_old_file_on_failure(runs, tmp_path, 
         write_csv(on, target)
     assert target.read_text() == "previous good file\n"
     assert [p.name for p in tmp_path.iterdir()] == ["out.csv"]
+
+
+def test_distance_metric_avoids_and_its_d_matches_the_geometric_clearance():
+    p = load("five-link-two-obstacles")
+    p = p.replace(avoidance=dataclasses.replace(p.avoidance, metric="distance", j_min=0.03))
+    traj = rollout(p)
+    assert traj.ok and not traj.collided
+    # D from the QP of planner.distance against the closed form of planner.geometry
+    assert np.max(np.abs(traj.J - traj.clearance)) < 1e-9
