@@ -40,6 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planner._casadi import Buffered
+from planner._pairs import PairwiseMinimum
 from planner.errors import InputError, SolverError
 from planner.geometry import as_points
 
@@ -394,7 +395,7 @@ def describing_function(
 
 
 @dataclass(frozen=True)
-class DescribingMatrix:
+class DescribingMatrix(PairwiseMinimum):
     """J_ij for every link i and obstacle j (eq. 24), with every pair's LP solution.
 
     Attributes:
@@ -424,17 +425,6 @@ class DescribingMatrix:
     sizes: tuple[tuple[int, ...], tuple[int, ...]]
     form: str
     backend: str
-
-    @property
-    def argmin(self) -> tuple[int, int]:
-        """(i, j) of the minimising pair (eq. 24); the first one on ties."""
-        i, j = np.unravel_index(int(np.argmin(self.values)), self.values.shape)
-        return int(i), int(j)
-
-    @property
-    def value(self) -> float:
-        """J = min_ij J_ij (eq. 24)."""
-        return float(self.values.min())
 
     def pair(self, i: int, j: int) -> DescribingResult:
         """The :class:`DescribingResult` of link i against obstacle j."""

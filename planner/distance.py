@@ -96,6 +96,7 @@ import daqp
 import numpy as np
 from numpy.typing import NDArray
 
+from planner._pairs import PairwiseMinimum
 from planner.errors import InputError, SolverError
 from planner.geometry import as_points
 
@@ -150,7 +151,7 @@ class DistanceResult:
 
 
 @dataclass(frozen=True)
-class DistanceMatrix:
+class DistanceMatrix(PairwiseMinimum):
     """D_ij for every link i and obstacle j (eq. 23), with closest points, in the input's frame.
 
     Attributes:
@@ -172,17 +173,6 @@ class DistanceMatrix:
     fallback: NDArray[np.bool_]
     sizes: tuple[tuple[int, ...], tuple[int, ...]]
     solver: str
-
-    @property
-    def argmin(self) -> tuple[int, int]:
-        """(i, j) of the closest link-obstacle pair; the first one on ties."""
-        i, j = np.unravel_index(int(np.argmin(self.values)), self.values.shape)
-        return int(i), int(j)
-
-    @property
-    def value(self) -> float:
-        """D = min_ij D_ij, the clearance of the whole arm (same unit as the input)."""
-        return float(self.values.min())
 
     def pair(self, i: int, j: int) -> DistanceResult:
         """The :class:`DistanceResult` of link i against obstacle j."""

@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import qpsolvers
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from numpy.typing import NDArray
@@ -225,21 +226,40 @@ def euclidean_distance_bracket(a: Array, b: Array) -> tuple[float, float]:
              "jac": lambda v: np.vstack([np.r_[np.ones(s), np.zeros(k)],
                                          np.r_[np.zeros(s), np.ones(k)]])}]
     best = np.inf, 0.0
-    for start in (np.r_[np.full(s, 1 / s), np.full(k, 1 / k)],
-                  np.r_[np.eye(s)[np.argmin(((a0[:, None] - b0[None]) ** 2).sum(-1)) // k],
-                        np.eye(k)[np.argmin(((a0[:, None] - b0[None]) ** 2).sum(-1)) % k]]):
+    nearest = np.argmin(((a0[:, None] - b0[None]) ** 2).sum(-1))
+    starts = [np.r_[np.full(s, 1 / s), np.full(k, 1 / k)],
+              np.r_[np.eye(s)[nearest // k], np.eye(k)[nearest % k]]]
+    # SLSQP can stall (seen under a loaded machine); a second, unrelated solver (ProxQP on the
+    # same weights QP) gives one more feasible point and one more start. Still rigorous: every
+    # candidate only ever tightens a valid bracket.
+    m = np.vstack([a0, -b0]).T
+    rows = np.vstack([np.r_[np.ones(s), np.zeros(k)], np.r_[np.zeros(s), np.ones(k)]])
+    proxqp = qpsolvers.solve_qp(m.T @ m + 1e-14 * np.eye(s + k), np.zeros(s + k), A=rows,
+                                b=np.ones(2), lb=np.zeros(s + k), solver="proxqp",
+                                eps_abs=1e-13, eps_rel=0.0)
+    if proxqp is not None:
+        starts.append(np.clip(proxqp, 0.0, None))
+    for start in starts:
+        candidates = [start]
         res = minimize(obj, start, jac=True, method="SLSQP", bounds=[(0, 1)] * (s + k),
                        constraints=cons, options={"ftol": 1e-16, "maxiter": 1000})
-        v = np.clip(res.x, 0.0, None)
-        x, y = v[:s] @ a / v[:s].sum(), v[s:] @ b / v[s:].sum()
-        upper = float(np.linalg.norm(x - y))
-        lower = 0.0
-        if upper > 0.0:
-            u = (y - x) / upper
-            lower = max(0.0, float((b @ u).min() - (a @ u).max()))
-        if upper - lower < best[0] - best[1]:
-            best = upper, lower
+        candidates.append(res.x)
+        for cand in candidates:
+            best = _tighter(best, a, b, s, np.clip(cand, 0.0, None))
     return best[1], best[0]
+
+
+def _tighter(best, a, b, s, v):
+    """The tighter of ``best`` (upper, lower) and the bracket from the weights v."""
+    if v[:s].sum() <= 0 or v[s:].sum() <= 0:
+        return best
+    x, y = v[:s] @ a / v[:s].sum(), v[s:] @ b / v[s:].sum()
+    upper = float(np.linalg.norm(x - y))
+    lower = 0.0
+    if upper > 0.0:
+        u = (y - x) / upper
+        lower = max(0.0, float((b @ u).min() - (a @ u).max()))
+    return min(best[0], upper), max(best[1], lower)
 
 
 @st.composite
