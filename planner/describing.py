@@ -319,12 +319,8 @@ def _solve_reference(h, f, form, pair=None):
     return _primal_solution(res.x, s, f.shape[0], p, form, res.eqlin.marginals[:p])
 
 
-def _solve_daqp(h, f, form, pair=None):
-    raise AssertionError("the daqp back-end runs batched, in _all_pairs_daqp")  # pragma: no cover
-
-
-BACKENDS: dict[str, Callable[..., tuple]] = {
-    "daqp": _solve_daqp,
+BACKENDS: dict[str, Callable[..., tuple] | None] = {
+    "daqp": None,  # batched: _Batch.solve_daqp
     "qpsolvers:daqp": _qpsolvers_backend("daqp"),
     "qpsolvers:highs": _qpsolvers_backend("highs"),
     "casadi:highs": _casadi_backend("highs"),

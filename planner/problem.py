@@ -401,11 +401,15 @@ def from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Problem:
 
 def _check_scene(problem: Problem) -> None:
     """Reject scenes no controller can start: an arm inside an obstacle, a line out of reach."""
-    from planner.robot import PlanarArm  # the robot model validates masses etc. itself
+    from planner.rollout import build_arm  # the robot model validates masses etc. itself
 
     src, rb = problem.source, problem.robot
-    arm = PlanarArm(np.asarray(rb.lengths), rb.masses, link_width=rb.link_width)
-    links = arm.link_vertices(np.asarray(rb.q0))
+    try:
+        arm = build_arm(problem)
+    except InputError as exc:  # e.g. "inertias: link 3 has no inertia about its joint ..."
+        key, _, what = str(exc).partition(": ")
+        raise ProblemFileError(src, f"robot.{key}", what) from None
+    links = [v / problem.scale for v in arm.link_vertices(np.asarray(rb.q0))]
     for j, obs in enumerate(problem.obstacles):
         for i, link in enumerate(links):
             if convex_hulls_intersect(link, obs.vertices_at(0.0), tol=0.0):

@@ -19,6 +19,7 @@ eq. 5-8 for the end effector position ``X`` (eq. 31).
 
 from __future__ import annotations
 
+import functools
 import operator
 from dataclasses import dataclass
 
@@ -28,7 +29,7 @@ import numpy.typing as npt
 
 from planner.errors import InputError
 
-__all__ = ["ArmFunctions", "ModelBuffer", "PlanarArm"]
+__all__ = ["ArmFunctions", "ModelBuffer", "PlanarArm", "cached_arm"]
 
 ArrayLike = npt.ArrayLike
 FloatArray = npt.NDArray[np.float64]
@@ -104,37 +105,16 @@ class ModelBuffer:
     links).
     """
 
-    __slots__ = (
-        "_bias",
-        "_buffer",
-        "_jacobian",
-        "_mass",
-        "_n",
-        "_points",
-        "_q",
-        "_qd",
-        "_trigger",
-        "_vertices",
-    )
+    __slots__ = ("_bias", "_f", "_jacobian", "_mass", "_n", "_points", "_q", "_qd", "_vertices")
 
     def __init__(self, model: ca.Function, n: int, vertices_per_link: int) -> None:
+        from planner._casadi import Buffered  # CasADi's column-major outputs, as transposes
+
         self._n = n
-        self._q = np.zeros(n)
-        self._qd = np.zeros(n)
-        # CasADi stores matrices column-major and the buffer needs C-contiguous memory, so a
-        # (rows, cols) output is written into a C-ordered (cols, rows) array, i.e. its transpose.
-        self._points = np.zeros((n + 1, 2))
-        self._jacobian = np.zeros((n, 2))
-        self._vertices = np.zeros((n, vertices_per_link, 2))
-        self._mass = np.zeros((n, n))
-        self._bias = np.zeros(n)
-        # The FunctionBuffer keeps its own reference to the Function; the arrays are ours.
-        self._buffer, self._trigger = model.buffer()
-        for i, array in enumerate((self._q, self._qd)):
-            self._buffer.set_arg(i, memoryview(array))
-        outputs = (self._points, self._jacobian, self._vertices, self._mass, self._bias)
-        for i, array in enumerate(outputs):
-            self._buffer.set_res(i, memoryview(array))
+        self._f = Buffered(model)
+        self._q, self._qd = self._f.args
+        self._points, self._jacobian, vertices, self._mass, self._bias = self._f.results
+        self._vertices = vertices.reshape(n, vertices_per_link, 2)
 
     # Read-only properties: rebinding an array would silently detach it from the buffer.
     @property
@@ -176,12 +156,12 @@ class ModelBuffer:
         """Evaluate at (q [rad], qd [rad/s]), both shape (n,) and finite; returns ``self``."""
         self._q[:] = _vector("q", q, self._n)
         self._qd[:] = _vector("qd", qd, self._n)
-        self._trigger()
+        self._f()
         return self
 
     def evaluate(self) -> ModelBuffer:
         """Evaluate at the state already in :attr:`q` and :attr:`qd`; returns ``self``."""
-        self._trigger()
+        self._f()
         return self
 
 
@@ -649,3 +629,15 @@ def _matrix(value: ca.DM) -> FloatArray:
 
 def _column(value: ca.DM) -> FloatArray:
     return np.asarray(value.full(), dtype=float).ravel()
+
+
+@functools.lru_cache(maxsize=32)
+def cached_arm(lengths: tuple[float, ...], masses: tuple[float, ...], *,
+               inertias: tuple[float, ...] | None = None, com: tuple[float, ...] | None = None,
+               gravity: float = 0.0, link_width: float = 0.0, rk4_substeps: int = 1
+               ) -> PlanarArm:
+    """A :class:`PlanarArm` built once per distinct set of arguments (arms are immutable;
+    building the CasADi model takes tens of milliseconds). Arguments as for PlanarArm, as
+    tuples."""
+    return PlanarArm(lengths, masses, inertias=inertias, com=com, gravity=gravity,
+                     link_width=link_width, rk4_substeps=rk4_substeps)

@@ -30,7 +30,7 @@ from planner.control import ConfigurationController, Gains, LinePath
 from planner.errors import InputError
 from planner.geometry import planar_clearance
 from planner.problem import Problem
-from planner.robot import PlanarArm
+from planner.robot import PlanarArm, cached_arm
 
 __all__ = ["Summary", "Trajectory", "build_arm", "build_controller", "rollout", "write_csv"]
 
@@ -43,16 +43,17 @@ def build_arm(problem: Problem) -> PlanarArm:
     Arms are immutable, so one is built per distinct robot and reused (building the CasADi
     model takes tens of milliseconds, more than a short rollout).
     """
-    return _arm(problem.robot, problem.scale, problem.simulation.substeps)
+    args, kwargs = _arm_arguments(problem)
+    return cached_arm(*args, **kwargs)
 
 
-@functools.lru_cache(maxsize=16)
-def _arm(rb, s: float, substeps: int) -> PlanarArm:
-    return PlanarArm(
-        np.asarray(rb.lengths) * s, rb.masses, inertias=rb.inertias,
-        com=None if rb.com is None else np.asarray(rb.com) * s, gravity=rb.gravity,
-        link_width=rb.link_width * s, rk4_substeps=substeps,
-    )
+def _arm_arguments(problem: Problem) -> tuple[tuple, dict]:
+    """PlanarArm arguments of a problem, in SI (shared with the problem loader's checks)."""
+    rb, s = problem.robot, problem.scale
+    return (tuple(v * s for v in rb.lengths), tuple(rb.masses)), dict(
+        inertias=rb.inertias, com=None if rb.com is None else tuple(v * s for v in rb.com),
+        gravity=rb.gravity, link_width=rb.link_width * s,
+        rk4_substeps=problem.simulation.substeps)
 
 
 @functools.lru_cache(maxsize=16)
