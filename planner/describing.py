@@ -689,6 +689,32 @@ def _fold(weights: ca.SX, size: int, padded: int) -> ca.SX:
     return ca.vertcat(*parts)
 
 
+def _trivial_vertex(h, f, si: int, kj: int):
+    """(objective, beta, mu, y) of the best primal vertex of eq. 16-18 (paper form) with at most
+    one nonzero weight per side; h (p, s) and f (p, k) hold points as columns, of which the
+    first si and kj are the sets' own (the rest repeat them)."""
+    p, s, k = h.shape[0], h.shape[1], f.shape[1]
+    ones = ca.DM.ones(2, 1)
+    best = (ca.SX(2.0), ca.SX.zeros(s), ca.SX.zeros(k), ca.vertcat(ca.DM.zeros(p), ones))
+
+    def consider(best, y, beta, mu):
+        ok = ca.mmin(y[:p]) >= 0.0
+        obj = ca.if_else(ok, ca.sum1(y), ca.inf)
+        take = obj < best[0]
+        return tuple(ca.if_else(take, new, old) for new, old in zip((obj, beta, mu, y), best,
+                                                                     strict=True))
+
+    eye_s, eye_k = ca.DM.eye(s), ca.DM.eye(k)
+    for a in range(si):
+        best = consider(best, ca.vertcat(-h[:, a], 0.0, 1.0), eye_s[:, a], ca.DM.zeros(k))
+    for c in range(kj):
+        best = consider(best, ca.vertcat(f[:, c], 1.0, 0.0), ca.DM.zeros(s), eye_k[:, c])
+        for a in range(si):
+            best = consider(best, ca.vertcat(f[:, c] - h[:, a], 0.0, 0.0), eye_s[:, a],
+                            eye_k[:, c])
+    return best
+
+
 def _conditioning_sx(h: ca.SX, f: ca.SX, form: str):
     """:func:`_conditioning` on (p, *) matrices of points as columns: (centre, scale)."""
     pts = ca.horzcat(h, f)
@@ -789,13 +815,18 @@ def _batch_functions(n, nk, s, k, p, form, sizes):
             si, kj = sizes[0][i], sizes[1][j]
             bf, mf, slack_out = _fold(bq, si, s), _fold(mq, kj, k), sq
             if form == "paper":
-                # J <= 2 always (beta = mu = 0, y = (0, .., 1, 1) is feasible), and a
-                # dual-feasible z bounds J from below by its objective: a dual value of 2 is
-                # certified without the primal, and that feasible point is the answer.
-                two = v_in[q] >= 2.0 - _GAP_TOL
-                score = ca.if_else(two, viol_in[q] / _FEAS_TOL, score)
-                bf, mf = ca.if_else(two, ca.DM.zeros(s), bf), ca.if_else(two, ca.DM.zeros(k), mf)
-                slack_out = ca.if_else(two, ca.vertcat(ca.DM.zeros(p), 1.0, 1.0), sq)
+                # A dual-feasible z bounds J from below by its objective, and any primal
+                # feasible point from above. The primal vertices with at most one weight on
+                # each side are cheap to list: beta = mu = 0 (objective 2); beta = e_s if
+                # h_s <= 0 (1 - sum h_s: the base link's vertex at the origin gives 1); mu = e_k
+                # if f_k >= 0; beta = e_s, mu = e_k if f_k >= h_s. Where the dual value reaches
+                # the best of them, that point is certified optimal and is the answer: no
+                # multipliers needed (they carry the regularisation there, see _REG).
+                best = _trivial_vertex(h, f, si, kj)
+                hit = ca.logic_and(v_in[q] >= best[0] - _GAP_TOL, viol_in[q] <= _FEAS_TOL)
+                score = ca.if_else(hit, viol_in[q] / _FEAS_TOL, score)
+                bf, mf = ca.if_else(hit, best[1], bf), ca.if_else(hit, best[2], mf)
+                slack_out = ca.if_else(hit, best[3], sq)
                 bq, mq, sb, sm = bf, mf, ca.sum1(bf), ca.sum1(mf)
             outs["score"].append(score)
             outs["slack"].append(slack_out)
