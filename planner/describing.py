@@ -691,8 +691,8 @@ def _fold(weights: ca.SX, size: int, padded: int) -> ca.SX:
 
 def _trivial_vertex(h, f, si: int, kj: int):
     """(objective, beta, mu, y) of the best primal vertex of eq. 16-18 (paper form) with at most
-    one nonzero weight per side; h (p, s) and f (p, k) hold points as columns, of which the
-    first si and kj are the sets' own (the rest repeat them)."""
+    one nonzero weight; h (p, s) and f (p, k) hold points as columns, of which the first si
+    and kj are the sets' own (the rest repeat them)."""
     p, s, k = h.shape[0], h.shape[1], f.shape[1]
     ones = ca.DM.ones(2, 1)
     best = (ca.SX(2.0), ca.SX.zeros(s), ca.SX.zeros(k), ca.vertcat(ca.DM.zeros(p), ones))
@@ -709,9 +709,6 @@ def _trivial_vertex(h, f, si: int, kj: int):
         best = consider(best, ca.vertcat(-h[:, a], 0.0, 1.0), eye_s[:, a], ca.DM.zeros(k))
     for c in range(kj):
         best = consider(best, ca.vertcat(f[:, c], 1.0, 0.0), ca.DM.zeros(s), eye_k[:, c])
-        for a in range(si):
-            best = consider(best, ca.vertcat(f[:, c] - h[:, a], 0.0, 0.0), eye_s[:, a],
-                            eye_k[:, c])
     return best
 
 
@@ -816,12 +813,12 @@ def _batch_functions(n, nk, s, k, p, form, sizes):
             bf, mf, slack_out = _fold(bq, si, s), _fold(mq, kj, k), sq
             if form == "paper":
                 # A dual-feasible z bounds J from below by its objective, and any primal
-                # feasible point from above. The primal vertices with at most one weight on
-                # each side are cheap to list: beta = mu = 0 (objective 2); beta = e_s if
-                # h_s <= 0 (1 - sum h_s: the base link's vertex at the origin gives 1); mu = e_k
-                # if f_k >= 0; beta = e_s, mu = e_k if f_k >= h_s. Where the dual value reaches
-                # the best of them, that point is certified optimal and is the answer: no
-                # multipliers needed (they carry the regularisation there, see _REG).
+                # feasible point from above. The primal vertices with at most one weight in
+                # all are cheap to list (s + k + 1 of them; pairs of weights would be s k):
+                # beta = mu = 0 (objective 2); beta = e_s if h_s <= 0 (1 - sum h_s: the base
+                # link's vertex at the origin gives 1); mu = e_k if f_k >= 0. Where the dual
+                # value reaches the best of them, that point is certified optimal and is the
+                # answer: no multipliers needed (they carry the regularisation, see _REG).
                 best = _trivial_vertex(h, f, si, kj)
                 hit = ca.logic_and(v_in[q] >= best[0] - _GAP_TOL, viol_in[q] <= _FEAS_TOL)
                 score = ca.if_else(hit, viol_in[q] / _FEAS_TOL, score)
