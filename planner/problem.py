@@ -428,8 +428,10 @@ def _check_scene(problem: Problem) -> None:
 
 
 def bundled_dir() -> Path:
-    """The folder of the bundled problems (``problems/`` at the repository's top level)."""
-    return Path(__file__).resolve().parent.parent / "problems"
+    """The folder of the bundled problems: ``problems/`` at the top of the checkout this package
+    runs from (an editable install), else ``./problems`` in the working directory."""
+    beside = Path(__file__).resolve().parent.parent / "problems"
+    return beside if beside.is_dir() else Path.cwd() / "problems"
 
 
 def bundled_problems() -> dict[str, Path]:
