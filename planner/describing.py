@@ -692,24 +692,29 @@ def _fold(weights: ca.SX, size: int, padded: int) -> ca.SX:
 def _trivial_vertex(h, f, si: int, kj: int):
     """(objective, beta, mu, y) of the best primal vertex of eq. 16-18 (paper form) with at most
     one nonzero weight; h (p, s) and f (p, k) hold points as columns, of which the first si
-    and kj are the sets' own (the rest repeat them)."""
+    and kj are the sets' own (the rest repeat them). O(s + k) expressions: the choice is a
+    one-hot chain (the first candidate reaching the minimum), not a chain of vector selects."""
     p, s, k = h.shape[0], h.shape[1], f.shape[1]
-    ones = ca.DM.ones(2, 1)
-    best = (ca.SX(2.0), ca.SX.zeros(s), ca.SX.zeros(k), ca.vertcat(ca.DM.zeros(p), ones))
-
-    def consider(best, y, beta, mu):
-        ok = ca.mmin(y[:p]) >= 0.0
-        obj = ca.if_else(ok, ca.sum1(y), ca.inf)
-        take = obj < best[0]
-        return tuple(ca.if_else(take, new, old) for new, old in zip((obj, beta, mu, y), best,
-                                                                     strict=True))
-
-    eye_s, eye_k = ca.DM.eye(s), ca.DM.eye(k)
+    cand = []  # (objective, y) of beta = e_a, then mu = e_c
     for a in range(si):
-        best = consider(best, ca.vertcat(-h[:, a], 0.0, 1.0), eye_s[:, a], ca.DM.zeros(k))
+        cand.append((ca.if_else(ca.mmax(h[:, a]) <= 0.0, 1.0 - ca.sum1(h[:, a]), ca.inf),
+                     ca.vertcat(-h[:, a], 0.0, 1.0)))
     for c in range(kj):
-        best = consider(best, ca.vertcat(f[:, c], 1.0, 0.0), ca.DM.zeros(s), eye_k[:, c])
-    return best
+        cand.append((ca.if_else(ca.mmin(f[:, c]) >= 0.0, 1.0 + ca.sum1(f[:, c]), ca.inf),
+                     ca.vertcat(f[:, c], 1.0, 0.0)))
+    best = ca.fmin(2.0, ca.mmin(ca.vertcat(*(o for o, _ in cand))))
+    taken = ca.SX(0.0)
+    picks = []
+    for obj, _ in cand:
+        pick = ca.if_else(ca.logic_and(obj <= best, taken == 0.0), 1.0, 0.0)
+        taken = taken + pick
+        picks.append(pick)
+    y = (1.0 - taken) * ca.vertcat(ca.DM.zeros(p), 1.0, 1.0)
+    for pick, (_, yc) in zip(picks, cand, strict=True):
+        y = y + pick * yc
+    beta = ca.vertcat(*picks[:si], ca.DM.zeros(s - si))
+    mu = ca.vertcat(*picks[si:], ca.DM.zeros(k - kj))
+    return best, beta, mu, y
 
 
 def _conditioning_sx(h: ca.SX, f: ca.SX, form: str):
