@@ -25,6 +25,7 @@ ratio is always this row's median over the median of the row named in ``ratio_to
 from __future__ import annotations
 
 import dataclasses
+import functools
 import gc
 import importlib.metadata
 import importlib.util
@@ -613,6 +614,61 @@ def bench_step(quick: bool) -> list[Row]:
     return rows
 
 
+def _scene(n: int, k: int) -> Any:
+    """A problem with an n-link arm (400 mm reach, held still) and k boxes on a ring just out of
+    its reach, for timing the step as the sizes grow."""
+    from planner.problem import from_dict
+
+    q0 = [0.4] + [-0.8 / max(n - 1, 1)] * (n - 1)
+    lengths = [400.0 / n] * n
+    ang = np.cumsum(q0)
+    tip = [float(np.sum(np.asarray(lengths) * np.cos(ang))),
+           float(np.sum(np.asarray(lengths) * np.sin(ang)))]
+    boxes = []
+    for j in range(k):
+        a = 2 * np.pi * j / k
+        x, y = 460.0 * np.cos(a), 460.0 * np.sin(a)
+        boxes.append({"vertices": _box(x - 10, y - 10, 20, 20).tolist()})
+    return from_dict({"name": f"scene-{n}x{k}", "length_unit": "mm",
+                      "robot": {"lengths": lengths, "masses": [4.0 / n] * n, "q0": q0},
+                      "trajectory": {"start": tip, "end": tip, "duration": 1.0},
+                      "obstacles": boxes, "avoidance": {"j_min": 0.05}})
+
+
+def bench_step_scaling(quick: bool) -> list[Row]:
+    """The fused step's time as links (2..12, 3 boxes) and obstacles (1..32, 4 links) grow."""
+    from planner.rollout import build_arm, build_controller
+    from planner.step import FusedStep
+
+    rows: list[Row] = []
+    reps = 30 if quick else 300
+    for label, sizes, make in (("links", (2, 4, 8, 12) if not quick else (2, 4),
+                                lambda v: _scene(v, 3)),
+                               ("obstacles", (1, 4, 16, 32) if not quick else (1, 4),
+                                lambda v: _scene(4, v))):
+        medians = []
+        for v in sizes:
+            p = make(v)
+            arm = build_arm(p)
+            ctl = build_controller(p, arm)
+            step = FusedStep(arm, ctl)
+            x = np.r_[p.robot.q0, p.robot.dq0]
+            state = ctl.state.copy()
+            dt = 1.0 / p.control.rate_hz
+            call = functools.partial(step, x, 0.0, dt, state)
+            _time_calls(call, 10)
+            ns = np.array(_time_calls(call, reps), dtype=float)
+            pairs = p.robot.n * len(p.obstacles)
+            rows.append(_row("step-scaling", f"fused step, {p.robot.n} links x {len(p.obstacles)} "
+                             f"boxes ({pairs} pairs)", ns))
+            medians.append(float(np.median(ns)))
+        slope = _slope(sizes, medians)
+        rows.append(Row("step-scaling", f"growth exponent of the step time with {label} "
+                        f"({sizes[0]}-{sizes[-1]})", slope, slope, slope, "", None, None,
+                        "least squares of log time against log size"))
+    return rows
+
+
 # --------------------------------------------------------------------------- item: rollout
 
 
@@ -742,6 +798,7 @@ ITEMS: dict[str, Callable[[bool], list[Row]]] = {
     "scaling": bench_scaling,
     "model": bench_model,
     "step": bench_step,
+    "step-scaling": bench_step_scaling,
     "rollout": bench_rollout,
 }
 """Bench items by name, in the order ``run(None)`` runs them."""

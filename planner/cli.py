@@ -207,7 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
     probs.set_defaults(func=_cmd_problems)
 
     bench = sub.add_parser("bench", help="benchmarks: medians and ratios, as a table")
-    bench.add_argument("items", nargs="*", help="j, model, step, rollout, scaling (default all)")
+    bench.add_argument("items", nargs="*",
+                       help="j, scaling, model, step, step-scaling, rollout (default all)")
     bench.add_argument("--json", help="also write the table as JSON")
     bench.add_argument("--quick", action="store_true", help="fewer repeats")
     bench.set_defaults(func=_cmd_bench)
