@@ -57,16 +57,18 @@ def _arm_arguments(problem: Problem) -> tuple[tuple, dict]:
 
 
 @functools.lru_cache(maxsize=16)
-def _functions(problem: Problem, compiled: bool):
-    """The CasADi Functions of a problem's loop, built once per problem (they hold no state):
-    (kinematics, law) for the controller and (lp_data, closed_loop) for the fused step."""
+def _functions(problem: Problem, engine: str):
+    """The CasADi Functions of a problem's loop, built once per problem and engine (they hold
+    no state): (kinematics, law) for the controller and, unless the engine is "plain" or the
+    problem cannot be fused, (lp_data, closed_loop) for the fused step."""
     from planner.step import FusedStep
 
     arm = build_arm(problem)
     ctl = build_controller(problem, arm, functions=None)
     law = (ctl.kinematics.function, ctl.law)
     fusable = ctl.clearance is not None and ctl.clearance.metric != "distance"
-    fused = FusedStep(arm, ctl, compiled=compiled).functions if fusable or compiled else None
+    wanted = engine in ("fused", "compiled") or (engine == "auto" and fusable)
+    fused = FusedStep(arm, ctl, compiled=engine == "compiled").functions if wanted else None
     return law, fused
 
 
@@ -235,16 +237,15 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
     if avoidance is not None:  # the trajectory records the problem as it was run
         problem = problem.with_avoidance(avoidance)
     arm = build_arm(problem)
-    law_functions, fused_functions = _functions(problem, engine == "compiled")
+    law_functions, fused_functions = _functions(problem, engine)
     controller = build_controller(problem, arm, functions=law_functions)
     s = problem.scale
     dt = 1.0 / problem.control.rate_hz
     total = round(problem.simulation.duration / dt)
     n = arm.n
     plant = _Plant(arm, dt)
-    fusable = controller.clearance is not None and controller.clearance.metric != "distance"
     fused = None
-    if engine in ("fused", "compiled") or (engine == "auto" and fusable):
+    if fused_functions is not None:
         from planner.step import FusedStep
 
         fused = FusedStep(arm, controller, functions=fused_functions)
