@@ -84,3 +84,9 @@ def test_metric_override_with_a_length_threshold_runs(capsys):
     assert main(["run", "paper-fig4", "--metric", "l1", "--j-min", "8", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["collided"] is False and data["min_j"] > 6.0  # mm, L1 >= Euclidean
+
+
+def test_progress_bar_runs_when_stderr_is_a_terminal(monkeypatch, capsys):
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    assert main(["run", "paper-fig4"]) == 0
+    assert "collided  no" in capsys.readouterr().out
