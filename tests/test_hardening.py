@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from scenes import fig4
 
 import planner.describing as describing
 from planner.cli import main
@@ -168,16 +169,7 @@ def test_diverged_run_exits_1_and_writes_a_partial_file(tmp_path, capsys):
 
 # --------------------------------------------------------------------------- fuzz
 
-BASE = {
-    "name": "fuzz", "length_unit": "mm",
-    "robot": {"lengths": [100.0] * 4, "masses": [1.0] * 4,
-              "q0": ["pi/4", "-pi/2", "pi/2", "-pi/2"]},
-    "trajectory": {"start": [282.8, 0.0], "end": [282.8, 85.0], "duration": 1.7},
-    "obstacles": [{"vertices": [[175.0, 105.0], [235.0, 105.0], [235.0, 135.0],
-                                [175.0, 135.0]]}],
-    "avoidance": {"j_min": 0.05},
-    "simulation": {"duration": 0.05},
-}
+BASE = fig4(name="fuzz", simulation={"duration": 0.05})
 
 _LEAVES = st.one_of(st.none(), st.booleans(), st.integers(-5, 5),
                     st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=6),

@@ -7,21 +7,13 @@ import math
 
 import numpy as np
 import pytest
+from scenes import FIG4
 
 from planner.errors import InputError, ProblemFileError
 from planner.problem import bundled_problems, from_dict, load, parse_angle
 from planner.robot import PlanarArm
 
-BASE = {
-    "name": "t",
-    "length_unit": "mm",
-    "robot": {"lengths": [100.0] * 4, "masses": [1.0] * 4,
-              "q0": ["pi/4", "-pi/2", "pi/2", "-pi/2"]},
-    "trajectory": {"start": [282.8, 0.0], "end": [282.8, 85.0], "duration": 1.7},
-    "obstacles": [{"vertices": [[175.0, 105.0], [235.0, 105.0], [235.0, 135.0],
-                                [175.0, 135.0]]}],
-    "avoidance": {"j_min": 0.05},
-}
+BASE = FIG4
 
 
 def variant(path: str, value, *, delete: bool = False) -> dict:
