@@ -447,21 +447,38 @@ def _pad(sets: Sequence[NDArray[np.float64]], size: int) -> NDArray[np.float64]:
 
 @dataclass
 class DescribingWorkspace:
-    """Reusable daqp workspaces for repeated all-pairs evaluations of one shape and form.
+    """Reusable state for repeated all-pairs evaluations of one shape and form (warm starts).
 
-    Each pair keeps its solver, so the next call starts from the last active set (a warm
-    start: a control loop's next LP differs little from the last). A workspace carries state;
-    give each rollout its own so that rollouts stay pure functions of their problem.
+    Each pair keeps its daqp solver and the basis (the p + 2 active constraints) of its last
+    optimal vertex. The next call first re-solves every pair's LP exactly on its last basis,
+    all pairs in one CasADi Function (:func:`_vertex_sx`): where that vertex is still feasible
+    with non-negative multipliers it is the optimum, and no LP solver runs. A 1 kHz loop's
+    bases rarely change (measured on the Fig. 4 rollout: 4 changes in 7000 pair-samples), so
+    daqp runs only on the pairs whose basis did. A workspace carries state; give each rollout
+    its own so that rollouts stay pure functions of their problem.
     """
 
     form: str = "paper"
     _models: dict[int, Any] = field(default_factory=dict, repr=False)
     _key: tuple[Any, ...] | None = field(default=None, repr=False)
+    basis: NDArray[np.float64] | None = field(default=None, repr=False)
+    """(pairs, p + 2, p + 2 + m) signed one-hot basis rows (see :func:`basis_from_multipliers`);
+    an all-zero pair has no basis and goes to daqp."""
+    stats: dict[str, int] = field(default_factory=lambda: {"vertex": 0, "daqp": 0}, repr=False)
+    """Pair solves settled by the basis re-solve ("vertex") and by daqp, since creation."""
 
-    def solve(self, pair, hess, g, a, bu, bl, key):
+    def reset(self, key: tuple[Any, ...], pairs: int, n: int, rows: int) -> None:
+        """Forget everything if the problem shape changed (``key``)."""
         if self._key != key:
             self._models.clear()
             self._key = key
+            self.basis = np.zeros((pairs, n, n + rows))
+
+    def solve(self, pair, hess, g, a, bu, bl, key):
+        """daqp on one pair's dual, warm started from its last solve; updates the basis."""
+        if self._key != key:  # a caller that did not reset(): no bases kept
+            self._models.clear()
+            self._key, self.basis = key, None
         model = self._models.get(pair)
         if model is None:
             model = daqp.Model()
@@ -470,7 +487,56 @@ class DescribingWorkspace:
             self._models[pair] = model
         else:
             model.update(A=a, bupper=bu, blower=bl)
-        return model.solve()
+        out = model.solve()
+        self.stats["daqp"] += 1
+        if self.basis is not None and pair < self.basis.shape[0]:
+            basis_from_multipliers(out[3]["lam"] if out[2] >= 1 else None, self.basis[pair])
+        return out
+
+
+def basis_from_multipliers(lam: NDArray[np.float64] | None, out: NDArray[np.float64]) -> None:
+    """Write the basis of daqp's working set into ``out`` (n, n + m), n = p + 2.
+
+    Row b of ``out`` selects the b-th constraint with a nonzero multiplier: +1 for an active
+    upper side (z_i <= u_i, or a row A_r z <= 0), -1 for an active lower side (z_i >= l_i).
+    A working set of other than n constraints (a degenerate optimum, or no solution) leaves
+    ``out`` zero: no basis, so that pair's next solve goes to daqp.
+    """
+    out[:] = 0.0
+    if lam is None:
+        return
+    active = np.flatnonzero(lam)
+    if active.size == out.shape[0]:
+        out[np.arange(active.size), active] = np.sign(lam[active])
+
+
+def _vertex_sx(rows: ca.SX, upper: ca.SX, lower: ca.SX, basis: ca.SX):
+    """The dual's vertex on a basis, exactly, and whether it is optimal (an LP warm start).
+
+    ``rows`` (n, m) holds the pair's dual rows A as columns (n = p + 2), ``upper``/``lower``
+    (n + m) the bounds of (z, A z) as daqp takes them, ``basis`` (n + m, n) the signed one-hot
+    columns of :func:`basis_from_multipliers` (transposed). With G z = t the basis rows at
+    their active sides, the vertex is z = G^-1 t and its multipliers solve G^T lam = c, c the
+    objective (max lam_a + lam_b). It is the LP's optimum iff it is feasible and lam >= 0
+    (KKT); then beta, mu and the slacks are exact, without the regularisation daqp's answer
+    carries (see _REG). A singular or stale basis gives ``ok`` = 0 (NaN compares false).
+
+    Returns (z (n,), lam (n + m,) signed as daqp's, ok).
+    """
+    n = rows.shape[0]
+    stacked = ca.vertcat(ca.DM.eye(n), rows.T)  # (n + m, n): z itself, then the rows A z
+    g = basis.T @ stacked
+    # Only the bounds of z itself are nonzero targets (the rows are A z <= 0).
+    finite_lower = ca.if_else(lower[:n] > -_INF / 2, lower[:n], 0.0)
+    t = ca.fmax(basis[:n, :], 0.0).T @ upper[:n] - ca.fmax(-basis[:n, :], 0.0).T @ finite_lower
+    # One QR for both systems: G z = t (R z = Q^T t) and G^T lam = c (R^T u = c, lam = Q u).
+    qm, r = ca.qr(g)
+    z = ca.solve(r, qm.T @ t)
+    lam_basis = qm @ ca.solve(r.T, ca.vertcat(ca.DM.zeros(n - 2, 1), 1.0, 1.0))
+    values = stacked @ z
+    viol = ca.fmax(ca.mmax(values - upper), ca.mmax(lower - values))
+    ok = ca.logic_and(viol <= _VERTEX_TOL, ca.mmin(lam_basis) >= -_VERTEX_TOL)
+    return z, basis @ lam_basis, ok
 
 
 def describing_matrix(
@@ -544,6 +610,10 @@ def solve_padded(
     n, s, p = hp.shape
     nk, k, _ = fp.shape
     batch = _batch(n, nk, s, k, p, form, sizes)
+    if backend == "daqp" and workspace is not None:
+        fast = batch.warm(hp, fp, workspace)
+        if fast is not None:
+            return fast
     batch.set_points(hp, fp)
     if backend == "daqp":
         batch.solve_daqp(workspace)
@@ -592,6 +662,9 @@ class _Batch:
         self.ns = p + 2 if form == "paper" else p
         data, unpack, finish = _batch_functions(n, nk, s, k, p, form, sizes)
         self.data, self.unpack, self.finish = Buffered(data), Buffered(unpack), Buffered(finish)
+        self._sizes_key = (n, nk, s, k, p, form, sizes)
+        self._vertex: Buffered | None = None  # built on the first warm call
+        self._warm: Buffered | None = None
         self.hess = _REG * np.eye(p + 2)
         self.g = np.r_[np.zeros(p), -1.0, -1.0]
         self.key = (n, nk, s, k, p, form)
@@ -604,18 +677,39 @@ class _Batch:
         dims = (1, s, k, self.ns, 1, p, 1)  # values, beta, mu, slack, znorm, w, viol
         self.inputs = [fa[2 + i].reshape(self.pairs, d) for i, d in enumerate(dims)]
 
+    @property
+    def vertex(self) -> Buffered:
+        if self._vertex is None:
+            self._vertex = Buffered(_vertex_function(*self._sizes_key))
+            self._vertex.args[0][:] = self.data.args[0]
+            self._vertex.args[1][:] = self.data.args[1]
+        return self._vertex
+
     def set_points(self, hp, fp) -> None:
-        for buf in (self.data, self.unpack, self.finish):
+        bufs = (self.data, self.unpack, self.finish)
+        for buf in bufs if self._vertex is None else (*bufs, self._vertex):
             buf.args[0][:] = hp.reshape(-1, self.p)
             buf.args[1][:] = fp.reshape(-1, self.p)
         self.inputs[6][:] = 0.0  # dual infeasibility: only the daqp path sets it
         self.failed: dict[int, str] = {}  # pair -> the dual back-end's failure status
 
     def solve_daqp(self, workspace) -> None:
-        a, bu, bl, scale = self.data()
-        self.unpack.args[4][...] = scale
-        m = self.m
-        for pair in range(self.pairs):
+        todo: Any = range(self.pairs)
+        m, nz = self.m, self.p + 2
+        if workspace is not None:
+            workspace.reset(self.key, self.pairs, nz, m)
+            vertex = self.vertex
+            vertex.args[2].reshape(-1)[:] = workspace.basis.reshape(-1)
+            ok, z, lam, scale = vertex()
+            self.z[:] = z.reshape(self.pairs, nz)
+            self.lam[:] = lam.reshape(self.pairs, nz + m)
+            self.unpack.args[4][...] = scale
+            todo = np.flatnonzero(np.ravel(ok) < 0.5)
+            workspace.stats["vertex"] += self.pairs - len(todo)
+        if len(todo):
+            a, bu, bl, scale = self.data()
+            self.unpack.args[4][...] = scale
+        for pair in todo:
             rows = a[pair * m : (pair + 1) * m]
             if workspace is None:
                 x, _, flag, info = daqp.solve(self.hess, self.g, rows, bu, bl, **_DAQP)
@@ -664,11 +758,31 @@ class _Batch:
         self._out = self.finish()
         return self._out[0]
 
+    def warm(self, hp, fp, workspace: DescribingWorkspace) -> DescribingMatrix | None:
+        """All pairs from their last bases in one call, or None where any basis is stale
+        or an answer fails its certificate (the caller then takes the general path)."""
+        if workspace._key != self.key or workspace.basis is None:
+            return None
+        if self._warm is None:
+            self._warm = Buffered(_warm_function(*self._sizes_key))
+        args = self._warm.args
+        args[0][:] = hp.reshape(-1, self.p)
+        args[1][:] = fp.reshape(-1, self.p)
+        args[2].reshape(-1)[:] = workspace.basis.reshape(-1)
+        accepted, values, *out = self._warm()
+        if not accepted[()] > 0.5:
+            return None
+        workspace.stats["vertex"] += self.pairs
+        return self._result(values, out, "daqp")
+
     def result(self, backend: str) -> DescribingMatrix:
-        _, beta, mu, located, link, obstacle, gradient, slack = self._out
+        return self._result(self.inputs[0], self._out[1:], backend)
+
+    def _result(self, values, out, backend: str) -> DescribingMatrix:
+        beta, mu, located, link, obstacle, gradient, slack = out
         n, nk = self.n, self.nk
         return DescribingMatrix(
-            self.inputs[0].reshape(n, nk).copy(), beta.reshape(n, nk, self.s).copy(),
+            values.reshape(n, nk).copy(), beta.reshape(n, nk, self.s).copy(),
             mu.reshape(n, nk, self.k).copy(), slack.reshape(n, nk, self.ns).copy(),
             link.reshape(n, nk, self.p).copy(), obstacle.reshape(n, nk, self.p).copy(),
             located.reshape(n, nk) > 0.5, gradient.reshape(n, nk, self.p).copy(),
@@ -853,6 +967,48 @@ def _batch_functions(n, nk, s, k, p, form, sizes):
     return data, unpack, finish
 
 
+@functools.lru_cache(maxsize=32)
+def _vertex_function(n, nk, s, k, p, form, sizes) -> ca.Function:
+    """``(h, f, basis) -> (ok, z, lam, scale)``: :func:`_vertex_sx` for every pair at once.
+
+    ``basis`` is (p + 2 + m, (p + 2) pairs): pair q's basis in columns q (p + 2) onwards, so
+    that a C-ordered (pairs, p + 2, p + 2 + m) array fills it.
+    """
+    data, _, _ = _batch_functions(n, nk, s, k, p, form, sizes)
+    nz, m, pairs = p + 2, s + k, n * nk
+    ht, ft = ca.SX.sym("h", p, n * s), ca.SX.sym("f", p, nk * k)
+    basis = ca.SX.sym("basis", nz + m, nz * pairs)
+    a_t, bu, bl, scale = data(ht, ft)
+    oks, zs, lams = [], [], []
+    for q in range(pairs):
+        z, lam, ok = _vertex_sx(a_t[:, q * m : (q + 1) * m], bu, bl,
+                                basis[:, q * nz : (q + 1) * nz])
+        oks.append(ok)
+        zs.append(z)
+        lams.append(lam)
+    return ca.Function("describing_vertex", [ht, ft, basis],
+                       [ca.vertcat(*oks), ca.horzcat(*zs), ca.horzcat(*lams), scale],
+                       ["h", "f", "basis"], ["ok", "z", "lam", "scale"], {"cse": True})
+
+
+@functools.lru_cache(maxsize=32)
+def _warm_function(n, nk, s, k, p, form, sizes) -> ca.Function:
+    """``(h, f, basis) -> (ok, values, score, <finish outputs but score>)``: the basis
+    re-solve, unpacking and certificate of every pair in one Function (the warm fast path)."""
+    _, unpack, finish = _batch_functions(n, nk, s, k, p, form, sizes)
+    vertex = _vertex_function(n, nk, s, k, p, form, sizes)
+    ht, ft = ca.SX.sym("h", p, n * s), ca.SX.sym("f", p, nk * k)
+    basis = ca.SX.sym("basis", *vertex.size_in(2))
+    ok, z, lam, scale = vertex(ht, ft, basis)
+    unpacked = unpack(ht, ft, z, lam, scale)
+    certified = finish(ht, ft, *unpacked)
+    # One flag for the whole call: every basis optimal and every answer certified (NaN fails).
+    accepted = ca.logic_and(ca.mmin(ok) > 0.5, ca.mmax(certified[0]) <= 1.0)
+    return ca.Function("describing_warm", [ht, ft, basis], [accepted, unpacked[0],
+                       *certified[1:]], ["h", "f", "basis"],
+                       ["accepted", "values", *finish.name_out()[1:]], {"cse": True})
+
+
 def _polish_sx(h, f, form: str, beta, mu, slack):
     """(beta, mu, slack) re-solved exactly from eq. 17-18 on the support of the given ones.
 
@@ -927,3 +1083,6 @@ _FALLBACK = "casadi:highs"
 _DUAL_BACKENDS = ("daqp", "qpsolvers:daqp", "qpsolvers:highs")
 _FEAS_TOL = 1e-7  # on O(1)-scaled rows and on the equality constraints of eq. 17-18
 _DAQP = {"primal_tol": 1e-10}  # its default 1e-6 leaves the vertex visibly infeasible
+# A basis re-solve is accepted on conditioned (O(1)) data within this; the certificate's
+# 1e-7 then judges it like any other answer.
+_VERTEX_TOL = 1e-9

@@ -67,8 +67,10 @@ def _functions(problem: Problem, engine: str):
     ctl = build_controller(problem, arm, functions=None)
     law = (ctl.kinematics.function, ctl.law)
     fusable = ctl.clearance is not None and ctl.clearance.metric != "distance"
-    wanted = engine in ("fused", "compiled") or (engine == "auto" and fusable)
-    fused = FusedStep(arm, ctl, compiled=engine == "compiled").functions if wanted else None
+    wanted = engine in ("fused", "compiled", "horizon") or (engine == "auto" and fusable)
+    fused = FusedStep(arm, ctl, compiled=engine in ("compiled", "horizon"),
+                      block=HORIZON_BLOCK if engine == "horizon" else 0).functions \
+        if wanted else None
     return law, fused
 
 
@@ -209,7 +211,11 @@ class _Plant:
         return self._f()[0].copy()
 
 
-ENGINES = ("auto", "plain", "fused", "compiled")
+ENGINES = ("auto", "plain", "fused", "compiled", "horizon")
+# Samples per horizon call. A stale basis wastes the rest of its block (the samples after it
+# are recomputed), so a block is short against the bases' lifetime (hundreds of samples on
+# the bundled scenes) yet long enough that the call's overhead is shared by many samples.
+HORIZON_BLOCK = 64
 
 
 def rollout(problem: Problem, *, avoidance: bool | None = None,
@@ -252,8 +258,18 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
     x = np.concatenate([problem.robot.q0, problem.robot.dq0]).astype(float)
     rec = _Recorder(total + 1, n, arm.vertices_per_link)
     status, message = "completed", ""
+    k = 0
     try:
-        for k in range(total + 1):
+        while k <= total:
+            if fused is not None and fused.block:
+                count, outs = fused.run_block(x, k, dt, controller.state)
+                count = min(count, total + 1 - k)
+                if count:
+                    x, k = _record_block(rec, outs, x, count, k, dt, s, n, controller)
+                    if progress is not None:
+                        progress(k, total + 1)
+                    if k > total:
+                        break
             t = k * dt
             if not np.all(np.isfinite(x)):
                 status = "diverged"
@@ -279,11 +295,23 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
             rec.add(t, x, tau, ee / s, np.asarray(desired) / s, j_min, active, vertices / s)
             if k < total:
                 x = np.array(x_next, dtype=float)
+            k += 1
             if progress is not None:
-                progress(k + 1, total + 1)
+                progress(k, total + 1)
     except KeyboardInterrupt:
         status, message = "interrupted", f"interrupted at t = {rec.count * dt:.4f} s"
     return rec.trajectory(problem, status, message, time.perf_counter() - start_wall)
+
+
+def _record_block(rec, outs, x, count, k, dt, s, n, controller):
+    """Record ``count`` accepted samples of a horizon call; returns (state, next sample)."""
+    x_next, state_next, tau, desired, active, values, _, ee, verts = outs
+    states = np.vstack([x[None], x_next[: count - 1]])
+    rec.add_block(np.arange(k, k + count) * dt, states, tau[:count], ee[:count] / s,
+                  desired[:count] / s, values[:count].min(axis=1), active[:count],
+                  verts.reshape(-1, n, verts.shape[0] // (n * x_next.shape[0]), 2)[:count] / s)
+    controller.state = state_next[count - 1].copy()
+    return x_next[count - 1].copy(), k + count
 
 
 class _Recorder:
@@ -306,6 +334,14 @@ class _Recorder:
         self.j[k], self.active[k], self.vertices[k] = j, round(float(np.ravel(active)[0])), \
             vertices
         self.count += 1
+
+    def add_block(self, t, x, tau, ee, xd, j, active, vertices) -> None:
+        k, c = self.count, t.shape[0]
+        sl = slice(k, k + c)
+        self.t[sl], self.x[sl], self.tau[sl], self.ee[sl], self.xd[sl] = t, x, tau, ee, xd
+        self.j[sl], self.vertices[sl] = j, vertices
+        self.active[sl] = np.rint(np.reshape(active, (c, -1))[:, 0]).astype(np.int64)
+        self.count += c
 
     def trajectory(self, problem: Problem, status: str, message: str, wall: float
                    ) -> Trajectory:

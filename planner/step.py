@@ -37,7 +37,7 @@ import numpy as np
 
 from planner._casadi import Buffered
 from planner.control import ConfigurationController
-from planner.describing import _REG, DescribingWorkspace, _batch_functions
+from planner.describing import _REG, DescribingWorkspace, _batch_functions, _vertex_function
 from planner.errors import PlannerError
 
 __all__ = ["FusedStep", "compile_functions"]
@@ -54,7 +54,7 @@ class FusedStep:
     """
 
     def __init__(self, arm, controller: ConfigurationController, *, compiled: bool = False,
-                 functions: tuple[ca.Function, ca.Function] | None = None) -> None:
+                 block: int = 0, functions: tuple[ca.Function, ...] | None = None) -> None:
         clr = controller.clearance
         if clr is None or clr.metric == "distance":
             raise PlannerError("the fused step needs obstacles and an LP metric (describing "
@@ -62,9 +62,12 @@ class FusedStep:
         n, v = arm.n, arm.vertices_per_link
         nk, kmax = clr.base.shape[0], clr.base.shape[1]
         self.pairs, self.m, self.p, self.n = n * nk, v + kmax, 2, n
-        self.functions = functions or self._build(arm, controller, compiled)
-        self.lp_data, self.closed_loop = self.functions
+        self.functions = functions or self._build(arm, controller, compiled, block)
+        self.lp_data, self.closed_loop, self.warm_loop = self.functions[:3]
         self._data, self._loop = Buffered(self.lp_data), Buffered(self.closed_loop)
+        self._warm = Buffered(self.warm_loop)
+        self.block = self.functions[3].size_in(1)[1] if len(self.functions) > 3 else 0
+        self._horizon = Buffered(self.functions[3]) if self.block else None
         self.workspace = DescribingWorkspace(clr.form)
         self._hess = _REG * np.eye(4)
         self._g = np.array([0.0, 0.0, -1.0, -1.0])
@@ -72,7 +75,7 @@ class FusedStep:
         self._lam = self._loop.args[5].reshape(self.pairs, 4 + self.m)
         self._key = ("fused", self.pairs, self.m)
 
-    def _build(self, arm, controller, compiled: bool) -> tuple[ca.Function, ca.Function]:
+    def _build(self, arm, controller, compiled: bool, block: int) -> tuple[ca.Function, ...]:
         clr = controller.clearance
         n, v = arm.n, arm.vertices_per_link
         nk, kmax = clr.base.shape[0], clr.base.shape[1]
@@ -108,17 +111,93 @@ class FusedStep:
             ["x", "t", "dt", "state", "z", "lam", "scale"],
             ["x_next", "state_next", "tau", "desired", "active", "values", "score", "ee",
              "vertices"], {"cse": True})
+
+        # The warm sample: every pair's LP re-solved on its last basis inside the Function.
+        vertex = _vertex_function(n, nk, v, kmax, 2, clr.form, clr.sizes)
+        basis = ca.SX.sym("basis", *vertex.size_in(2))
+        ok, zb, lamb, scb = vertex(ht, ft, basis)
+        outs = closed_loop(x, t, dt, state, zb, lamb, scb)
+        accepted = ca.logic_and(ca.mmin(ok) > 0.5, ca.mmax(outs[6]) <= 1.0)
+        warm_loop = ca.Function(
+            "warm_loop", [x, t, dt, state, basis], [*outs, accepted, ok, zb, lamb],
+            ["x", "t", "dt", "state", "basis"],
+            [*closed_loop.name_out(), "accepted", "ok", "z", "lam"], {"cse": True})
+        functions = [lp_data, closed_loop, warm_loop]
+        if block:
+            # A block of samples with no Python in between: warm_loop accumulated over
+            # ``block`` samples (x and the controller's states carried), "accepted" also
+            # requiring a finite state and torque so that the first bad sample shows.
+            finite = ca.logic_and(ca.mmax(ca.fabs(outs[0])) < ca.inf,
+                                  ca.mmax(ca.fabs(outs[2])) < ca.inf)
+            sample = ca.Function(
+                "warm_sample", [x, t, dt, state, basis],
+                [*outs[:9], ca.logic_and(accepted, finite)],
+                ["x", "t", "dt", "state", "basis"], [*closed_loop.name_out(), "accepted"],
+                {"cse": True})
+            acc = sample.mapaccum("horizon_samples", block, [0, 3], [0, 1])
+            ins = [ca.MX.sym(nm, *sample.size_in(i)) for i, nm in enumerate(sample.name_in())]
+            ins[1] = ca.MX.sym("t", 1, block)
+            functions.append(ca.Function("horizon", ins, acc(*ins), sample.name_in(),
+                                         sample.name_out()))
         if compiled:
-            lp_data, closed_loop = compile_functions([lp_data, closed_loop])
-        return lp_data, closed_loop
+            functions = compile_functions(functions)
+        return tuple(functions)
 
     def __call__(self, x: np.ndarray, t: float, dt: float, state: np.ndarray):
-        """One sample. Returns the output arrays of ``closed_loop`` (views; copy to keep)."""
+        """One sample. Returns the output arrays of ``closed_loop`` (views; copy to keep).
+
+        With every pair's last basis still optimal (the common case) this is one call of
+        ``warm_loop``; otherwise the stale pairs are solved by daqp, which renews their bases,
+        and the sample is evaluated by ``lp_data`` and ``closed_loop``.
+        """
+        ws = self.workspace
+        if ws._key == self._key:
+            args = self._warm.args
+            args[0][:], args[1][...], args[2][...], args[3][:] = x, t, dt, state
+            args[4].reshape(-1)[:] = ws.basis.reshape(-1)
+            out = self._warm()
+            if out[9][()] > 0.5:
+                ws.stats["vertex"] += self.pairs
+                return out[:9]
+            ok, z, lam = out[10:]
+            todo = np.flatnonzero(np.ravel(ok) < 0.5)
+            self._z[:] = z.reshape(self.pairs, 4)
+            self._lam[:] = lam.reshape(self.pairs, 4 + self.m)
+            ws.stats["vertex"] += self.pairs - len(todo)
+        else:
+            ws.reset(self._key, self.pairs, 4, self.m)
+            todo = range(self.pairs)
+        return self.solve(x, t, dt, state, todo)
+
+    def run_block(self, x: np.ndarray, k0: int, dt: float, state: np.ndarray
+                  ) -> tuple[int, list[np.ndarray]]:
+        """Samples k0, k0 + 1, ... as one ``horizon`` call, on the current bases.
+
+        Returns (c, outputs): the first c samples were accepted (every basis optimal, every
+        answer certified, state and torque finite) and ``outputs`` holds ``closed_loop``'s
+        outputs of all ``block`` samples, one row per sample (rows from c on are invalid:
+        the caller redoes sample k0 + c with :meth:`__call__`, which renews the bases).
+        """
+        ws = self.workspace
+        if self._horizon is None or ws._key != self._key:
+            return 0, []
+        args = self._horizon.args
+        args[0][:], args[2][...], args[3][:] = x, dt, state
+        args[1].reshape(-1)[:] = np.arange(k0, k0 + self.block) * dt  # k dt, as the loop
+        args[4].reshape(-1)[:] = ws.basis.reshape(-1)
+        out = self._horizon()
+        bad = np.flatnonzero(out[9] < 0.5)
+        count = int(bad[0]) if bad.size else self.block
+        ws.stats["vertex"] += count * self.pairs
+        return count, out[:9]
+
+    def solve(self, x: np.ndarray, t: float, dt: float, state: np.ndarray, todo) -> list:
+        """The sample with the pairs ``todo`` solved by daqp (the rest keep ``_z``, ``_lam``)."""
         self._data.args[0][:] = x
         self._data.args[1][...] = t
         a, bu, bl, lp_scale = self._data()
         m = self.m
-        for pair in range(self.pairs):
+        for pair in todo:
             sol, _, flag, info = self.workspace.solve(pair, self._hess, self._g,
                                                       a[pair * m : (pair + 1) * m], bu, bl,
                                                       self._key)
