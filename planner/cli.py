@@ -17,6 +17,9 @@ import numpy as np
 
 from planner.errors import InputError, PlannerError
 
+# planner.rollout.ENGINES, spelled out so that --help does not import CasADi (tested equal).
+ENGINES = ("auto", "plain", "fused", "compiled", "horizon")
+
 EXIT_OK, EXIT_ERROR, EXIT_INPUT, EXIT_COLLISION, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 
@@ -197,8 +200,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="override the threshold (needed when --metric changes its meaning)")
     run.add_argument("--fail-on-collision", action="store_true",
                      help="exit 3 when any link touches an obstacle")
-    run.add_argument("--engine", choices=("auto", "plain", "fused", "compiled"), default="auto",
-                     help="how the loop is evaluated (same results); compiled needs a C compiler")
+    run.add_argument("--engine", choices=ENGINES, default="auto",
+                     help="how the loop is evaluated (same results); compiled and horizon "
+                          "generate C and need a C compiler (compiled once per problem, cached)")
     run.add_argument("--json", action="store_true", help="print the summary as JSON")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_cmd_run)

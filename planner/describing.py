@@ -462,7 +462,7 @@ class DescribingWorkspace:
     _models: dict[int, Any] = field(default_factory=dict, repr=False)
     _key: tuple[Any, ...] | None = field(default=None, repr=False)
     basis: NDArray[np.float64] | None = field(default=None, repr=False)
-    """(pairs, p + 2, p + 2 + m) signed one-hot basis rows (see :func:`basis_from_multipliers`);
+    """(pairs, p + 2, p + 2 + m) signed one-hot basis rows (see :func:`basis_from_solution`);
     an all-zero pair has no basis and goes to daqp."""
     stats: dict[str, int] = field(default_factory=lambda: {"vertex": 0, "daqp": 0}, repr=False)
     """Pair solves settled by the basis re-solve ("vertex") and by daqp, since creation."""
@@ -490,24 +490,74 @@ class DescribingWorkspace:
         out = model.solve()
         self.stats["daqp"] += 1
         if self.basis is not None and pair < self.basis.shape[0]:
-            basis_from_multipliers(out[3]["lam"] if out[2] >= 1 else None, self.basis[pair])
+            ok = out[2] >= 1
+            basis_from_solution(out[0] if ok else None, out[3]["lam"] if ok else None, a, bu,
+                                bl, self.basis[pair])
         return out
 
 
-def basis_from_multipliers(lam: NDArray[np.float64] | None, out: NDArray[np.float64]) -> None:
-    """Write the basis of daqp's working set into ``out`` (n, n + m), n = p + 2.
+def basis_from_solution(z: NDArray[np.float64] | None, lam: NDArray[np.float64] | None,
+                        rows: NDArray[np.float64], upper: NDArray[np.float64],
+                        lower: NDArray[np.float64], out: NDArray[np.float64]) -> None:
+    """Write the basis of daqp's answer (z, lam) on the dual ``rows`` (m, n) into ``out``.
 
-    Row b of ``out`` selects the b-th constraint with a nonzero multiplier: +1 for an active
-    upper side (z_i <= u_i, or a row A_r z <= 0), -1 for an active lower side (z_i >= l_i).
-    A working set of other than n constraints (a degenerate optimum, or no solution) leaves
-    ``out`` zero: no basis, so that pair's next solve goes to daqp.
+    Row b of ``out`` (n, n + m), n = p + 2, selects one constraint of the basis: +1 for an
+    active upper side (z_i <= u_i, or a row A_r z <= 0), -1 for an active lower side
+    (z_i >= l_i); ``upper``/``lower`` are the bounds of (z, A z) as daqp takes them. The
+    constraints with nonzero multipliers come first. Where they are fewer than n (a degenerate
+    optimum: the paper form's J = 2 and intersecting l1 pairs leave a whole face of optimal z,
+    and the regularised answer lies inside it), the basis is completed by purification: z
+    moves inside the face, along a null direction of the working rows (which leaves the
+    objective unchanged: c is a combination of those rows), to the next constraint, which
+    joins, until n are active. The result is an optimal vertex of the same LP, which later
+    calls re-solve exactly. A failed solve, or one that cannot be completed, leaves ``out``
+    zero: no basis, so that pair's next solve goes to daqp.
     """
     out[:] = 0.0
-    if lam is None:
+    if z is None or lam is None or not (np.all(np.isfinite(z)) and np.all(np.isfinite(lam))):
         return
-    active = np.flatnonzero(lam)
-    if active.size == out.shape[0]:
-        out[np.arange(active.size), active] = np.sign(lam[active])
+    n = out.shape[0]
+    stacked = np.vstack([np.eye(n), rows])
+    active = [int(i) for i in np.flatnonzero(lam)]
+    signs = [float(np.sign(lam[i])) for i in active]
+    z = np.array(z, dtype=float)
+    while len(active) < n:
+        if active:
+            g = stacked[active] * np.asarray(signs)[:, None]
+            _, sv, vt = np.linalg.svd(g)
+            if sv.size and sv[-1] <= 1e-12 * max(1.0, sv[0]):
+                return  # dependent working rows: leave it to daqp
+            d = vt[len(active)]
+        else:
+            d = np.eye(n)[0]
+        step = _purify_step(stacked, upper, lower, z, d, active)
+        if step is None:
+            step = _purify_step(stacked, upper, lower, z, -d, active)
+            d = -d
+        if step is None:
+            return
+        t, i, sign = step
+        z = z + t * d
+        active.append(i)
+        signs.append(sign)
+    out[np.arange(n), active] = signs
+
+
+def _purify_step(stacked, upper, lower, z, d, active):
+    """(t, constraint, side) of the first constraint met moving from z along d (t >= 0)."""
+    kz, kd = stacked @ z, stacked @ d
+    scale = 1e-12 * max(1.0, float(np.abs(kd).max()))
+    t_up = np.where((kd > scale) & (upper < _INF / 2), (upper - kz) / np.where(kd > scale, kd,
+                                                                                 1.0), np.inf)
+    t_lo = np.where((kd < -scale) & (lower > -_INF / 2), (kz - lower) / np.where(
+        kd < -scale, -kd, 1.0), np.inf)
+    t_up[active], t_lo[active] = np.inf, np.inf
+    iu, il = int(np.argmin(t_up)), int(np.argmin(t_lo))
+    if not (np.isfinite(t_up[iu]) or np.isfinite(t_lo[il])):
+        return None
+    if t_up[iu] <= t_lo[il]:
+        return max(float(t_up[iu]), 0.0), iu, 1.0
+    return max(float(t_lo[il]), 0.0), il, -1.0
 
 
 def _vertex_sx(rows: ca.SX, upper: ca.SX, lower: ca.SX, basis: ca.SX):
@@ -515,7 +565,7 @@ def _vertex_sx(rows: ca.SX, upper: ca.SX, lower: ca.SX, basis: ca.SX):
 
     ``rows`` (n, m) holds the pair's dual rows A as columns (n = p + 2), ``upper``/``lower``
     (n + m) the bounds of (z, A z) as daqp takes them, ``basis`` (n + m, n) the signed one-hot
-    columns of :func:`basis_from_multipliers` (transposed). With G z = t the basis rows at
+    columns of :func:`basis_from_solution` (transposed). With G z = t the basis rows at
     their active sides, the vertex is z = G^-1 t and its multipliers solve G^T lam = c, c the
     objective (max lam_a + lam_b). It is the LP's optimum iff it is feasible and lam >= 0
     (KKT); then beta, mu and the slacks are exact, without the regularisation daqp's answer

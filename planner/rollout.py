@@ -228,10 +228,14 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
         avoidance: override ``problem.avoidance.enabled`` (``False`` for ``--no-avoidance``).
         progress: called as ``progress(k, total)`` after each sample (for a progress bar).
         engine: "plain" evaluates kinematics, LP certificate, law and plant as separate
-            Functions from Python; "fused" runs :class:`planner.step.FusedStep` (two Functions
-            around the daqp loop, same math); "compiled" is "fused" code-generated to C (needs
-            a C compiler); "auto" is "fused" where it applies (an LP metric and at least one
-            obstacle), "plain" otherwise.
+            Functions from Python; "fused" runs :class:`planner.step.FusedStep` (one Function
+            a sample while every pair's LP basis holds, daqp where one went stale; same
+            math); "compiled" is "fused" code-generated to C; "horizon" runs blocks of
+            ``HORIZON_BLOCK`` samples as one compiled Function (``mapaccum``), resuming after
+            each sample whose basis went stale; "auto" is "fused" where it applies (an LP
+            metric and at least one obstacle), "plain" otherwise. "compiled" and "horizon"
+            need a C compiler; the first run of a problem compiles it (seconds), later runs
+            load it from a cache. All engines give the same trajectory (tested to 1e-9).
 
     Returns:
         The :class:`Trajectory`. A non-finite state or torque stops the run with status

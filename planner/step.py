@@ -1,26 +1,35 @@
-"""The whole control step as two CasADi Functions around the LP solves.
+"""The whole control step as CasADi Functions, with the LP solver called only when needed.
 
-One sample of the closed loop is::
+One sample of the closed loop is, in the common case, one call::
 
-    lp_data(x, t)                        -> the conditioned dual LP rows of every link-obstacle
-                                            pair at the current pose (kinematics, vertices,
-                                            moving obstacles, conditioning: all CasADi)
-    daqp, once per pair                  -> the dual solution and its multipliers (warm started)
-    closed_loop(x, t, dt, s, z, lam)     -> unpacking and certificate of the LPs, critical points
-                                            and directions, the control law of eq. 12 and one
-                                            RK4 step of the plant: x_next, s_next, tau, ...
+    warm_loop(x, t, dt, s, basis)        -> every pair's LP re-solved exactly on its last basis
+                                            (the p + 2 constraints active at its last optimum,
+                                            :func:`planner.describing._vertex_sx`), its
+                                            certificate, critical points and directions, the
+                                            control law of eq. 12 and one RK4 step of the plant:
+                                            x_next, s_next, tau, ..., "accepted"
 
-so Python runs only the loop of daqp calls between two buffer calls. The LP stays outside
-CasADi on purpose: the conic interfaces that code-generate (qrqp, osqp, daqp through casadi)
-were measured wrong or inexact on this LP (``shared/notes/solvers.md``), and daqp's own API is
-exact and takes ~2 us a pair. Both Functions can be code-generated to C and loaded back
-(``compiled=True``); :func:`planner.rollout.rollout` checks in its tests that the plain, fused
-and compiled engines give the same trajectory to 1e-9.
+A 1 kHz loop moves the arm by about a milliradian a sample, so a pair's optimal basis lasts
+hundreds of samples (measured: 4 renewals in 7000 pair-samples on the Fig. 4 rollout, 19 in
+30000 on five-link-two-obstacles). Where one went stale, the sample is::
 
-The controller part of ``closed_loop`` is :func:`planner.control.control_law` itself and the
-plant part is the arm's own ``step``; nothing is written twice. A pair whose certificate fails
-(score > 1, or daqp reports failure) makes the rollout redo that sample through the plain
-path, whose polish and exact fallback repair it.
+    lp_data(x, t)                        -> the conditioned dual LP rows of every pair
+    daqp, on the stale pairs             -> their solution, multipliers and a new basis
+    closed_loop(x, t, dt, s, z, lam)     -> the rest of warm_loop
+
+so no LP solver runs inside CasADi: the conic interfaces that code-generate (qrqp, osqp,
+daqp through casadi) were measured wrong or inexact on this LP (``shared/notes/solvers.md``);
+the basis re-solve is a 4 x 4 (5 x 5 in 3D) linear solve, which CasADi writes out. With
+``block`` > 0 a fourth Function, ``horizon``, is ``warm_sample`` accumulated over ``block``
+samples (``mapaccum``): no Python runs between them, and a block ends early at the first
+sample whose basis went stale (that sample is then redone as above). All can be
+code-generated to C and loaded back (``compiled=True``); :func:`planner.rollout.rollout`
+checks in its tests that every engine gives the plain path's trajectory to 1e-9.
+
+The controller part is :func:`planner.control.control_law` itself and the plant part is the
+arm's own ``step``; nothing is written twice. A pair whose certificate fails (score > 1, or
+daqp reports failure) makes the rollout redo that sample through the plain path, whose
+polish and exact fallback repair it.
 """
 
 from __future__ import annotations

@@ -90,3 +90,9 @@ def test_progress_bar_runs_when_stderr_is_a_terminal(monkeypatch, capsys):
     monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
     assert main(["run", "paper-fig4"]) == 0
     assert "collided  no" in capsys.readouterr().out
+
+
+def test_engine_choices_are_the_rollouts_engines():
+    from planner import cli, rollout
+
+    assert cli.ENGINES == rollout.ENGINES

@@ -385,6 +385,108 @@ def test_workspace_reused_over_moving_scenes_matches_cold_calls(form, data) -> N
         np.testing.assert_allclose(warm.values, cold.values, rtol=tol, atol=tol)
 
 
+def _drifting_scene(p: int, seed: int):
+    """Three links (2, 4, 4 vertices) drifting 0.05 a step past three fixed obstacles (1, 4,
+    8 vertices) over 80 steps: pairs go from separated through contact and back, so bases
+    both persist and change."""
+    rng = np.random.default_rng(seed)
+    links = [rng.normal(size=(size, p)) * 3.0 + rng.uniform(-8, 8, size=p) for size in (2, 4, 4)]
+    obstacles = [rng.normal(size=(size, p)) * 2.0 + rng.uniform(-6, 6, size=p)
+                 for size in (1, 4, 8)]
+    velocity = [rng.normal(size=p) * 0.05 for _ in links]
+    return [[h + k * v for h, v in zip(links, velocity, strict=True)] for k in range(80)], \
+        obstacles
+
+
+@pytest.mark.parametrize("form", ["paper", "l1"])
+@pytest.mark.parametrize("p", [2, 3])
+def test_warm_bases_answer_a_drifting_scene_as_the_reference_does(form, p) -> None:
+    frames, obstacles = _drifting_scene(p, seed=p)
+    ws = DescribingWorkspace(form=form)
+    exact_calls = 0
+    for links in frames:
+        before = ws.stats["daqp"]
+        warm = describing_matrix(links, obstacles, form=form, workspace=ws)
+        ref = describing_matrix(links, obstacles, form=form, backend="reference")
+        np.testing.assert_allclose(warm.values, ref.values, rtol=1e-9, atol=1e-9)
+        for i, h in enumerate(links):
+            for j, f in enumerate(obstacles):
+                check_solution(h, f, form, warm.pair(i, j))
+        if ws.stats["daqp"] == before:  # every pair settled on its last basis: exact weights
+            exact_calls += 1
+            beta, mu, slack = warm.beta, warm.mu, warm.slack
+            for i, h in enumerate(links):
+                for j, f in enumerate(obstacles):
+                    resid = beta[i, j, : len(h)] @ h - mu[i, j, : len(f)] @ f + slack[i, j, :p]
+                    assert np.abs(resid).max() <= 1e-12 * 20, (i, j, resid)
+    pairs = len(frames) * len(frames[0]) * len(obstacles)
+    # The bases carry the sequence: most pair-solves need no LP solver.
+    assert ws.stats["vertex"] + ws.stats["daqp"] >= pairs
+    assert ws.stats["vertex"] >= 0.8 * pairs, ws.stats
+    assert exact_calls >= 0.5 * len(frames)
+
+
+@pytest.mark.parametrize("form", ["paper", "l1"])
+def test_a_stale_basis_is_refused_and_renewed_by_daqp(form) -> None:
+    h = np.array([[10.0, 10.0], [20.0, 10.0]])
+    box = np.array([[13.0, 12.0], [16.0, 12.0], [16.0, 15.0], [13.0, 15.0]])
+    ws = DescribingWorkspace(form=form)
+    describing_matrix([h], [box], form=form, workspace=ws)
+    assert ws.stats == {"vertex": 0, "daqp": 1}
+    describing_matrix([h], [box + [0.0, 0.01]], form=form, workspace=ws)
+    assert ws.stats == {"vertex": 1, "daqp": 1}  # a small move keeps the basis
+    # Below the link instead of above: the old vertex is infeasible or not optimal there.
+    moved = box - [0.0, 7.0]
+    warm = describing_matrix([h], [moved], form=form, workspace=ws)
+    assert ws.stats["daqp"] == 2
+    ref = describing_function(h, moved, form=form, backend="reference")
+    assert rel_close(warm.value, ref.value, 1e-9)
+
+
+def test_basis_from_solution_takes_a_full_working_set_as_it_is() -> None:
+    rows = np.random.default_rng(0).normal(size=(6, 4))
+    upper, lower = np.r_[np.ones(4), np.zeros(6)], np.full(10, -1e30)
+    out = np.full((4, 10), 7.0)
+    lam = np.zeros(10)
+    lam[[1, 2, 5, 8]] = [0.5, -0.25, 1.0, 2.0]
+    describing.basis_from_solution(np.zeros(4), lam, rows, upper, lower, out)
+    expected = np.zeros((4, 10))
+    expected[[0, 1, 2, 3], [1, 2, 5, 8]] = [1.0, -1.0, 1.0, 1.0]
+    np.testing.assert_array_equal(out, expected)
+    out[:] = 1.0
+    describing.basis_from_solution(None, None, rows, upper, lower, out)  # a failed solve
+    assert not out.any()
+
+
+@pytest.mark.parametrize("p", [2, 3])
+def test_a_degenerate_optimum_is_purified_to_an_optimal_basis(p) -> None:
+    # J = 2 (paper form): every w with h.w <= -1 and f.w >= 1 is optimal, and daqp's
+    # regularised answer has fewer than p + 2 active constraints. Purification completes it.
+    h = np.array([[-4.0] * p, [-3.0] + [-5.0] * (p - 1)])
+    f = np.array([[3.0] * p, [5.0] + [4.0] * (p - 1), [4.0] * p])
+    ws = DescribingWorkspace()
+    first = describing_matrix([h], [f], workspace=ws)
+    assert first.value == pytest.approx(2.0, abs=1e-12)
+    assert np.count_nonzero(ws.basis[0]) == p + 2, "no basis from the degenerate optimum"
+    again = describing_matrix([h + 0.01], [f], workspace=ws)
+    assert ws.stats == {"vertex": 1, "daqp": 1}, "the purified basis did not carry"
+    assert again.value == pytest.approx(2.0, abs=1e-12)
+
+
+def test_workspace_forgets_its_bases_when_the_scene_shape_changes() -> None:
+    h = np.array([[0.0, 0.0], [10.0, 0.0]])
+    box = np.array([[3.0, 2.0], [6.0, 2.0], [6.0, 5.0], [3.0, 5.0]])
+    ws = DescribingWorkspace()
+    describing_matrix([h], [box], workspace=ws)
+    describing_matrix([h, h + 1.0], [box], workspace=ws)  # two links: new shape
+    assert ws.basis.shape == (2, 4, 10)
+    assert ws.stats["daqp"] == 3
+    m = describing_matrix([h, h + 1.0], [box], workspace=ws)
+    assert ws.stats["vertex"] == 2
+    for i, link in enumerate((h, h + 1.0)):
+        assert rel_close(m.values[i, 0], describing_function(link, box).value, 1e-9)
+
+
 # --------------------------------------------------------------------------- 6. the l1 form
 
 

@@ -33,6 +33,59 @@ def test_compiled_engine_gives_the_plain_trajectory(plain):
     assert np.max(np.abs(compiled.tau - plain.tau)) <= 1e-9
 
 
+HAVE_CC = shutil.which("cc") is not None or shutil.which("gcc") is not None
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler")
+@pytest.mark.parametrize("name", ["paper-fig4", "five-link-two-obstacles"])
+def test_horizon_engine_gives_the_plain_trajectory(name, plain):
+    # five-link-two-obstacles renews bases 19 times (measured): blocks end early and resume.
+    ref = plain if name == "paper-fig4" else rollout(load(name), engine="plain")
+    horizon = rollout(load(name), engine="horizon")
+    assert horizon.ok and len(horizon.t) == len(ref.t)
+    assert np.max(np.abs(horizon.q - ref.q)) <= 1e-9
+    assert np.max(np.abs(horizon.tau - ref.tau)) <= 1e-9
+    assert np.array_equal(horizon.active, ref.active)
+    np.testing.assert_allclose(horizon.J, ref.J, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(horizon.t, ref.t)
+
+
+def _fig4_step(block: int = 0) -> tuple[FusedStep, np.ndarray, object]:
+    p = load("paper-fig4")
+    arm = build_arm(p)
+    ctl = build_controller(p, arm)
+    return FusedStep(arm, ctl, block=block), np.r_[p.robot.q0, p.robot.dq0], ctl
+
+
+def test_a_block_of_samples_equals_the_samples_one_by_one():
+    step, x0, ctl = _fig4_step(block=8)
+    dt = 1e-3
+    assert step.run_block(x0, 0, dt, ctl.state) == (0, [])  # no bases yet: nothing to reuse
+    out = step(x0, 0.0, dt, ctl.state)  # daqp: the bases are made
+    state = out[1].copy()
+    x = out[0].copy()
+    count, block = step.run_block(x, 1, dt, state)
+    assert count == 8
+    for j in range(8):
+        one = step(x, (1 + j) * dt, dt, state)
+        assert np.all(one[6] <= 1.0)
+        np.testing.assert_allclose(block[2][j], one[2], rtol=0, atol=1e-12)  # torque
+        np.testing.assert_allclose(block[0][j], one[0], rtol=0, atol=1e-12)  # next state
+        x, state = one[0].copy(), one[1].copy()
+
+
+def test_a_block_stops_at_the_first_stale_basis():
+    step, x0, ctl = _fig4_step(block=8)
+    out = step(x0, 0.0, 1e-3, ctl.state)
+    step.workspace.basis[2] = 0.0  # pair 2 loses its basis
+    count, _ = step.run_block(out[0].copy(), 1, 1e-3, out[1].copy())
+    assert count == 0
+    before = step.workspace.stats["daqp"]
+    again = step(out[0].copy(), 1e-3, 1e-3, out[1].copy())  # the sample renews it
+    assert step.workspace.stats["daqp"] == before + 1 and np.all(again[6] <= 1.0)
+    assert step.run_block(again[0].copy(), 2, 1e-3, again[1].copy())[0] == 8
+
+
 def test_fused_step_certifies_its_lps_and_matches_the_controller(plain):
     p = load("paper-fig4")
     arm = build_arm(p)
@@ -70,10 +123,16 @@ def test_a_failing_daqp_solve_in_the_fused_step_is_redone_exactly(monkeypatch, p
     calls = {"n": 0}
 
     def flaky(self, *args):
+        # daqp now runs only where a basis went stale (a few dozen times a rollout): every
+        # third of those calls is reported failed.
         calls["n"] += 1
         x, f, flag, info = real(self, *args)
-        return (x, f, -2, info) if calls["n"] % 97 == 0 else (x, f, flag, info)
+        if calls["n"] % 3 == 0:
+            calls["failed"] = calls.get("failed", 0) + 1
+            return x, f, -2, info
+        return x, f, flag, info
 
     monkeypatch.setattr(describing.DescribingWorkspace, "solve", flaky)
     traj = rollout(load("paper-fig4"), engine="fused")
+    assert calls.get("failed", 0) >= 2
     assert traj.ok and np.max(np.abs(traj.q - plain.q)) <= 1e-9
