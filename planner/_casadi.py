@@ -34,3 +34,14 @@ class Buffered:
 def _shape(size: tuple[int, int]) -> tuple[int, ...]:
     rows, cols = size
     return (rows,) if cols == 1 else (cols, rows)
+
+
+def all_finite(*exprs: ca.SX | ca.MX) -> ca.SX | ca.MX:
+    """1 where every entry of ``exprs`` is finite, else 0, as a CasADi expression.
+
+    Through a sum, because CasADi's fmax/mmax (C's fmax) skip NaN: a NaN among finite
+    entries would pass a max-based test. A sum of finite entries that overflows reads as
+    non-finite, which only ever refuses, never accepts, a value.
+    """
+    total = sum(ca.sum1(ca.vec(e)) for e in exprs)
+    return total - total == 0

@@ -349,9 +349,11 @@ def bench_j(quick: bool) -> list[Row]:
         _target(float(np.median(t["cold"])) / 1e3 / pairs, "<=", 5, "us", "issue target"),
         _target(float(np.median(t["cold"])) / 1e3 / pairs, "<=", 3, "us", "later target"),
         *notes])))
+    reused = workspace.stats["vertex"] / max(1, sum(workspace.stats.values()))
     warm = _row("j", names["warm"], t["warm"], per=pairs, ref=cold, note="; ".join([
         _target(float(np.median(t["warm"])) / 1e3 / pairs, "<=", 5, "us", "issue target"),
-        _target(float(np.median(t["warm"])) / 1e3 / pairs, "<=", 3, "us", "later target")]))
+        _target(float(np.median(t["warm"])) / 1e3 / pairs, "<=", 3, "us", "later target"),
+        f"{100 * reused:.1f}% of pair-solves on the last basis, the rest by daqp"]))
     rows = [cold, warm]
     for name in ("linprog", "casadi", "conic"):
         if name not in t:
@@ -363,9 +365,10 @@ def bench_j(quick: bool) -> list[Row]:
         if name == "linprog":
             vs_warm = row.median / warm.median
             row = dataclasses.replace(row, note=f"{row.note}; "
-                                      + _target(row.ratio, ">=", 200, "x", "speed-up target")
-                                      + f"; {vs_warm:.3g}x vs warm; max |J - J_linprog| = "
-                                      f"{agree:.1e}")
+                                      + _target(row.ratio, ">=", 200, "x", "target vs cold")
+                                      + f"; {vs_warm:.3g}x vs warm, "
+                                      + _target(vs_warm, ">=", 300, "x", "target vs warm")
+                                      + f"; max |J - J_linprog| = {agree:.1e}")
         rows.append(row)
     if "coal" in t:
         from planner.geometry import polygon_distance
@@ -546,26 +549,32 @@ def _step_actions(p, arm, dt: float) -> tuple[list[Callable], list[str]]:
         return t1 - t0, time.perf_counter_ns() - t1
 
     actions, notes = [run_whole, run_parts], []
-    try:
-        from planner.step import FusedStep
+    for compiled in (False, True):
+        try:
+            from planner.step import FusedStep
 
-        ctl = build_controller(p, arm)
-        fused = FusedStep(arm, ctl)
-    except Exception as exc:  # the fused engine is optional here
-        notes.append(f"fused step skipped: {type(exc).__name__}: {exc}")
-    else:
-        state = [ctl.state.copy()]
-
-        def run_fused(t, q, qd):
-            x = np.concatenate([q, qd])
-            t0 = time.perf_counter_ns()
-            out = fused(x, t, dt, state[0])
-            elapsed = time.perf_counter_ns() - t0
-            state[0] = np.array(out[1])
-            return (elapsed,)
-
-        actions.append(run_fused)
+            ctl = build_controller(p, arm)
+            fused = FusedStep(arm, ctl, compiled=compiled)
+        except Exception as exc:  # the fused engines are optional here
+            notes.append(f"{'compiled' if compiled else 'fused'} step skipped: "
+                         f"{type(exc).__name__}: {exc}")
+            break
+        actions.append(_fused_action(fused, ctl.state.copy(), dt))
     return actions, notes
+
+
+def _fused_action(fused, state0: np.ndarray, dt: float) -> Callable:
+    state = [state0]
+
+    def run_fused(t, q, qd):
+        x = np.concatenate([q, qd])
+        t0 = time.perf_counter_ns()
+        out = fused(x, t, dt, state[0])
+        elapsed = time.perf_counter_ns() - t0
+        state[0] = np.array(out[1])
+        return (elapsed,)
+
+    return run_fused
 
 
 def bench_step(quick: bool) -> list[Row]:
@@ -608,9 +617,15 @@ def bench_step(quick: bool) -> list[Row]:
     ]
     if len(timings) > 2:
         fused_ns = np.array([t[0] for t in timings[2]], dtype=float)
-        rows.append(_row("step", "fused step (rollout engine): LP data, daqp, law + plant RK4",
-                         fused_ns, ref=step, note=_target(float(np.median(fused_ns)) / 1e3,
-                                                          "<=", 50, "us", "later target")))
+        rows.append(_row("step", "fused step (rollout engine): LPs on their bases (daqp where "
+                         "stale), law, plant RK4", fused_ns, ref=step,
+                         note=_target(float(np.median(fused_ns)) / 1e3, "<=", 50, "us",
+                                      "later target")))
+    if len(timings) > 3:
+        comp_ns = np.array([t[0] for t in timings[3]], dtype=float)
+        rows.append(_row("step", "  the same, compiled to C (engine 'compiled')", comp_ns,
+                         ref=step, note=_target(float(np.median(comp_ns)) / 1e3, "<=", 50, "us",
+                                                "later target")))
     return rows
 
 
@@ -660,7 +675,7 @@ def bench_step_scaling(quick: bool) -> list[Row]:
             ns = np.array(_time_calls(call, reps), dtype=float)
             pairs = p.robot.n * len(p.obstacles)
             rows.append(_row("step-scaling", f"fused step, {p.robot.n} links x {len(p.obstacles)} "
-                             f"boxes ({pairs} pairs)", ns))
+                             f"boxes ({pairs} pairs), bases held", ns))
             medians.append(float(np.median(ns)))
         slope = _slope(sizes, medians)
         rows.append(Row("step-scaling", f"growth exponent of the step time with {label} "
@@ -767,8 +782,14 @@ def bench_rollout(quick: bool) -> list[Row]:
     ]
     for engine in engines[1:]:
         if walls[engine]:
+            med = float(np.median(walls[engine])) / 1e9
+            notes = [f"{simulated / med:.0f}x real time",
+                     _target(med, "<=", 0.1, "s", "target")]
+            if engine == "horizon":
+                notes.append(_target(simulated / med, ">=", 100, "x", "stretch target"))
             rows.append(_row("rollout", f"  rollout(..., engine={engine!r}) wall time",
-                             np.asarray(walls[engine], dtype=float), unit="s", ref=wall_row))
+                             np.asarray(walls[engine], dtype=float), unit="s", ref=wall_row,
+                             note="; ".join(notes)))
         else:
             rows[0] = dataclasses.replace(rows[0], note=f"{rows[0].note}; engine {engine!r} "
                                           f"failed: {failed.get(engine, '?')}")

@@ -39,7 +39,7 @@ import daqp
 import numpy as np
 from numpy.typing import NDArray
 
-from planner._casadi import Buffered
+from planner._casadi import Buffered, all_finite
 from planner._pairs import PairwiseMinimum
 from planner.errors import InputError, SolverError
 from planner.geometry import as_points
@@ -585,7 +585,9 @@ def _vertex_sx(rows: ca.SX, upper: ca.SX, lower: ca.SX, basis: ca.SX):
     lam_basis = qm @ ca.solve(r.T, ca.vertcat(ca.DM.zeros(n - 2, 1), 1.0, 1.0))
     values = stacked @ z
     viol = ca.fmax(ca.mmax(values - upper), ca.mmax(lower - values))
-    ok = ca.logic_and(viol <= _VERTEX_TOL, ca.mmin(lam_basis) >= -_VERTEX_TOL)
+    # mmax/mmin skip NaN (C's fmax): finiteness is tested on its own.
+    ok = ca.logic_and(ca.logic_and(viol <= _VERTEX_TOL, ca.mmin(lam_basis) >= -_VERTEX_TOL),
+                      all_finite(z, lam_basis))
     return z, basis @ lam_basis, ok
 
 
@@ -617,11 +619,18 @@ def describing_matrix(
         raise InputError("obstacles: need at least one obstacle vertex set")
     if workspace is not None and (name != "daqp" or workspace.form != form):
         raise InputError("workspace: a workspace serves the 'daqp' back-end and its own form")
-    hp, p = _uniform(links, "links", None)
-    fp, _ = _uniform(obstacles, "obstacles", p)
+    hp, p = _stacked(links, None)
+    fp, _ = _stacked(obstacles, p)
     if hp is not None and fp is not None:  # the common case: one array each, checked at once
         sizes = ((hp.shape[1],) * hp.shape[0], (fp.shape[1],) * fp.shape[0])
-        return solve_padded(hp, fp, sizes, form=form, backend=name, workspace=workspace)
+        if workspace is not None:
+            # The warm path tests finiteness itself (a non-finite point fails its flag).
+            batch = _batch(hp.shape[0], fp.shape[0], hp.shape[1], fp.shape[1], p, form, sizes)
+            fast = batch.warm(hp, fp, workspace) if name == "daqp" else None
+            if fast is not None:
+                return fast
+        if np.isfinite(hp).all() and np.isfinite(fp).all():
+            return _solve_general(hp, fp, sizes, form, name, workspace)
     first = as_points("links[0]", links[0])
     p = first.shape[1]
     hs = [first] + [as_points(f"links[{i}]", h, dim=p) for i, h in enumerate(links[1:], 1)]
@@ -631,15 +640,15 @@ def describing_matrix(
     return solve_padded(hp, fp, sizes, form=form, backend=name, workspace=workspace)
 
 
-def _uniform(sets, name, dim):
-    """All sets as one (count, size, p) array when they share a shape and pass every check
-    of :func:`as_points`; (None, p) otherwise, and the per-set path names what is wrong."""
+def _stacked(sets, dim):
+    """All sets as one (count, size, p) array when they share a shape (finiteness not yet
+    checked); (None, dim) otherwise, and the per-set path names what is wrong."""
     try:
         arr = np.asarray(sets, dtype=np.float64)
     except (TypeError, ValueError):
         return None, dim
     if (arr.ndim != 3 or arr.shape[1] == 0 or arr.shape[2] not in (2, 3)
-            or (dim is not None and arr.shape[2] != dim) or not np.isfinite(arr).all()):
+            or (dim is not None and arr.shape[2] != dim)):
         return None, dim
     return arr, arr.shape[2]
 
@@ -657,13 +666,20 @@ def solve_padded(
     dual and the optimality certificate are CasADi Functions (:class:`_Batch`), so the Python
     work per call is the loop of daqp solves.
     """
-    n, s, p = hp.shape
-    nk, k, _ = fp.shape
-    batch = _batch(n, nk, s, k, p, form, sizes)
     if backend == "daqp" and workspace is not None:
+        batch = _batch(hp.shape[0], fp.shape[0], hp.shape[1], fp.shape[1], hp.shape[2], form,
+                       sizes)
         fast = batch.warm(hp, fp, workspace)
         if fast is not None:
             return fast
+    return _solve_general(hp, fp, sizes, form, backend, workspace)
+
+
+def _solve_general(hp, fp, sizes, form, backend, workspace) -> DescribingMatrix:
+    """:func:`solve_padded` past the warm fast path: each pair's LP by its back-end."""
+    n, s, p = hp.shape
+    nk, k, _ = fp.shape
+    batch = _batch(n, nk, s, k, p, form, sizes)
     batch.set_points(hp, fp)
     if backend == "daqp":
         batch.solve_daqp(workspace)
@@ -819,24 +835,36 @@ class _Batch:
         args[0][:] = hp.reshape(-1, self.p)
         args[1][:] = fp.reshape(-1, self.p)
         args[2].reshape(-1)[:] = workspace.basis.reshape(-1)
-        accepted, values, *out = self._warm()
+        accepted, packed = self._warm()
         if not accepted[()] > 0.5:
             return None
         workspace.stats["vertex"] += self.pairs
-        return self._result(values, out, "daqp")
+        flat = packed.copy()
+        # values, then finish's outputs but the score, each (dim, pairs) column-major, i.e.
+        # (pairs, dim) C-ordered; the folded beta and mu have the padded sizes.
+        parts, start = [], 0
+        for dim in (1, self.s, self.k, 1, self.p, self.p, self.p, self.ns):
+            parts.append(flat[start : start + dim * self.pairs])
+            start += dim * self.pairs
+        return self._result(parts[0], parts[1:], "daqp", copy=False)
 
     def result(self, backend: str) -> DescribingMatrix:
         return self._result(self.inputs[0], self._out[1:], backend)
 
-    def _result(self, values, out, backend: str) -> DescribingMatrix:
+    def _result(self, values, out, backend: str, copy: bool = True) -> DescribingMatrix:
+        """The DescribingMatrix of (values, finish's outputs); ``copy=False`` when they are
+        already private (views of one fresh copy) rather than the Functions' buffers."""
         beta, mu, located, link, obstacle, gradient, slack = out
         n, nk = self.n, self.nk
+
+        def own(a, *shape):
+            a = a.reshape(n, nk, *shape)
+            return a.copy() if copy else a
+
         return DescribingMatrix(
-            values.reshape(n, nk).copy(), beta.reshape(n, nk, self.s).copy(),
-            mu.reshape(n, nk, self.k).copy(), slack.reshape(n, nk, self.ns).copy(),
-            link.reshape(n, nk, self.p).copy(), obstacle.reshape(n, nk, self.p).copy(),
-            located.reshape(n, nk) > 0.5, gradient.reshape(n, nk, self.p).copy(),
-            self.sizes, self.form, backend)
+            own(values), own(beta, self.s), own(mu, self.k), own(slack, self.ns),
+            own(link, self.p), own(obstacle, self.p), located.reshape(n, nk) > 0.5,
+            own(gradient, self.p), self.sizes, self.form, backend)
 
 
 @functools.lru_cache(maxsize=32)
@@ -1052,11 +1080,17 @@ def _warm_function(n, nk, s, k, p, form, sizes) -> ca.Function:
     ok, z, lam, scale = vertex(ht, ft, basis)
     unpacked = unpack(ht, ft, z, lam, scale)
     certified = finish(ht, ft, *unpacked)
-    # One flag for the whole call: every basis optimal and every answer certified (NaN fails).
-    accepted = ca.logic_and(ca.mmin(ok) > 0.5, ca.mmax(certified[0]) <= 1.0)
-    return ca.Function("describing_warm", [ht, ft, basis], [accepted, unpacked[0],
-                       *certified[1:]], ["h", "f", "basis"],
-                       ["accepted", "values", *finish.name_out()[1:]], {"cse": True})
+    # One flag for the whole call: finite data, every basis optimal, every answer certified.
+    # Counted, not max-reduced: CasADi's mmax skips NaN. Non-finite points fail here, so the
+    # caller may try this before validating them.
+    pairs = n * nk
+    accepted = ca.logic_and(
+        ca.logic_and(ca.sum1(ok > 0.5) == pairs, ca.sum1(certified[0] <= 1.0) == pairs),
+        all_finite(ht, ft, unpacked[0]))
+    # The result's arrays packed into one output, so that one copy serves them all.
+    packed = ca.vertcat(*(ca.vec(e) for e in (unpacked[0], *certified[1:])))
+    return ca.Function("describing_warm", [ht, ft, basis], [accepted, packed],
+                       ["h", "f", "basis"], ["accepted", "packed"], {"cse": True})
 
 
 def _polish_sx(h, f, form: str, beta, mu, slack):

@@ -44,7 +44,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from planner._casadi import Buffered
+from planner._casadi import Buffered, all_finite
 from planner.control import ConfigurationController
 from planner.describing import _REG, DescribingWorkspace, _batch_functions, _vertex_function
 from planner.errors import PlannerError
@@ -126,7 +126,9 @@ class FusedStep:
         basis = ca.SX.sym("basis", *vertex.size_in(2))
         ok, zb, lamb, scb = vertex(ht, ft, basis)
         outs = closed_loop(x, t, dt, state, zb, lamb, scb)
-        accepted = ca.logic_and(ca.mmin(ok) > 0.5, ca.mmax(outs[6]) <= 1.0)
+        # Counted, not max-reduced: CasADi's mmax skips NaN (see planner._casadi.all_finite).
+        accepted = ca.logic_and(ca.sum1(ok > 0.5) == self.pairs,
+                                ca.sum1(outs[6] <= 1.0) == self.pairs)
         warm_loop = ca.Function(
             "warm_loop", [x, t, dt, state, basis], [*outs, accepted, ok, zb, lamb],
             ["x", "t", "dt", "state", "basis"],
@@ -136,8 +138,7 @@ class FusedStep:
             # A block of samples with no Python in between: warm_loop accumulated over
             # ``block`` samples (x and the controller's states carried), "accepted" also
             # requiring a finite state and torque so that the first bad sample shows.
-            finite = ca.logic_and(ca.mmax(ca.fabs(outs[0])) < ca.inf,
-                                  ca.mmax(ca.fabs(outs[2])) < ca.inf)
+            finite = all_finite(outs[0], outs[2])
             sample = ca.Function(
                 "warm_sample", [x, t, dt, state, basis],
                 [*outs[:9], ca.logic_and(accepted, finite)],

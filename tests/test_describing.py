@@ -16,6 +16,7 @@ comments at each such assertion).
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import daqp
 import numpy as np
@@ -471,6 +472,33 @@ def test_a_degenerate_optimum_is_purified_to_an_optimal_basis(p) -> None:
     again = describing_matrix([h + 0.01], [f], workspace=ws)
     assert ws.stats == {"vertex": 1, "daqp": 1}, "the purified basis did not carry"
     assert again.value == pytest.approx(2.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_a_warm_workspace_still_refuses_non_finite_points(bad) -> None:
+    h = np.array([[10.0, 10.0], [20.0, 10.0]])
+    box = np.array([[13.0, 12.0], [16.0, 12.0], [16.0, 15.0], [13.0, 15.0]])
+    ws = DescribingWorkspace()
+    describing_matrix([h], [box], workspace=ws)
+    for links, obstacles, name in (([h.copy()], [box], "links[0]"), ([h], [box.copy()],
+                                                                     "obstacles[0]")):
+        (links if name.startswith("links") else obstacles)[0][1, 0] = bad
+        with pytest.raises(InputError, match=re.escape(name)):
+            describing_matrix(links, obstacles, workspace=ws)
+
+
+def test_warm_results_do_not_share_memory_between_calls() -> None:
+    h = np.array([[10.0, 10.0], [20.0, 10.0]])
+    box = np.array([[13.0, 12.0], [16.0, 12.0], [16.0, 15.0], [13.0, 15.0]])
+    ws = DescribingWorkspace()
+    describing_matrix([h], [box], workspace=ws)
+    first = describing_matrix([h], [box], workspace=ws)
+    kept = dataclasses.replace(first, values=first.values.copy(), beta=first.beta.copy())
+    second = describing_matrix([h], [box + [0.0, 1.0]], workspace=ws)
+    assert ws.stats["vertex"] == 2
+    assert second.value != first.value
+    np.testing.assert_array_equal(first.values, kept.values)
+    np.testing.assert_array_equal(first.beta, kept.beta)
 
 
 def test_workspace_forgets_its_bases_when_the_scene_shape_changes() -> None:
