@@ -923,7 +923,10 @@ def _conditioning_sx(h: ca.SX, f: ca.SX, form: str):
 
 
 @functools.lru_cache(maxsize=32)
-def _batch_functions(n, nk, s, k, p, form, sizes):
+def _batch_functions(n, nk, s, k, p, form, sizes, trivial: bool = True):
+    """(data, unpack, finish) Functions of :class:`_Batch`. ``trivial=False`` leaves the
+    one-weight primal vertices out of the certificate: the warm path's multipliers are exact
+    and need no stand-in (a sixth of the instructions of the paper form's warm Function)."""
     m, pairs = s + k, n * nk
     ns = p + 2 if form == "paper" else p
     # Points enter as (p, count) matrices so that a C-ordered (count, p) array fills them.
@@ -1008,7 +1011,7 @@ def _batch_functions(n, nk, s, k, p, form, sizes):
             score = ca.fmax(ca.fmax(err / _FEAS_TOL, gap / _GAP_TOL), viol_in[q] / _FEAS_TOL)
             si, kj = sizes[0][i], sizes[1][j]
             bf, mf, slack_out = _fold(bq, si, s), _fold(mq, kj, k), sq
-            if form == "paper":
+            if form == "paper" and trivial:
                 # A dual-feasible z bounds J from below by its objective, and any primal
                 # feasible point from above. The primal vertices with at most one weight in
                 # all are cheap to list (s + k + 1 of them; pairs of weights would be s k):
@@ -1073,7 +1076,7 @@ def _vertex_function(n, nk, s, k, p, form, sizes) -> ca.Function:
 def _warm_function(n, nk, s, k, p, form, sizes) -> ca.Function:
     """``(h, f, basis) -> (ok, values, score, <finish outputs but score>)``: the basis
     re-solve, unpacking and certificate of every pair in one Function (the warm fast path)."""
-    _, unpack, finish = _batch_functions(n, nk, s, k, p, form, sizes)
+    _, unpack, finish = _batch_functions(n, nk, s, k, p, form, sizes, trivial=False)
     vertex = _vertex_function(n, nk, s, k, p, form, sizes)
     ht, ft = ca.SX.sym("h", p, n * s), ca.SX.sym("f", p, nk * k)
     basis = ca.SX.sym("basis", *vertex.size_in(2))
