@@ -304,7 +304,7 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                 progress(k, total + 1)
     except KeyboardInterrupt:
         status, message = "interrupted", f"interrupted at t = {rec.count * dt:.4f} s"
-    return rec.trajectory(problem, status, message, time.perf_counter() - start_wall)
+    return rec.trajectory(problem, status, message, start_wall)
 
 
 def _record_block(rec, outs, x, count, k, dt, s, n, controller):
@@ -347,16 +347,19 @@ class _Recorder:
         self.active[sl] = np.rint(np.reshape(active, (c, -1))[:, 0]).astype(np.int64)
         self.count += c
 
-    def trajectory(self, problem: Problem, status: str, message: str, wall: float
+    def trajectory(self, problem: Problem, status: str, message: str, start_wall: float
                    ) -> Trajectory:
+        """The rows so far; ``wall_time`` counts from ``start_wall`` to the end of this,
+        the geometric clearance check included (it is part of every rollout)."""
         k, n = self.count, self.n
         t = self.t[:k].copy()
         verts = self.vertices[:k].copy()
+        clearance = geometric_clearance(problem, t, verts)
         return Trajectory(
             problem=problem, t=t, q=self.x[:k, :n].copy(), dq=self.x[:k, n:].copy(),
             tau=self.tau[:k].copy(), x=self.ee[:k].copy(), x_d=self.xd[:k].copy(),
-            J=self.j[:k].copy(), clearance=geometric_clearance(problem, t, verts),
-            active=self.active[:k].copy(), status=status, message=message, wall_time=wall,
+            J=self.j[:k].copy(), clearance=clearance, active=self.active[:k].copy(),
+            status=status, message=message, wall_time=time.perf_counter() - start_wall,
             link_vertices=verts,
         )
 

@@ -31,6 +31,7 @@ from planner.geometry import (
     as_points,
     check_convex_polygon,
     convex_hulls_intersect,
+    planar_clearance,
     polygon_area,
     polygon_distance,
 )
@@ -191,6 +192,31 @@ def test_polygon_distance_matches_a_qp_oracle(pair) -> None:
 @given(pair=intersecting_pairs(2))
 def test_polygon_distance_is_zero_on_intersecting_hulls(pair) -> None:
     assert polygon_distance(pair.a, pair.b) <= 1e-9 * pair.size
+
+
+def _circle_polygon(rng, count: int, centre, radius: float) -> np.ndarray:
+    """A convex polygon in order: points on a circle at sorted angles (2 points: a chord)."""
+    angles = np.sort(rng.uniform(0.0, 2.0 * np.pi, count))
+    return np.asarray(centre) + radius * np.c_[np.cos(angles), np.sin(angles)]
+
+
+@pytest.mark.parametrize("sizes", [(2, 4), (3, 5), (4, 4), (2, 2), (6, 3)])
+def test_batched_planar_clearance_equals_the_closed_form_pair_by_pair(sizes) -> None:
+    rng = np.random.default_rng(sum(sizes))
+    count = 300  # centres spread so that about half the pairs overlap
+    a = np.stack([_circle_polygon(rng, sizes[0], rng.uniform(-2, 2, 2), rng.uniform(0.5, 2))
+                  for _ in range(count)])
+    b = np.stack([_circle_polygon(rng, sizes[1], rng.uniform(-2, 2, 2), rng.uniform(0.5, 2))
+                  for _ in range(count)])
+    got = planar_clearance(a.reshape(30, 10, sizes[0], 2), b.reshape(30, 10, sizes[1], 2))
+    assert got.shape == (30, 10)
+    want = np.array([polygon_distance(x, y) for x, y in zip(a, b, strict=True)])
+    np.testing.assert_allclose(got.ravel(), want, rtol=1e-9, atol=1e-12)
+    assert min(np.sum(want == 0.0), np.sum(want > 0.0)) >= 10  # both kinds are in the sample
+    # Broadcasting: one obstacle against a batch of links.
+    one = planar_clearance(a, b[0])
+    np.testing.assert_allclose(one, [polygon_distance(x, b[0]) for x in a], rtol=1e-9,
+                               atol=1e-12)
 
 
 def test_polygon_distance_special_cases() -> None:
