@@ -577,6 +577,49 @@ def _fused_action(fused, state0: np.ndarray, dt: float) -> Callable:
     return run_fused
 
 
+def _fig4_three_boxes(duration: float | None = None):
+    """Fig. 4 against the J bench's three boxes (the paper's block, one below the arm, one
+    beyond the tip): the issue's 4-link arm against 3 obstacles, on a path that uses them
+    (up to 2 channels active; collision-free, measured)."""
+    from planner.problem import ObstacleSpec
+
+    p = _fig4(duration)
+    boxes = tuple(ObstacleSpec(f"box{i}", tuple(map(tuple, b.tolist())))
+                  for i, b in enumerate(_J_OBSTACLES))
+    return p.replace(obstacles=boxes, name="paper-fig4-three-boxes")
+
+
+def _replayed_step_rows(p, quick: bool, label: str) -> list[Row]:
+    """ctl.step and the fused (and compiled) step replaying the states of p's rollout."""
+    from planner.rollout import build_arm, rollout
+
+    traj = rollout(p)
+    arm = build_arm(p)
+    dt = 1.0 / p.control.rate_hz
+    states = list(zip(traj.t.tolist(), traj.q, traj.dq, strict=True))
+    timings: list[list[tuple[int, ...]]] = []
+    notes: list[str] = []
+    for _ in range(1 if quick else 3):
+        actions, notes = _step_actions(p, arm, dt)
+        _replay(_step_actions(p, arm, dt)[0], states[:5])  # warm-up on throwaway controllers
+        for i, times in enumerate(_replay(actions, states)):
+            if i < len(timings):
+                timings[i] += times
+            else:
+                timings.append(times)
+    step_ns = np.array([t[0] for t in timings[0]], dtype=float)
+    step = _row("step", f"controller step ctl.step, {label}", step_ns, note="; ".join([
+        _target(float(np.median(step_ns)) / 1e3, "<=", 50, "us", "target"), *notes]))
+    rows = [step]
+    for i, what in ((2, "fused step (engine 'fused')"), (3, "compiled step (engine 'compiled')")):
+        if len(timings) > i:
+            ns = np.array([t[0] for t in timings[i]], dtype=float)
+            rows.append(_row("step", f"  {what}, {label}", ns, ref=step,
+                             note=_target(float(np.median(ns)) / 1e3, "<=", 50, "us",
+                                          "target")))
+    return rows
+
+
 def bench_step(quick: bool) -> list[Row]:
     """One control step of the Fig. 4 problem at the states of its rollout, and its parts.
 
@@ -626,7 +669,8 @@ def bench_step(quick: bool) -> list[Row]:
         rows.append(_row("step", "  the same, compiled to C (engine 'compiled')", comp_ns,
                          ref=step, note=_target(float(np.median(comp_ns)) / 1e3, "<=", 50, "us",
                                                 "later target")))
-    return rows
+    three = _fig4_three_boxes(0.2 if quick else None)
+    return rows + _replayed_step_rows(three, quick, "4 links x 3 boxes (Fig. 4 + 2 boxes)")
 
 
 def _scene(n: int, k: int) -> Any:

@@ -380,7 +380,7 @@ class PlanarArm:
         coriolis = ca.jtimes(mass @ qd, q, qd) - ca.gradient(kinetic, q)
         gravity = ca.gradient(potential, q)
         bias = coriolis + gravity
-        qdd = ca.solve(mass, tau - bias)
+        qdd = _spd_solve(mass, tau - bias)
 
         # Eq. 7-8 with solves instead of H^-1: Hx = (Je H^-1 Je^T)^-1.
         lam_inv = je @ ca.solve(mass, je.T)
@@ -641,3 +641,26 @@ def cached_arm(lengths: tuple[float, ...], masses: tuple[float, ...], *,
     tuples."""
     return PlanarArm(lengths, masses, inertias=inertias, com=com, gravity=gravity,
                      link_width=link_width, rk4_substeps=rk4_substeps)
+
+
+def _spd_solve(a: ca.SX, b: ca.SX) -> ca.SX:
+    """x = a^-1 b for a symmetric positive definite ``a`` (the mass matrix H), by Cholesky.
+
+    Written out, because ``ca.solve`` on SX factors with a general QR: 206 instructions for
+    n = 4 against 80 here, and the forward dynamics run 8 times a sample (RK4, 2 substeps).
+    Cholesky without pivoting is backward stable on SPD matrices.
+    """
+    n = a.shape[0]
+    low = [[ca.SX(0)] * n for _ in range(n)]
+    for j in range(n):
+        low[j][j] = ca.sqrt(a[j, j] - sum((low[j][k] ** 2 for k in range(j)), ca.SX(0)))
+        for i in range(j + 1, n):
+            low[i][j] = (a[i, j] - sum((low[i][k] * low[j][k] for k in range(j)), ca.SX(0))
+                         ) / low[j][j]
+    y: list[ca.SX] = []
+    for i in range(n):
+        y.append((b[i] - sum((low[i][k] * y[k] for k in range(i)), ca.SX(0))) / low[i][i])
+    x: list[ca.SX] = [ca.SX(0)] * n
+    for i in reversed(range(n)):
+        x[i] = (y[i] - sum((low[k][i] * x[k] for k in range(i + 1, n)), ca.SX(0))) / low[i][i]
+    return ca.vertcat(*x)

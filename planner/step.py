@@ -102,30 +102,40 @@ class FusedStep:
                               ["A", "bu", "bl", "scale"], {"cse": True})
 
         state = ca.SX.sym("state", controller.state.size)
+
+        def sample_outputs(z, lam, sc, finish) -> list:
+            """The sample from the LPs' (z, lam): certificate, law, plant step, records."""
+            values, beta, mu, slack, znorm, w, viol = unpack(ht, ft, z, lam, sc)
+            score, _, _, located, link, _, grad, _ = finish(ht, ft, values, beta, mu, slack,
+                                                            znorm, w, viol)
+            norm = ca.sqrt(ca.sum1(grad**2))
+            directions = grad / ca.repmat(ca.fmax(norm, 1e-300), 2, 1) * ca.repmat(norm > 0, 2,
+                                                                                   1)
+            law = controller.law(q=q, qd=qd, t=t, dt=dt, state=state, values=values,
+                                 points=(link * scale).T, directions=directions.T,
+                                 located=located)
+            x_next = arm.functions.step(x, law["tau"], dt)
+            return [x_next, law["state_next"], law["tau"], law["desired"], law["active"],
+                    values, score, arm.functions.joint_positions(q)[:, -1],
+                    arm.functions.link_vertices(q)]
+
         z = ca.SX.sym("z", 4, self.pairs)
         lam = ca.SX.sym("lam", 4 + self.m, self.pairs)
         sc = ca.SX.sym("scale")
-        values, beta, mu, slack, znorm, w, viol = unpack(ht, ft, z, lam, sc)
-        score, _, _, located, link, _, grad, _ = finish(ht, ft, values, beta, mu, slack, znorm,
-                                                        w, viol)
-        norm = ca.sqrt(ca.sum1(grad**2))
-        directions = grad / ca.repmat(ca.fmax(norm, 1e-300), 2, 1) * ca.repmat(norm > 0, 2, 1)
-        law = controller.law(q=q, qd=qd, t=t, dt=dt, state=state, values=values,
-                             points=(link * scale).T, directions=directions.T, located=located)
-        x_next = arm.functions.step(x, law["tau"], dt)
         closed_loop = ca.Function(
-            "closed_loop", [x, t, dt, state, z, lam, sc],
-            [x_next, law["state_next"], law["tau"], law["desired"], law["active"], values,
-             score, arm.functions.joint_positions(q)[:, -1], arm.functions.link_vertices(q)],
+            "closed_loop", [x, t, dt, state, z, lam, sc], sample_outputs(z, lam, sc, finish),
             ["x", "t", "dt", "state", "z", "lam", "scale"],
             ["x_next", "state_next", "tau", "desired", "active", "values", "score", "ee",
              "vertices"], {"cse": True})
 
-        # The warm sample: every pair's LP re-solved on its last basis inside the Function.
+        # The warm sample: every pair's LP re-solved on its last basis inside the Function;
+        # its multipliers are exact, so the certificate needs no one-weight stand-ins.
         vertex = _vertex_function(n, nk, v, kmax, 2, clr.form, clr.sizes)
         basis = ca.SX.sym("basis", *vertex.size_in(2))
         ok, zb, lamb, scb = vertex(ht, ft, basis)
-        outs = closed_loop(x, t, dt, state, zb, lamb, scb)
+        _, _, finish_warm = _batch_functions(n, nk, v, kmax, 2, clr.form, clr.sizes,
+                                             trivial=False)
+        outs = sample_outputs(zb, lamb, scb, finish_warm)
         # Counted, not max-reduced: CasADi's mmax skips NaN (see planner._casadi.all_finite).
         accepted = ca.logic_and(ca.sum1(ok > 0.5) == self.pairs,
                                 ca.sum1(outs[6] <= 1.0) == self.pairs)

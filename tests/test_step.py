@@ -136,3 +136,16 @@ def test_a_failing_daqp_solve_in_the_fused_step_is_redone_exactly(monkeypatch, p
     traj = rollout(load("paper-fig4"), engine="fused")
     assert calls.get("failed", 0) >= 2
     assert traj.ok and np.max(np.abs(traj.q - plain.q)) <= 1e-9
+
+
+@pytest.mark.parametrize("engine", ["compiled", "horizon"])
+def test_engines_that_compile_say_so_without_a_c_compiler(engine, monkeypatch):
+    import dataclasses
+
+    import planner.step as step
+
+    monkeypatch.setattr(step.shutil, "which", lambda name: None)
+    p = load("paper-fig4")
+    p = p.replace(simulation=dataclasses.replace(p.simulation, duration=0.0123))  # not cached
+    with pytest.raises(PlannerError, match="C compiler"):
+        rollout(p, engine=engine)
