@@ -47,7 +47,7 @@ def test_rows_are_well_formed(rows, item):
 
 def test_targets_are_stated(rows):
     notes = " ".join(r.note for r in rows)
-    for phrase in ("<= 5 us", "<= 3 us", ">= 200", "<= 1.2", "< 20 us", "<= 50 us",
+    for phrase in ("<= 5 us", "<= 3 us", ">= 200", ">= 300", "<= 1.2", "< 20 us", "<= 50 us",
                    "faster than real time", "<= 0.1 s", "< 300 MB"):
         assert phrase in notes, phrase
 

@@ -98,9 +98,12 @@ def test_fused_step_certifies_its_lps_and_matches_the_controller(plain):
     ctl.state = state
     ref = ctl.step(plain.t[k], plain.q[k], plain.dq[k], 1e-3)
     values, score = out[5], out[6]
-    if np.all(score <= 1.0):
-        assert np.allclose(values, ref.clearance.values.ravel(), atol=1e-9)
-        assert np.allclose(out[2], ref.torque, atol=1e-9)
+    assert np.all(score <= 1.0)  # certified (a failure would send the rollout to ctl.step)
+    assert np.allclose(values, ref.clearance.values.ravel(), atol=1e-9)
+    assert np.allclose(out[2], ref.torque, atol=1e-9)
+    again = step(x, plain.t[k], 1e-3, state)  # now on the bases the first call left
+    assert step.workspace.stats["vertex"] == step.pairs
+    np.testing.assert_allclose(again[2], out[2], rtol=0, atol=1e-9)
 
 
 def test_fused_step_refuses_the_distance_metric():
