@@ -589,8 +589,9 @@ def _fig4_three_boxes(duration: float | None = None):
     return p.replace(obstacles=boxes, name="paper-fig4-three-boxes")
 
 
-def _replayed_step_rows(p, quick: bool, label: str) -> list[Row]:
-    """ctl.step and the fused (and compiled) step replaying the states of p's rollout."""
+def _step_timings(p, quick: bool) -> tuple[list[list[tuple[int, ...]]], list[str]]:
+    """Every action of :func:`_step_actions` replaying the states of p's rollout, in rounds
+    on fresh controllers: per action, its timing tuples (ns), and the actions' notes."""
     from planner.rollout import build_arm, rollout
 
     traj = rollout(p)
@@ -607,6 +608,12 @@ def _replayed_step_rows(p, quick: bool, label: str) -> list[Row]:
                 timings[i] += times
             else:
                 timings.append(times)
+    return timings, notes
+
+
+def _replayed_step_rows(p, quick: bool, label: str) -> list[Row]:
+    """ctl.step and the fused (and compiled) step replaying the states of p's rollout."""
+    timings, notes = _step_timings(p, quick)
     step_ns = np.array([t[0] for t in timings[0]], dtype=float)
     step = _row("step", f"controller step ctl.step, {label}", step_ns, note="; ".join([
         _target(float(np.median(step_ns)) / 1e3, "<=", 50, "us", "target"), *notes]))
@@ -627,22 +634,7 @@ def bench_step(quick: bool) -> list[Row]:
     parts (so each one's warm starts and adaptation see the sequence once, as in the loop),
     and the rollout's fused engine, where present, runs the same states too.
     """
-    from planner.rollout import build_arm, rollout
-
-    p = _fig4(0.2 if quick else None)
-    traj = rollout(p)
-    arm = build_arm(p)
-    dt = 1.0 / p.control.rate_hz
-    states = list(zip(traj.t.tolist(), traj.q, traj.dq, strict=True))
-    timings: list[list[tuple[int, ...]]] = []
-    for _ in range(1 if quick else 3):
-        actions, notes = _step_actions(p, arm, dt)
-        _replay(_step_actions(p, arm, dt)[0], states[:5])  # warm-up on throwaway controllers
-        for i, times in enumerate(_replay(actions, states)):
-            if i < len(timings):
-                timings[i] += times
-            else:
-                timings.append(times)
+    timings, notes = _step_timings(_fig4(0.2 if quick else None), quick)
     step_ns = np.array([t[0] for t in timings[0]], dtype=float)
     kin_ns = np.array([t[0] for t in timings[1]], dtype=float)
     clr_ns = np.array([t[1] for t in timings[1]], dtype=float)
