@@ -384,6 +384,9 @@ def test_workspace_reused_over_moving_scenes_matches_cold_calls(form, data) -> N
         # the certificate's 1e-7; the paper form, whose values are O(1), meets 1e-9.
         tol = 1e-9 if form == "paper" else 1e-7
         np.testing.assert_allclose(warm.values, cold.values, rtol=tol, atol=tol)
+        for i, h in enumerate(moved):  # the warm answers are solutions, not just values
+            for j, f in enumerate(obstacles):
+                check_solution(h, f, form, warm.pair(i, j))
 
 
 def _drifting_scene(p: int, seed: int):
