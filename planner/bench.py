@@ -375,9 +375,11 @@ def bench_j(quick: bool) -> list[Row]:
 
         gjk = np.maximum(_coal_pairs(poses[0], obstacles)(), 0.0)  # < 0: penetration depth
         exact = np.array([polygon_distance(h, f) for h in poses[0] for f in obstacles])
-        rows.append(_row("j", names["coal"], t["coal"], per=pairs, ref=cold,
-                         note="Euclidean distance, a different quantity; max |d - closed "
-                         f"form| = {np.abs(gjk - exact).max():.1e} mm"))
+        coal_row = _row("j", names["coal"], t["coal"], per=pairs, ref=cold)
+        rows.append(dataclasses.replace(coal_row, note=f"{coal_row.note}; warm J takes "
+                    f"{warm.median / coal_row.median:.3g}x this; Euclidean distance, a "
+                    f"different quantity; max |d - closed form| = "
+                    f"{np.abs(gjk - exact).max():.1e} mm"))
     return rows
 
 
