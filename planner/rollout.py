@@ -263,9 +263,13 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
     rec = _Recorder(total + 1, n, arm.vertices_per_link)
     status, message = "completed", ""
     k = 0
+    # A block that ends early wastes the rest of it, so after one the next tries wait (1, 2,
+    # 4, ... samples, doubling while blocks keep ending early): a scene whose bases change
+    # every few samples then runs about as the compiled engine does.
+    next_block, backoff = 0, 1
     try:
         while k <= total:
-            if fused is not None and fused.block:
+            if fused is not None and fused.block and k >= next_block:
                 count, outs = fused.run_block(x, k, dt, controller.state)
                 count = min(count, total + 1 - k)
                 if count:
@@ -274,6 +278,10 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                         progress(k, total + 1)
                     if k > total:
                         break
+                if count < fused.block // 4:
+                    next_block, backoff = k + backoff, min(2 * backoff, HORIZON_BLOCK * 4)
+                else:
+                    backoff = 1
             t = k * dt
             if not np.all(np.isfinite(x)):
                 status = "diverged"

@@ -201,6 +201,8 @@ class FusedStep:
         ws = self.workspace
         if self._horizon is None or ws._key != self._key:
             return 0, []
+        if np.count_nonzero(ws.basis) < ws.basis.shape[0] * ws.basis.shape[1]:
+            return 0, []  # a pair without a basis would end the block at once: not worth it
         args = self._horizon.args
         args[0][:], args[2][...], args[3][:] = x, dt, state
         args[1].reshape(-1)[:] = np.arange(k0, k0 + self.block) * dt  # k dt, as the loop

@@ -152,3 +152,42 @@ def test_engines_that_compile_say_so_without_a_c_compiler(engine, monkeypatch):
     p = p.replace(simulation=dataclasses.replace(p.simulation, duration=0.0123))  # not cached
     with pytest.raises(PlannerError, match="C compiler"):
         rollout(p, engine=engine)
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler")
+def test_blocks_that_keep_ending_early_are_tried_less_and_change_nothing(monkeypatch, plain):
+    import planner.step as step
+
+    calls = {"n": 0}
+    real = step.FusedStep.run_block
+
+    def early(self, x, k0, dt, state):  # as if every basis went stale after 2 samples
+        calls["n"] += 1
+        count, out = real(self, x, k0, dt, state)
+        return min(count, 2), out
+
+    monkeypatch.setattr(step.FusedStep, "run_block", early)
+    traj = rollout(load("paper-fig4"), engine="horizon")
+    assert traj.ok and np.max(np.abs(traj.q - plain.q)) <= 1e-9
+    assert np.array_equal(traj.active, plain.active)
+    # Without the back-off every third sample would start a block (2 accepted + 1 redone).
+    assert calls["n"] < len(plain.t) / 20, calls
+
+
+def test_a_pair_without_a_basis_starts_no_block():
+    step, x0, ctl = _fig4_step(block=8)
+    out = step(x0, 0.0, 1e-3, ctl.state)
+    step.workspace.basis[1] = 0.0
+    evaluated = {"n": 0}
+    real = step._horizon.__call__
+
+    class Counting:
+        args = step._horizon.args
+
+        def __call__(self):
+            evaluated["n"] += 1
+            return real()
+
+    step._horizon = Counting()
+    assert step.run_block(out[0].copy(), 1, 1e-3, out[1].copy()) == (0, [])
+    assert evaluated["n"] == 0
