@@ -30,6 +30,7 @@ is the only fast one that is right on this LP (see ``shared/notes/solvers.md`` a
 from __future__ import annotations
 
 import functools
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -867,9 +868,23 @@ class _Batch:
             own(gradient, self.p), self.sizes, self.form, backend)
 
 
-@functools.lru_cache(maxsize=32)
+_THREAD = threading.local()
+
+
 def _batch(n, nk, s, k, p, form, sizes) -> _Batch:
-    return _Batch(n, nk, s, k, p, form, sizes)
+    """The :class:`_Batch` of a shape, one per thread: its buffers are written and read
+    around each Function call, so two threads sharing one would mix their scenes (measured:
+    wrong J and failed certificates with 4 threads). The Functions themselves are shared."""
+    cache = getattr(_THREAD, "batches", None)
+    if cache is None:
+        cache = _THREAD.batches = {}
+    key = (n, nk, s, k, p, form, sizes)
+    batch = cache.get(key)
+    if batch is None:
+        if len(cache) >= 32:  # a bound, as the lru_cache it replaces had
+            cache.clear()
+        batch = cache[key] = _Batch(*key)
+    return batch
 
 
 def _fold(weights: ca.SX, size: int, padded: int) -> ca.SX:

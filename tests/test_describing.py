@@ -504,6 +504,36 @@ def test_warm_results_do_not_share_memory_between_calls() -> None:
     np.testing.assert_array_equal(first.beta, kept.beta)
 
 
+def test_threads_evaluating_scenes_of_one_shape_get_their_own_answers() -> None:
+    # The all-pairs buffers are per thread: shared, threads mixed their scenes (wrong J).
+    import threading
+
+    rng = np.random.default_rng(3)
+    scenes = [([rng.normal(size=(2, 2)) * 3 + rng.uniform(-5, 5, 2) for _ in range(4)],
+               [rng.normal(size=(4, 2)) * 2 + rng.uniform(-5, 5, 2) for _ in range(3)])
+              for _ in range(6)]
+    serial = [describing_matrix(*scene).values for scene in scenes]
+    errors: list[object] = []
+
+    def work(i: int) -> None:
+        ws = DescribingWorkspace()
+        try:
+            for rep in range(150):
+                q = (i + rep) % len(scenes)
+                got = describing_matrix(*scenes[q], workspace=ws if rep % 2 else None).values
+                if not np.allclose(got, serial[q], rtol=1e-7, atol=1e-7):
+                    errors.append((i, rep))
+        except Exception as exc:  # a mixed-up scene also fails its certificate
+            errors.append(exc)
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+
+
 def test_workspace_forgets_its_bases_when_the_scene_shape_changes() -> None:
     h = np.array([[0.0, 0.0], [10.0, 0.0]])
     box = np.array([[3.0, 2.0], [6.0, 2.0], [6.0, 5.0], [3.0, 5.0]])

@@ -166,3 +166,26 @@ def test_distance_metric_avoids_and_its_d_matches_the_geometric_clearance():
     assert traj.ok and not traj.collided
     # D from the QP of planner.distance against the closed form of planner.geometry
     assert np.max(np.abs(traj.J - traj.clearance)) < 1e-9
+
+
+@pytest.mark.parametrize("engine", ["plain", "fused"])
+def test_rollouts_in_threads_are_the_serial_rollout(engine, runs):
+    # Dask's default scheduler runs tasks in threads: a rollout must share no buffers.
+    import threading
+
+    problem, on, _, _ = runs["paper-fig4"]
+    out: dict[int, object] = {}
+
+    def work(i: int) -> None:
+        out[i] = rollout(problem, engine=engine)
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(out) == 3
+    for traj in out.values():
+        assert traj.ok
+        np.testing.assert_allclose(traj.q, on.q, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(traj.active, on.active)
