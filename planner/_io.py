@@ -28,8 +28,25 @@ def atomic_write(path: str | Path, write: Callable[[str], None], what: str) -> P
     os.close(fd)
     try:
         write(tmp)
+        # mkstemp makes the file private (0600); an output gets what a plain open() gives.
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def _umask() -> int:
+    """The process's umask: from /proc on Linux, else by setting it and putting it back
+    (os.umask has no read-only form; that briefly changes it for other threads)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask

@@ -106,6 +106,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     for out in (args.csv, args.plot):
         if out is not None and not Path(out).resolve().parent.is_dir():
             raise InputError(f"output: folder {str(Path(out).parent)!r} does not exist")
+    if args.plot is not None:  # a typo in the format must not cost the run
+        from planner.plotting import figure_format
+
+        figure_format(args.plot)
     update, bar = _progress(sys.stderr.isatty() and not args.quiet)
     traj = rollout(problem, avoidance=False if args.no_avoidance else None, progress=update,
                    engine=args.engine)
@@ -140,7 +144,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"tracking  RMS {s.rms_error:.4g} {unit}, max {s.max_error:.4g} {unit} "
               "(after 0.2 s)")
         print(f"time      {s.simulated:.3f} s simulated in {s.wall:.3f} s wall "
-              f"({s.simulated / max(s.wall, 1e-9):.1f}x real time)")
+              f"({s.simulated / max(s.wall, 1e-9):.1f}x real time), engine {s.engine}; "
+              f"{s.setup:.3f} s of it setting up")
         for w in written:
             print(f"wrote     {w}")
     if traj.status == "interrupted":
@@ -201,8 +206,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--fail-on-collision", action="store_true",
                      help="exit 3 when any link touches an obstacle")
     run.add_argument("--engine", choices=ENGINES, default="auto",
-                     help="how the loop is evaluated (same results); compiled and horizon "
-                          "generate C and need a C compiler (compiled once per problem, cached)")
+                     help="how the loop is evaluated (same results). auto: fused where it "
+                          "applies (an LP metric and an obstacle), else plain. compiled and "
+                          "horizon generate C and need a C compiler; they pay off over long "
+                          "or repeated rollouts in one process, not in one short CLI run "
+                          "(compiled once per problem and cached; loading and building take "
+                          "~0.2 s)")
     run.add_argument("--json", action="store_true", help="print the summary as JSON")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_cmd_run)

@@ -17,10 +17,12 @@ matplotlib.use(os.environ.get("MPLBACKEND", "Agg"))  # no display on CI or serve
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.backend_bases import FigureCanvasBase
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
 from planner._io import atomic_write
+from planner.errors import InputError
 from planner.rollout import Trajectory
 
 __all__ = ["animate", "plot_run", "plot_scene", "plot_timeseries", "save_figure"]
@@ -143,11 +145,22 @@ def animate(traj: Trajectory, *, frames: int = 60, interval: int = 50):
     return FuncAnimation(fig, draw, frames=len(idx), interval=interval, blit=False)
 
 
+def figure_format(path: str | Path) -> str:
+    """The image format a path's suffix names (no suffix: png), or an :class:`InputError`
+    naming the supported ones (checked before a run, so that a typo loses no work)."""
+    fmt = Path(path).suffix.lstrip(".").lower() or "png"
+    supported = FigureCanvasBase.get_supported_filetypes()
+    if fmt not in supported:
+        raise InputError(f"plot: unsupported image format {fmt!r} in {str(path)!r}; use one of "
+                         f"{', '.join(sorted(supported))}")
+    return fmt
+
+
 def save_figure(fig: Figure, path: str | Path, **kwargs) -> Path:
     """Save atomically: a temporary file in the same folder, then moved into place."""
     dpi = kwargs.pop("dpi", 110)
-    fmt = Path(path).suffix.lstrip(".") or "png"
     try:
+        fmt = figure_format(path)
         return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format=fmt, **kwargs),
                             "plot")
     finally:

@@ -446,6 +446,8 @@ def resolve(path_or_name: str | Path) -> Path:
     """A path to a problem file, or the path of a bundled problem by name."""
     path = Path(path_or_name)
     if path.suffix == ".toml" or path.exists():
+        if path.is_dir():
+            raise InputError(f"problem: {str(path)!r} is a folder, not a problem file")
         if not path.is_file():
             raise InputError(f"problem: no such file {str(path)!r}")
         return path

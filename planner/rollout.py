@@ -104,8 +104,10 @@ class Summary:
     rms_error: float  # after the first 0.2 s
     max_error: float
     simulated: float  # s
-    wall: float  # s
+    wall: float  # s, the whole rollout() call
+    setup: float  # s of wall before the first sample (arm, controller, engine Functions)
     status: str
+    engine: str  # the engine that ran ("auto" resolved)
 
 
 @dataclass(frozen=True)
@@ -117,6 +119,9 @@ class Trajectory:
     never: without obstacles it is +inf). ``clearance`` is the geometric minimum Euclidean
     distance between any link and obstacle, ``active`` the number of active avoidance channels.
     ``status`` is "completed", "diverged" or "interrupted", with ``message`` saying where.
+    ``wall_time`` is the whole :func:`rollout` call (s), ``setup_time`` the part of it before
+    the first sample (building arm, controller and the engine's Functions: cached per problem
+    and process, so mostly a first run's cost), ``engine`` the engine that ran.
     """
 
     problem: Problem
@@ -132,6 +137,8 @@ class Trajectory:
     status: str = "completed"
     message: str = ""
     wall_time: float = 0.0
+    setup_time: float = 0.0
+    engine: str = "plain"
     link_vertices: FloatArray = field(default_factory=lambda: np.zeros(0), repr=False)
 
     @property
@@ -164,7 +171,7 @@ class Trajectory:
             rms_error=float(np.sqrt(np.mean(late**2))) if late.size else 0.0,
             max_error=float(np.max(late)) if late.size else 0.0,
             simulated=float(self.t[-1]) if self.t.size else 0.0,
-            wall=self.wall_time, status=self.status,
+            wall=self.wall_time, setup=self.setup_time, status=self.status, engine=self.engine,
         )
 
     def columns(self) -> list[str]:
@@ -262,6 +269,8 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
     x = np.concatenate([problem.robot.q0, problem.robot.dq0]).astype(float)
     rec = _Recorder(total + 1, n, arm.vertices_per_link)
     status, message = "completed", ""
+    ran = "plain" if fused is None else engine if engine != "auto" else "fused"
+    rec.setup(ran, time.perf_counter() - start_wall)
     k = 0
     # A block that ends early wastes the rest of it, so after one the next tries wait (1, 2,
     # 4, ... samples, doubling while blocks keep ending early): a scene whose bases change
@@ -331,6 +340,7 @@ class _Recorder:
 
     def __init__(self, rows: int, n: int, v: int) -> None:
         self.count, self.n = 0, n
+        self.engine, self.setup_time = "plain", 0.0
         self.t = np.zeros(rows)
         self.x = np.zeros((rows, 2 * n))
         self.tau = np.zeros((rows, n))
@@ -346,6 +356,9 @@ class _Recorder:
         self.j[k], self.active[k], self.vertices[k] = j, round(float(np.ravel(active)[0])), \
             vertices
         self.count += 1
+
+    def setup(self, engine: str, seconds: float) -> None:
+        self.engine, self.setup_time = engine, seconds
 
     def add_block(self, t, x, tau, ee, xd, j, active, vertices) -> None:
         k, c = self.count, t.shape[0]
@@ -368,7 +381,7 @@ class _Recorder:
             tau=self.tau[:k].copy(), x=self.ee[:k].copy(), x_d=self.xd[:k].copy(),
             J=self.j[:k].copy(), clearance=clearance, active=self.active[:k].copy(),
             status=status, message=message, wall_time=time.perf_counter() - start_wall,
-            link_vertices=verts,
+            setup_time=self.setup_time, engine=self.engine, link_vertices=verts,
         )
 
 

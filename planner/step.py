@@ -49,7 +49,7 @@ from planner.control import ConfigurationController
 from planner.describing import _REG, DescribingWorkspace, _batch_functions, _vertex_function
 from planner.errors import PlannerError
 
-__all__ = ["FusedStep", "compile_functions"]
+__all__ = ["FusedStep", "cache_dir", "compile_functions"]
 
 
 class FusedStep:
@@ -235,11 +235,36 @@ class FusedStep:
         return self._loop()
 
 
+def cache_dir() -> Path:
+    """The folder of compiled step libraries: ``$PLANNER_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/planner/compiled``, else ``~/.cache/planner/compiled``.
+
+    Created private (0700). Libraries in it are loaded and run, so a folder that another
+    user owns or may write is refused (a shared /tmp folder would let anyone plant code).
+    """
+    root = os.environ.get("PLANNER_CACHE_DIR")
+    if root:
+        folder = Path(root)
+    else:
+        base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+        folder = Path(base) / "planner" / "compiled"
+    try:
+        folder.mkdir(parents=True, exist_ok=True, mode=0o700)
+        info = folder.stat()
+    except OSError as exc:
+        raise PlannerError(f"compiled step cache {str(folder)!r}: {exc.strerror}") from None
+    if hasattr(os, "getuid") and (info.st_uid != os.getuid() or info.st_mode & 0o022):
+        raise PlannerError(f"compiled step cache {str(folder)!r} is not private (another user "
+                           "owns it or may write it); set PLANNER_CACHE_DIR to a folder of "
+                           "your own")
+    return folder
+
+
 def compile_functions(functions: list[ca.Function]) -> list[ca.Function]:
     """Code-generate ``functions`` into one C file, compile it and load it back.
 
-    The library is cached under the system's temporary folder by a hash of the generated
-    code, so a second rollout of the same problem does not compile again.
+    The library is cached in :func:`cache_dir` by a hash of the generated code, so a second
+    rollout of the same problem does not compile again (in any process).
     """
     compiler = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
     if compiler is None:
@@ -251,9 +276,7 @@ def compile_functions(functions: list[ca.Function]) -> list[ca.Function]:
             gen.add(f)
         source = Path(gen.generate(tmp + os.sep))
         digest = hashlib.sha256(source.read_bytes()).hexdigest()[:16]
-        cache = Path(tempfile.gettempdir()) / "planner-compiled"
-        cache.mkdir(exist_ok=True)
-        lib = cache / f"step_{digest}.so"
+        lib = cache_dir() / f"step_{digest}.so"
         if not lib.exists():
             part = lib.with_suffix(f".{os.getpid()}.tmp")
             cmd = [compiler, "-O2", "-fPIC", "-shared", str(source), "-o", str(part), "-lm"]

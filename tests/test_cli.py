@@ -37,6 +37,7 @@ def test_j_json_and_l1_form(capsys):
     (["run", "paper-fig4", "--csv", "/no/such/folder/out.csv"], "does not exist"),
     (["run", "paper-fig4", "--metric", "l1"], "--j-min: --metric l1 changes what j_min means"),
     (["run", "paper-fig4", "--j-min", "3"], "--j-min: must be > 0 (and < 2"),
+    (["run", "paper-fig4", "--plot", "out.pdfx"], "plot: unsupported image format 'pdfx'"),
 ])
 def test_bad_input_exits_2_with_one_line(argv, words, capsys):
     assert main(argv) == 2
@@ -96,3 +97,9 @@ def test_engine_choices_are_the_rollouts_engines():
     from planner import cli, rollout
 
     assert cli.ENGINES == rollout.ENGINES
+
+
+def test_a_folder_given_as_the_problem_is_named_as_a_folder(tmp_path, capsys):
+    assert main(["run", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is a folder, not a problem file" in err[0]

@@ -189,3 +189,18 @@ def test_rollouts_in_threads_are_the_serial_rollout(engine, runs):
         assert traj.ok
         np.testing.assert_allclose(traj.q, on.q, rtol=0, atol=1e-9)
         np.testing.assert_array_equal(traj.active, on.active)
+
+
+def test_outputs_get_the_permissions_of_a_plain_open(runs, tmp_path):
+    import os
+    import stat
+
+    _, on, _, _ = runs["paper-fig4"]
+    old = os.umask(0o022)
+    try:
+        out = on.to_csv(tmp_path / "t.csv")
+        plain = tmp_path / "plain.txt"
+        plain.write_text("x")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(out.stat().st_mode) == stat.S_IMODE(plain.stat().st_mode) == 0o644

@@ -191,3 +191,29 @@ def test_a_pair_without_a_basis_starts_no_block():
     step._horizon = Counting()
     assert step.run_block(out[0].copy(), 1, 1e-3, out[1].copy()) == (0, [])
     assert evaluated["n"] == 0
+
+
+def test_the_compiled_cache_is_private_and_a_shared_one_is_refused(monkeypatch, tmp_path):
+    import os
+
+    from planner.step import cache_dir
+
+    monkeypatch.setenv("PLANNER_CACHE_DIR", str(tmp_path / "cache"))
+    folder = cache_dir()
+    assert folder == tmp_path / "cache" and (folder.stat().st_mode & 0o077) == 0
+    os.chmod(folder, 0o777)  # world-writable: anyone could plant a library there
+    with pytest.raises(PlannerError, match="not private"):
+        cache_dir()
+
+
+def test_a_trajectory_says_which_engine_ran_and_how_long_setting_up_took(plain):
+    auto = rollout(load("paper-fig4"))
+    assert auto.engine == "fused" and plain.engine == "plain"
+    for traj in (auto, plain):
+        assert 0.0 < traj.setup_time < traj.wall_time
+        s = traj.summary()
+        assert (s.engine, s.setup, s.wall) == (traj.engine, traj.setup_time, traj.wall_time)
+    p = load("five-link-two-obstacles")
+    p = p.replace(avoidance=type(p.avoidance)(metric="distance", j_min=0.03),
+                  simulation=type(p.simulation)(duration=0.01))
+    assert rollout(p).engine == "plain"  # auto: the distance metric has no fused step
