@@ -346,13 +346,13 @@ def bench_j(quick: bool) -> list[Row]:
 
     t = _interleaved(contenders, rounds=3 if quick else 100)
     cold = _row("j", names["cold"], t["cold"], per=pairs, note="; ".join(filter(None, [
-        _target(float(np.median(t["cold"])) / 1e3 / pairs, "<=", 5, "us", "issue target"),
-        _target(float(np.median(t["cold"])) / 1e3 / pairs, "<=", 3, "us", "later target"),
+        _target(float(np.median(t["cold"])) / 1e3 / pairs, "<=", 5, "us", "first target"),
+        _target(float(np.median(t["cold"])) / 1e3 / pairs, "<=", 3, "us", "target"),
         *notes])))
     reused = workspace.stats["vertex"] / max(1, sum(workspace.stats.values()))
     warm = _row("j", names["warm"], t["warm"], per=pairs, ref=cold, note="; ".join([
-        _target(float(np.median(t["warm"])) / 1e3 / pairs, "<=", 5, "us", "issue target"),
-        _target(float(np.median(t["warm"])) / 1e3 / pairs, "<=", 3, "us", "later target"),
+        _target(float(np.median(t["warm"])) / 1e3 / pairs, "<=", 5, "us", "first target"),
+        _target(float(np.median(t["warm"])) / 1e3 / pairs, "<=", 3, "us", "target"),
         f"{100 * reused:.1f}% of pair-solves on the last basis, the rest by daqp"]))
     rows = [cold, warm]
     for name in ("linprog", "casadi", "conic"):
@@ -642,7 +642,7 @@ def bench_step(quick: bool) -> list[Row]:
     clr_ns = np.array([t[1] for t in timings[1]], dtype=float)
     step = _row("step", "controller step ctl.step(t, q, qd, dt), Fig. 4 states", step_ns,
                 note="; ".join([_target(float(np.median(step_ns)) / 1e3, "<=", 50, "us",
-                                        "later target"), *notes]))
+                                        "target"), *notes]))
     rows = [
         step,
         _row("step", "  kinematics ctl.kinematics(q, qd)", kin_ns, ref=step),
@@ -657,12 +657,12 @@ def bench_step(quick: bool) -> list[Row]:
         rows.append(_row("step", "fused step (rollout engine): LPs on their bases (daqp where "
                          "stale), law, plant RK4", fused_ns, ref=step,
                          note=_target(float(np.median(fused_ns)) / 1e3, "<=", 50, "us",
-                                      "later target")))
+                                      "target")))
     if len(timings) > 3:
         comp_ns = np.array([t[0] for t in timings[3]], dtype=float)
         rows.append(_row("step", "  the same, compiled to C (engine 'compiled')", comp_ns,
                          ref=step, note=_target(float(np.median(comp_ns)) / 1e3, "<=", 50, "us",
-                                                "later target")))
+                                                "target")))
     three = _fig4_three_boxes(0.2 if quick else None)
     return rows + _replayed_step_rows(three, quick, "4 links x 3 boxes (Fig. 4 + 2 boxes)")
 
@@ -803,12 +803,17 @@ def bench_rollout(quick: bool) -> list[Row]:
                 simulated, samples = float(traj.t[-1]), int(traj.t.size)
     wall = np.asarray(walls[None], dtype=float)
     median_s = float(np.median(wall)) / 1e9
-    wall_row = _row("rollout", f"rollout({p.name}) wall time, build included", wall, unit="s",
+    # Quick mode's rollout is 0.05 s, dominated by fixed costs: its targets are not judged.
+    judged = [_target(median_s, "<", simulated, "s", "faster than real time"),
+              _target(median_s, "<=", 0.1, "s", "target")] if not quick else \
+        ["quick mode: a 0.05 s rollout, mostly fixed costs, so its targets (faster than real "
+         "time; <= 0.1 s for the full 1.7 s) are not judged"]
+    wall_row = _row("rollout", f"rollout({p.name}) wall time, the whole call", wall, unit="s",
                     note="; ".join([
                         f"{simulated:g} s simulated, {samples} samples, "
                         f"{median_s / samples * 1e6:.0f} us wall per sample",
-                        _target(median_s, "<", simulated, "s", "faster than real time"),
-                        _target(median_s, "<=", 0.1, "s", "later target")]))
+                        "the first run builds the problem's Functions, the others reuse them",
+                        *judged]))
     factor = simulated / (wall / 1e9)
     rows = [
         wall_row,
@@ -816,7 +821,8 @@ def bench_rollout(quick: bool) -> list[Row]:
              "engine)", np.asarray(builds, dtype=float), unit="s", ref=wall_row),
         Row("rollout", "real-time factor (simulated / wall)", float(np.median(factor)),
             float(factor.min()), float(factor.max()), "x", None, None,
-            f"n={runs}; " + _target(float(np.median(factor)), ">", 1.0, "x")),
+            f"n={runs}" + ("" if quick else "; " + _target(float(np.median(factor)), ">", 1.0,
+                                                            "x"))),
     ]
     for engine in engines[1:]:
         if walls[engine]:

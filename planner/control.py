@@ -21,7 +21,7 @@ kinematics only (joint positions, Je, the link vertex sets), never H, l or g.
 Design choices where the paper is silent (each is stated in the README):
 
 * Adaptation (eq. 9, 30): proportional-plus-integral laws on the weighted error
-  r = w_p e + de (``shared/notes/adaptive-control.md``); the integral rates only (the
+  r = w_p e + de (``docs/design-notes.md``); the integral rates only (the
   proportional ones are 0), explicit Euler at the control rate, Kp and Kv kept in
   [K(0), 2 K(0)] and Kj in [0, m] (unbounded gain growth destabilised the 1 kHz loop).
 * Avoidance error: e_c = (J_min - J) / J_min, normalised so one set of gains serves every
@@ -266,7 +266,7 @@ def adaptive_update(state, e, de, a_d, weight, dt, *, kp0, kv0, kj0, kj_max, wp,
 
     ``state`` = (f, Kp, Kv, Kj). Returns (F, next state) with F = f + Kp e + Kv de + Kj a_d and
     df = d1 r, dKp = a1 r e, dKv = b1 r de, dKj = g1 r a_d per second, r = w_p e + de
-    (``shared/notes/adaptive-control.md``), the rates scaled by ``weight``; Kp, Kv are kept in
+    (``docs/design-notes.md``), the rates scaled by ``weight``; Kp, Kv are kept in
     [K(0), GAIN_CAP K(0)] and Kj in [Kj(0), kj_max]. Works on CasADi expressions and on floats.
     """
     f, kp, kv, kj = state

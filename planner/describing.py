@@ -24,7 +24,7 @@ Both forms are solved through their dual in p + 2 variables z = (w, lam_a, lam_b
 
 whose multipliers are beta and mu (so the critical points come with the solution) and whose
 bound multipliers are Y. The back-ends are listed in :data:`BACKENDS`; the default, ``"daqp"``,
-is the only fast one that is right on this LP (see ``shared/notes/solvers.md`` and the README).
+is the only fast one that is right on this LP (see ``docs/design-notes.md`` and the README).
 """
 
 from __future__ import annotations
@@ -335,7 +335,7 @@ one vectorised data build; ``"qpsolvers:<solver>"`` solves the same dual through
 ``"casadi:<plugin>"`` solves the primal built by :func:`casadi_primal_data` with
 ``casadi.conic``; ``"reference"`` is scipy's HiGHS on the primal. Left out on purpose, measured
 wrong on this LP: casadi's "daqp" and "qrqp" interfaces, OSQP and ProxQP at their default
-tolerances (``shared/notes/solvers.md``), and Clarabel through qpsolvers, which reported "not
+tolerances (``docs/design-notes.md``), and Clarabel through qpsolvers, which reported "not
 found" on about 10% of random paper-form pairs (the dual's w is unbounded below).
 """
 

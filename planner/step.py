@@ -18,7 +18,7 @@ hundreds of samples (measured: 4 renewals in 7000 pair-samples on the Fig. 4 rol
     closed_loop(x, t, dt, s, z, lam)     -> the rest of warm_loop
 
 so no LP solver runs inside CasADi: the conic interfaces that code-generate (qrqp, osqp,
-daqp through casadi) were measured wrong or inexact on this LP (``shared/notes/solvers.md``);
+daqp through casadi) were measured wrong or inexact on this LP (``docs/design-notes.md``);
 the basis re-solve is a 4 x 4 (5 x 5 in 3D) linear solve, which CasADi writes out. With
 ``block`` > 0 a fourth Function, ``horizon``, is ``warm_sample`` accumulated over ``block``
 samples (``mapaccum``): no Python runs between them, and a block ends early at the first
