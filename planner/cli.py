@@ -134,10 +134,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(json.dumps({"problem": problem.name, **s.__dict__, "length_unit": unit,
                           "outputs": [str(w) for w in written]}, indent=2))
     else:
+        metric = problem.avoidance.metric
+        # The paper's J is dimensionless; the l1 and distance measures are lengths.
+        name, of = {"describing": ("J", ""), "l1": ("J_l1", f" {unit}"),
+                    "distance": ("D", f" {unit}")}[metric]
         av = "off" if args.no_avoidance or not problem.avoidance.enabled else \
-            f"on ({problem.avoidance.metric}, J_min = {problem.avoidance.j_min:g})"
+            f"on ({metric}, {name}_min = {problem.avoidance.j_min:g}{of})"
         print(f"problem   {problem.name}   avoidance {av}")
-        print(f"min J     {s.min_j:.4g}")
+        print(f"min {name:<5} {s.min_j:.4g}{of} (the controller's clearance measure)")
         print(f"clearance min {s.min_clearance:.4g} {unit} (geometric, any link to any obstacle)")
         contact = f"yes, first at t = {s.first_contact:.3f} s" if s.collided else "no"
         print(f"collided  {contact}")
@@ -189,7 +193,8 @@ def build_parser() -> argparse.ArgumentParser:
     j.add_argument("--link", required=True, help='link vertices, e.g. "30,20 30,50 60,50 60,20"')
     j.add_argument("--obstacle", required=True, help='obstacle vertices, e.g. "10,30 20,70 30,40"')
     j.add_argument("--form", choices=("paper", "l1"), default="paper",
-                   help="paper: eq. 16-18 as printed; l1: the repaired LP (L1 distance)")
+                   help="paper: eq. 16-18 as printed; l1: the same LP with Y free in sign and "
+                        "no slacks, which is the L1 distance between the hulls")
     j.add_argument("--backend", default=None, help="LP back-end (default daqp)")
     j.add_argument("--json", action="store_true", help="print JSON")
     j.set_defaults(func=_cmd_j)

@@ -428,10 +428,14 @@ def _check_scene(problem: Problem) -> None:
 
 
 def bundled_dir() -> Path:
-    """The folder of the bundled problems: ``problems/`` at the top of the checkout this package
-    runs from (an editable install), else ``./problems`` in the working directory."""
-    beside = Path(__file__).resolve().parent.parent / "problems"
-    return beside if beside.is_dir() else Path.cwd() / "problems"
+    """The folder of the bundled problems: ``planner/problems`` in an installed wheel,
+    ``problems/`` at the top of the checkout this package runs from (an editable install or a
+    plain checkout), else ``./problems`` in the working directory."""
+    here = Path(__file__).resolve().parent
+    for folder in (here / "problems", here.parent / "problems"):
+        if folder.is_dir():
+            return folder
+    return Path.cwd() / "problems"
 
 
 def bundled_problems() -> dict[str, Path]:

@@ -131,3 +131,33 @@ def test_bad_toml_syntax_and_missing_files_are_input_errors(tmp_path):
         load(tmp_path / "missing.toml")
     with pytest.raises(InputError, match="neither a file nor a bundled problem"):
         load("paper-fig5")
+
+
+def test_a_wheel_carries_the_bundled_problems(tmp_path):
+    # Not only an editable install: problems/ installs as the data package planner.problems.
+    import importlib.util
+    import subprocess
+    import sys
+    import zipfile
+    from pathlib import Path
+
+    if importlib.util.find_spec("setuptools") is None or importlib.util.find_spec("wheel") is None:
+        pytest.skip("setuptools and wheel come with the [dev] extra")
+    import shutil
+
+    root = Path(__file__).resolve().parent.parent
+    src = tmp_path / "src"  # a copy: a build writes build/ and egg-info beside the sources
+    src.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(root / name, src / name)
+    for name in ("planner", "problems"):
+        shutil.copytree(root / name, src / name,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
+    res = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps",
+                          "--no-build-isolation", "-q", "-w", str(tmp_path), str(src)],
+                         capture_output=True, text=True, check=False, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    (wheel,) = tmp_path.glob("planner-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for path in bundled_problems().values():
+        assert f"planner/problems/{path.name}" in names
