@@ -251,13 +251,26 @@ def cache_dir() -> Path:
     try:
         folder.mkdir(parents=True, exist_ok=True, mode=0o700)
         info = folder.stat()
-    except OSError as exc:
-        raise PlannerError(f"compiled step cache {str(folder)!r}: {exc.strerror}") from None
+    except OSError:
+        if root:  # the user's explicit choice fails: say so
+            raise PlannerError(f"compiled step cache {str(folder)!r} (PLANNER_CACHE_DIR) "
+                               "cannot be created or read") from None
+        return _private_fallback()  # no writable home: compile per process, still private
     if hasattr(os, "getuid") and (info.st_uid != os.getuid() or info.st_mode & 0o022):
         raise PlannerError(f"compiled step cache {str(folder)!r} is not private (another user "
                            "owns it or may write it); set PLANNER_CACHE_DIR to a folder of "
                            "your own")
     return folder
+
+
+_FALLBACK: list[Path] = []
+
+
+def _private_fallback() -> Path:
+    """A private folder of this process (mkdtemp: 0700, ours), made once."""
+    if not _FALLBACK:
+        _FALLBACK.append(Path(tempfile.mkdtemp(prefix="planner-compiled-")))
+    return _FALLBACK[0]
 
 
 def compile_functions(functions: list[ca.Function]) -> list[ca.Function]:

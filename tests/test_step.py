@@ -217,3 +217,28 @@ def test_a_trajectory_says_which_engine_ran_and_how_long_setting_up_took(plain):
     p = p.replace(avoidance=type(p.avoidance)(metric="distance", j_min=0.03),
                   simulation=type(p.simulation)(duration=0.01))
     assert rollout(p).engine == "plain"  # auto: the distance metric has no fused step
+
+
+def test_without_a_writable_home_the_cache_falls_back_to_a_private_temporary_folder(
+        monkeypatch, tmp_path):
+    from pathlib import Path
+
+    from planner.step import cache_dir
+
+    home = tmp_path / "home-without-write"
+    real_mkdir = Path.mkdir
+
+    def mkdir(self, *args, **kwargs):
+        if str(self).startswith(str(home)):
+            raise PermissionError(13, "Permission denied", str(self))
+        return real_mkdir(self, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "mkdir", mkdir)
+    monkeypatch.delenv("PLANNER_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(home))
+    folder = cache_dir()
+    assert folder.is_dir() and (folder.stat().st_mode & 0o077) == 0
+    assert not str(folder).startswith(str(home))
+    monkeypatch.setenv("PLANNER_CACHE_DIR", str(home / "mine"))  # an explicit choice: an error
+    with pytest.raises(PlannerError, match="PLANNER_CACHE_DIR"):
+        cache_dir()
