@@ -551,18 +551,34 @@ def _step_actions(p, arm, dt: float) -> tuple[list[Callable], list[str]]:
         return t1 - t0, time.perf_counter_ns() - t1
 
     actions, notes = [run_whole, run_parts], []
-    for compiled in (False, True):
+    # Then the fused step (plant included, the rollout's engine) and the fused controller
+    # (no plant: what a robot runs), each in CasADi's VM and compiled.
+    for kind, compiled in (("step", False), ("step", True), ("controller", False),
+                           ("controller", True)):
         try:
-            from planner.step import FusedStep
+            from planner.step import FusedController, FusedStep
 
             ctl = build_controller(p, arm)
-            fused = FusedStep(arm, ctl, compiled=compiled)
+            if kind == "step":
+                actions.append(_fused_action(FusedStep(arm, ctl, compiled=compiled),
+                                             ctl.state.copy(), dt))
+            else:
+                actions.append(_controller_action(FusedController(arm, ctl,
+                                                                  compiled=compiled), dt))
         except Exception as exc:  # the fused engines are optional here
-            notes.append(f"{'compiled' if compiled else 'fused'} step skipped: "
+            notes.append(f"{'compiled' if compiled else 'fused'} {kind} skipped: "
                          f"{type(exc).__name__}: {exc}")
             break
-        actions.append(_fused_action(fused, ctl.state.copy(), dt))
     return actions, notes
+
+
+def _controller_action(fused, dt: float) -> Callable:
+    def run_controller(t, q, qd):
+        t0 = time.perf_counter_ns()
+        fused.step(t, q, qd, dt)
+        return (time.perf_counter_ns() - t0,)
+
+    return run_controller
 
 
 def _fused_action(fused, state0: np.ndarray, dt: float) -> Callable:
@@ -620,7 +636,9 @@ def _replayed_step_rows(p, quick: bool, label: str) -> list[Row]:
     step = _row("step", f"controller step ctl.step, {label}", step_ns, note="; ".join([
         _target(float(np.median(step_ns)) / 1e3, "<=", 50, "us", "target"), *notes]))
     rows = [step]
-    for i, what in ((2, "fused step (engine 'fused')"), (3, "compiled step (engine 'compiled')")):
+    for i, what in ((2, "fused step (engine 'fused')"), (3, "compiled step (engine 'compiled')"),
+                    (4, "fused controller, no plant (FusedController)"),
+                    (5, "the same compiled (FusedController(compiled=True))")):
         if len(timings) > i:
             ns = np.array([t[0] for t in timings[i]], dtype=float)
             rows.append(_row("step", f"  {what}, {label}", ns, ref=step,
@@ -658,11 +676,13 @@ def bench_step(quick: bool) -> list[Row]:
                          "stale), law, plant RK4", fused_ns, ref=step,
                          note=_target(float(np.median(fused_ns)) / 1e3, "<=", 50, "us",
                                       "target")))
-    if len(timings) > 3:
-        comp_ns = np.array([t[0] for t in timings[3]], dtype=float)
-        rows.append(_row("step", "  the same, compiled to C (engine 'compiled')", comp_ns,
-                         ref=step, note=_target(float(np.median(comp_ns)) / 1e3, "<=", 50, "us",
-                                                "target")))
+    for i, what in ((3, "  the same, compiled to C (engine 'compiled')"),
+                    (4, "fused controller, no plant (FusedController): what a robot runs"),
+                    (5, "  the same, compiled to C")):
+        if len(timings) > i:
+            ns = np.array([t[0] for t in timings[i]], dtype=float)
+            rows.append(_row("step", what, ns, ref=step, note=_target(
+                float(np.median(ns)) / 1e3, "<=", 50, "us", "target")))
     three = _fig4_three_boxes(0.2 if quick else None)
     return rows + _replayed_step_rows(three, quick, "4 links x 3 boxes (Fig. 4 + 2 boxes)")
 

@@ -47,9 +47,9 @@ import numpy as np
 from planner._casadi import Buffered, all_finite
 from planner.control import ConfigurationController
 from planner.describing import _REG, DescribingWorkspace, _batch_functions, _vertex_function
-from planner.errors import PlannerError
+from planner.errors import InputError, PlannerError
 
-__all__ = ["FusedStep", "cache_dir", "compile_functions"]
+__all__ = ["FusedController", "FusedStep", "cache_dir", "compile_functions"]
 
 
 class FusedStep:
@@ -63,7 +63,8 @@ class FusedStep:
     """
 
     def __init__(self, arm, controller: ConfigurationController, *, compiled: bool = False,
-                 block: int = 0, functions: tuple[ca.Function, ...] | None = None) -> None:
+                 block: int = 0, plant: bool = True,
+                 functions: tuple[ca.Function, ...] | None = None) -> None:
         clr = controller.clearance
         if clr is None or clr.metric == "distance":
             raise PlannerError("the fused step needs obstacles and an LP metric (describing "
@@ -71,6 +72,9 @@ class FusedStep:
         n, v = arm.n, arm.vertices_per_link
         nk, kmax = clr.base.shape[0], clr.base.shape[1]
         self.pairs, self.m, self.p, self.n = n * nk, v + kmax, 2, n
+        if block and not plant:
+            raise PlannerError("block: a horizon of samples needs the plant (plant=True)")
+        self.plant = plant
         self.functions = functions or self._build(arm, controller, compiled, block)
         self.lp_data, self.closed_loop, self.warm_loop = self.functions[:3]
         self._data, self._loop = Buffered(self.lp_data), Buffered(self.closed_loop)
@@ -114,7 +118,8 @@ class FusedStep:
             law = controller.law(q=q, qd=qd, t=t, dt=dt, state=state, values=values,
                                  points=(link * scale).T, directions=directions.T,
                                  located=located)
-            x_next = arm.functions.step(x, law["tau"], dt)
+            # Without the plant (a controller for a real robot) x_next is x itself.
+            x_next = arm.functions.step(x, law["tau"], dt) if self.plant else x
             return [x_next, law["state_next"], law["tau"], law["desired"], law["active"],
                     values, score, arm.functions.joint_positions(q)[:, -1],
                     arm.functions.link_vertices(q)]
@@ -233,6 +238,52 @@ class FusedStep:
         args[0][:], args[1][...], args[2][...], args[3][:] = x, t, dt, state
         args[6][...] = lp_scale
         return self._loop()
+
+
+class FusedController:
+    """The configuration controller alone as one Function a sample: what a real robot runs.
+
+    ``step(t, q, qd, dt)`` -> joint torques (N m), like :meth:`ConfigurationController.step`
+    (same torques, tested to 1e-9) but through :class:`FusedStep` without the plant:
+    kinematics, every pair's LP on its last basis (daqp only where one went stale), the
+    certificate and the law in one CasADi Function, optionally compiled to C. It keeps the
+    controller's adaptation states (``state``) and the LP bases itself.
+
+    Args:
+        arm: the :class:`planner.robot.PlanarArm` whose kinematics the controller uses.
+        controller: the :class:`ConfigurationController` whose law and initial states are used
+            (its own ``step`` stays usable; the two keep separate states).
+        compiled: code-generate the Function to C (needs a C compiler).
+    """
+
+    def __init__(self, arm, controller: ConfigurationController, *,
+                 compiled: bool = False) -> None:
+        self._step = FusedStep(arm, controller, compiled=compiled, plant=False)
+        self._controller = controller
+        self.state = controller.state.copy()
+        self.n = arm.n
+
+    def step(self, t: float, q: np.ndarray, qd: np.ndarray, dt: float) -> np.ndarray:
+        """Torque (N m) for the sample at t (s) from measured q (rad), qd (rad/s); advances
+        the adaptation states by dt (s). A sample whose LP answers fail their certificate
+        (rare: see the module docstring) is computed by the controller's plain path."""
+        x = np.concatenate([np.ravel(q), np.ravel(qd)]).astype(float)
+        if x.shape != (2 * self.n,) or not np.all(np.isfinite(x)):
+            raise InputError(f"q, qd: need {self.n} finite joint angles (rad) and rates "
+                             f"(rad/s) each, got {np.shape(q)} and {np.shape(qd)}"
+                             + ("" if x.shape != (2 * self.n,) else " with NaN or inf"))
+        out = self._step(x, t, dt, self.state)
+        if np.all(out[6] <= 1.0):
+            self.state = out[1].copy()
+            return out[2].copy()
+        ctl = self._controller
+        saved, ctl.state = ctl.state, self.state.copy()
+        try:
+            tau = ctl.step(t, np.asarray(q, dtype=float), np.asarray(qd, dtype=float), dt).torque
+            self.state = ctl.state.copy()
+        finally:
+            ctl.state = saved
+        return tau
 
 
 def cache_dir() -> Path:

@@ -242,3 +242,41 @@ def test_without_a_writable_home_the_cache_falls_back_to_a_private_temporary_fol
     monkeypatch.setenv("PLANNER_CACHE_DIR", str(home / "mine"))  # an explicit choice: an error
     with pytest.raises(PlannerError, match="PLANNER_CACHE_DIR"):
         cache_dir()
+
+
+@pytest.mark.parametrize("compiled", [False, pytest.param(True, marks=pytest.mark.skipif(
+    not HAVE_CC, reason="no C compiler"))])
+def test_the_fused_controller_gives_the_controllers_torques(compiled, plain):
+    from planner.step import FusedController
+
+    p = load("paper-fig4")
+    arm = build_arm(p)
+    reference, fused = build_controller(p, arm), FusedController(arm, build_controller(p, arm),
+                                                                 compiled=compiled)
+    dt = 1.0 / p.control.rate_hz
+    worst = 0.0
+    for k in range(0, len(plain.t), 3):  # measured states, every third sample: not a rollout
+        t, q, qd = plain.t[k], plain.q[k], plain.dq[k]
+        tau = fused.step(t, q, qd, dt)
+        worst = max(worst, float(np.max(np.abs(tau - reference.step(t, q, qd, dt).torque))))
+    assert worst <= 1e-9
+    np.testing.assert_allclose(fused.state, reference.state, rtol=0, atol=1e-9)
+    assert fused._step.workspace.stats["vertex"] > 0.9 * sum(fused._step.workspace.stats.values())
+
+
+def test_a_horizon_needs_the_plant():
+    p = load("paper-fig4")
+    arm = build_arm(p)
+    with pytest.raises(PlannerError, match="needs the plant"):
+        FusedStep(arm, build_controller(p, arm), block=8, plant=False)
+
+
+@pytest.mark.parametrize(("q", "qd"), [([0.1, 0.2, 0.3], [0.0] * 4), ([0.1] * 4, [np.nan] * 4)])
+def test_the_fused_controller_names_bad_measurements(q, qd):
+    from planner.step import FusedController
+
+    p = load("paper-fig4")
+    arm = build_arm(p)
+    fused = FusedController(arm, build_controller(p, arm))
+    with pytest.raises(InputError, match="q, qd"):
+        fused.step(0.0, q, qd, 1e-3)
