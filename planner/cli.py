@@ -213,10 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--engine", choices=ENGINES, default="auto",
                      help="how the loop is evaluated (same results). auto: fused where it "
                           "applies (an LP metric and an obstacle), else plain. compiled and "
-                          "horizon generate C and need a C compiler; they pay off over long "
-                          "or repeated rollouts in one process, not in one short CLI run "
-                          "(compiled once per problem and cached; loading and building take "
-                          "~0.2 s)")
+                          "horizon generate C and need a C compiler: the first run of a "
+                          "problem compiles it (seconds), later runs load it from a cache")
     run.add_argument("--json", action="store_true", help="print the summary as JSON")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_cmd_run)

@@ -61,17 +61,23 @@ def _functions(problem: Problem, engine: str):
     """The CasADi Functions of a problem's loop, built once per problem and engine (they hold
     no state): (kinematics, law) for the controller and, unless the engine is "plain" or the
     problem cannot be fused, (lp_data, closed_loop) for the fused step."""
-    from planner.step import FusedStep
+    from planner.step import FusedStep, library_key, load_library
 
     arm = build_arm(problem)
     ctl = build_controller(problem, arm, functions=None)
     law = (ctl.kinematics.function, ctl.law)
     fusable = ctl.clearance is not None and ctl.clearance.metric != "distance"
     wanted = engine in ("fused", "compiled", "horizon") or (engine == "auto" and fusable)
-    fused = FusedStep(arm, ctl, compiled=engine in ("compiled", "horizon"),
-                      block=HORIZON_BLOCK if engine == "horizon" else 0).functions \
-        if wanted else None
-    return law, fused
+    if not wanted:
+        return law, None
+    compiled, block = engine in ("compiled", "horizon"), HORIZON_BLOCK if engine == "horizon" \
+        else 0
+    key = library_key(repr(problem), f"block={block}") if compiled else None
+    names = ("lp_data", "closed_loop", "warm_loop", "horizon")[: 4 if block else 3]
+    fused = load_library(key, names) if key is not None and fusable else None
+    if fused is None:  # built (and, compiled, cached on disk for the next process)
+        fused = FusedStep(arm, ctl, compiled=compiled, block=block, library_key=key).functions
+    return law, tuple(fused)
 
 
 def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = None,

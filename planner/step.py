@@ -36,8 +36,10 @@ from __future__ import annotations
 
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -49,7 +51,8 @@ from planner.control import ConfigurationController
 from planner.describing import _REG, DescribingWorkspace, _batch_functions, _vertex_function
 from planner.errors import InputError, PlannerError
 
-__all__ = ["FusedController", "FusedStep", "cache_dir", "compile_functions"]
+__all__ = ["FusedController", "FusedStep", "cache_dir", "compile_functions", "library_key",
+           "load_library"]
 
 
 class FusedStep:
@@ -63,7 +66,7 @@ class FusedStep:
     """
 
     def __init__(self, arm, controller: ConfigurationController, *, compiled: bool = False,
-                 block: int = 0, plant: bool = True,
+                 block: int = 0, plant: bool = True, library_key: str | None = None,
                  functions: tuple[ca.Function, ...] | None = None) -> None:
         clr = controller.clearance
         if clr is None or clr.metric == "distance":
@@ -74,7 +77,7 @@ class FusedStep:
         self.pairs, self.m, self.p, self.n = n * nk, v + kmax, 2, n
         if block and not plant:
             raise PlannerError("block: a horizon of samples needs the plant (plant=True)")
-        self.plant = plant
+        self.plant, self._library_key = plant, library_key
         self.functions = functions or self._build(arm, controller, compiled, block)
         self.lp_data, self.closed_loop, self.warm_loop = self.functions[:3]
         self._data, self._loop = Buffered(self.lp_data), Buffered(self.closed_loop)
@@ -165,7 +168,7 @@ class FusedStep:
             functions.append(ca.Function("horizon", ins, acc(*ins), sample.name_in(),
                                          sample.name_out()))
         if compiled:
-            functions = compile_functions(functions)
+            functions = compile_functions(functions, self._library_key)
         return tuple(functions)
 
     def __call__(self, x: np.ndarray, t: float, dt: float, state: np.ndarray):
@@ -324,11 +327,39 @@ def _private_fallback() -> Path:
     return _FALLBACK[0]
 
 
-def compile_functions(functions: list[ca.Function]) -> list[ca.Function]:
+def library_key(*parts: str) -> str:
+    """A name for a compiled library that is known before any code is generated: a hash of
+    this package's sources, the versions that shape the generated code, and ``parts`` (the
+    caller's description of what is compiled, e.g. a problem's repr). A hit skips building
+    the CasADi expressions and generating the code (~0.15 s a run of the CLI)."""
+    digest = hashlib.sha256()
+    for path in sorted(Path(__file__).resolve().parent.glob("*.py")):
+        digest.update(path.read_bytes())
+    digest.update(f"{ca.__version__} {np.__version__} {sys.version_info[:2]} "
+                  f"{platform.machine()} {platform.system()}".encode())
+    for part in parts:
+        digest.update(b"\0" + part.encode())
+    return "k" + digest.hexdigest()[:20]
+
+
+def load_library(key: str, names: tuple[str, ...]) -> list[ca.Function] | None:
+    """The Functions ``names`` from the cached library ``key``, or None if there is none."""
+    lib = cache_dir() / f"step_{key}.so"
+    if not lib.exists():
+        return None
+    try:
+        return [ca.external(name, str(lib)) for name in names]
+    except RuntimeError:  # unreadable or without those Functions: build it again
+        return None
+
+
+def compile_functions(functions: list[ca.Function], key: str | None = None
+                      ) -> list[ca.Function]:
     """Code-generate ``functions`` into one C file, compile it and load it back.
 
-    The library is cached in :func:`cache_dir` by a hash of the generated code, so a second
-    rollout of the same problem does not compile again (in any process).
+    The library is cached in :func:`cache_dir` under ``key`` (see :func:`library_key`) or,
+    without one, a hash of the generated code, so a second rollout of the same problem does
+    not compile again (in any process).
     """
     compiler = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
     if compiler is None:
@@ -339,8 +370,8 @@ def compile_functions(functions: list[ca.Function]) -> list[ca.Function]:
         for f in functions:
             gen.add(f)
         source = Path(gen.generate(tmp + os.sep))
-        digest = hashlib.sha256(source.read_bytes()).hexdigest()[:16]
-        lib = cache_dir() / f"step_{digest}.so"
+        name = key or hashlib.sha256(source.read_bytes()).hexdigest()[:16]
+        lib = cache_dir() / f"step_{name}.so"
         if not lib.exists():
             part = lib.with_suffix(f".{os.getpid()}.tmp")
             cmd = [compiler, "-O2", "-fPIC", "-shared", str(source), "-o", str(part), "-lm"]

@@ -280,3 +280,25 @@ def test_the_fused_controller_names_bad_measurements(q, qd):
     fused = FusedController(arm, build_controller(p, arm))
     with pytest.raises(InputError, match="q, qd"):
         fused.step(0.0, q, qd, 1e-3)
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler")
+def test_a_compiled_problem_is_loaded_from_the_cache_without_building_anything(
+        monkeypatch, tmp_path, plain):
+    import planner.rollout as ro
+    import planner.step as step
+
+    monkeypatch.setenv("PLANNER_CACHE_DIR", str(tmp_path))
+    ro._functions.cache_clear()
+    first = rollout(load("paper-fig4"), engine="compiled")  # compiles into tmp_path
+    assert len(list(tmp_path.glob("step_k*.so"))) == 1
+
+    def no_build(*args, **kwargs):
+        raise AssertionError("built although the library was cached")
+
+    monkeypatch.setattr(step.FusedStep, "_build", no_build)
+    ro._functions.cache_clear()  # as a new process would start
+    again = rollout(load("paper-fig4"), engine="compiled")
+    ro._functions.cache_clear()
+    assert np.array_equal(again.q, first.q) and np.max(np.abs(again.q - plain.q)) <= 1e-9
+    assert again.setup_time < first.setup_time
