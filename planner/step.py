@@ -379,4 +379,16 @@ def compile_functions(functions: list[ca.Function], key: str | None = None
             if res.returncode != 0:
                 raise PlannerError(f"compiling the step failed: {res.stderr.strip()[:400]}")
             os.replace(part, lib)
+            _evict(lib.parent, keep=lib)
     return [ca.external(f.name(), str(lib)) for f in functions]
+
+
+_CACHE_FILES = 64  # libraries kept: one per problem and source version, 0.1-0.3 MB each
+
+
+def _evict(folder: Path, keep: Path) -> None:
+    """Remove the least recently modified libraries beyond :data:`_CACHE_FILES`."""
+    libs = sorted(folder.glob("step_*.so"), key=lambda f: f.stat().st_mtime, reverse=True)
+    for old in libs[_CACHE_FILES:]:
+        if old != keep:
+            old.unlink(missing_ok=True)

@@ -302,3 +302,18 @@ def test_a_compiled_problem_is_loaded_from_the_cache_without_building_anything(
     ro._functions.cache_clear()
     assert np.array_equal(again.q, first.q) and np.max(np.abs(again.q - plain.q)) <= 1e-9
     assert again.setup_time < first.setup_time
+
+
+def test_the_compiled_cache_keeps_the_newest_libraries(tmp_path, monkeypatch):
+    import os
+
+    import planner.step as step
+
+    monkeypatch.setattr(step, "_CACHE_FILES", 3)
+    for i in range(6):
+        f = tmp_path / f"step_{i}.so"
+        f.write_bytes(b"x")
+        os.utime(f, (1000 + i, 1000 + i))
+    step._evict(tmp_path, keep=tmp_path / "step_0.so")  # the one just made stays
+    assert sorted(f.name for f in tmp_path.glob("*.so")) == ["step_0.so", "step_3.so",
+                                                            "step_4.so", "step_5.so"]
