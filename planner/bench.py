@@ -228,7 +228,7 @@ def _arm_poses(count: int) -> list[list[np.ndarray]]:
     Each joint swings 0.25 rad about the Fig. 4 start pose with a period of ``count`` poses
     (at most 1.6 mrad from one pose to the next: what a 1 kHz loop sees at ~1.6 rad/s).
     """
-    from planner.robot import PlanarArm
+    from planner.robots import PlanarArm
 
     arm = PlanarArm([0.1] * 4, [1.0] * 4)
     k = np.arange(count)[:, None]
@@ -448,7 +448,7 @@ def bench_scaling(quick: bool) -> list[Row]:
 
 def bench_model(quick: bool) -> list[Row]:
     """The whole robot model at one state (n = 4): model_buffer against a plain call."""
-    from planner.robot import PlanarArm
+    from planner.robots import PlanarArm
 
     arm = PlanarArm([0.1] * 4, [1.0] * 4, gravity=9.81)
     rng = np.random.default_rng(2)

@@ -127,7 +127,7 @@ def planar_point_jacobian(joints, link: int, x):
 
     Column j <= link is e_z x (x - p_j), p_j the position of joint j (``joints`` is (n+1, 2),
     rows; or a CasADi (n+1, 2) matrix); the other columns are zero. This is
-    :attr:`planner.robot.ArmFunctions.link_point_jacobians` in closed form (tested equal).
+    :attr:`planner.robots.ArmFunctions.link_point_jacobians` in closed form (tested equal).
     """
     n = joints.shape[0] - 1
     cols = []
@@ -554,7 +554,7 @@ class ConfigurationController:
     """The law of eq. 12 with its states: tracking, avoidance channels, self-motion damping.
 
     Args:
-        arm: a :class:`planner.robot.PlanarArm`; only its kinematic Functions are used.
+        arm: a :class:`planner.robots.PlanarArm`; only its kinematic Functions are used.
         path: the desired end-effector path (m).
         gains: resolved gains.
         obstacles: per obstacle (vertices (k, 2), velocity (2,)) in the problem's unit.

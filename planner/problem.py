@@ -25,6 +25,7 @@ import numpy as np
 
 from planner.errors import InputError, ProblemFileError
 from planner.geometry import check_convex_polygon, convex_hulls_intersect
+from planner.robots import PlanarArm, cached_arm
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -39,6 +40,7 @@ __all__ = [
     "RobotSpec",
     "SimulationSpec",
     "TrajectorySpec",
+    "build_arm",
     "bundled_problems",
     "from_dict",
     "load",
@@ -51,7 +53,7 @@ PROFILES = ("linear", "quintic")
 
 @dataclass(frozen=True)
 class RobotSpec:
-    """The arm, lengths in the problem's unit (see :class:`planner.robot.PlanarArm`)."""
+    """The arm, lengths in the problem's unit (see :class:`planner.robots.PlanarArm`)."""
 
     lengths: tuple[float, ...]
     masses: tuple[float, ...]
@@ -401,8 +403,6 @@ def from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Problem:
 
 def _check_scene(problem: Problem) -> None:
     """Reject scenes no controller can start: an arm inside an obstacle, a line out of reach."""
-    from planner.rollout import build_arm  # the robot model validates masses etc. itself
-
     src, rb = problem.source, problem.robot
     try:
         arm = build_arm(problem)
@@ -422,6 +422,25 @@ def _check_scene(problem: Problem) -> None:
             raise ProblemFileError(src, f"trajectory.{key}",
                                    f"outside the workspace: |X| = {np.linalg.norm(point):g} > "
                                    f"reach {reach:g} {problem.length_unit}")
+
+
+def build_arm(problem: Problem) -> PlanarArm:
+    """The plant's arm in SI units (lengths scaled by ``problem.scale``).
+
+    Arms are immutable, so one is built per distinct robot and reused (building the CasADi
+    model takes tens of milliseconds, more than a short rollout).
+    """
+    args, kwargs = _arm_arguments(problem)
+    return cached_arm(*args, **kwargs)
+
+
+def _arm_arguments(problem: Problem) -> tuple[tuple, dict]:
+    """PlanarArm arguments of a problem, in SI (shared with the problem loader's checks)."""
+    rb, s = problem.robot, problem.scale
+    return (tuple(v * s for v in rb.lengths), tuple(rb.masses)), dict(
+        inertias=rb.inertias, com=None if rb.com is None else tuple(v * s for v in rb.com),
+        gravity=rb.gravity, link_width=rb.link_width * s,
+        rk4_substeps=problem.simulation.substeps)
 
 
 # --------------------------------------------------------------------------- files

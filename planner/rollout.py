@@ -29,31 +29,12 @@ from planner._io import atomic_write
 from planner.control import ConfigurationController, Gains, LinePath
 from planner.errors import InputError
 from planner.geometry import planar_clearance
-from planner.problem import Problem
-from planner.robot import PlanarArm, cached_arm
+from planner.problem import Problem, build_arm
+from planner.robots import PlanarArm
 
 __all__ = ["Summary", "Trajectory", "build_arm", "build_controller", "rollout", "write_csv"]
 
 FloatArray = NDArray[np.float64]
-
-
-def build_arm(problem: Problem) -> PlanarArm:
-    """The plant's arm in SI units (lengths scaled by ``problem.scale``).
-
-    Arms are immutable, so one is built per distinct robot and reused (building the CasADi
-    model takes tens of milliseconds, more than a short rollout).
-    """
-    args, kwargs = _arm_arguments(problem)
-    return cached_arm(*args, **kwargs)
-
-
-def _arm_arguments(problem: Problem) -> tuple[tuple, dict]:
-    """PlanarArm arguments of a problem, in SI (shared with the problem loader's checks)."""
-    rb, s = problem.robot, problem.scale
-    return (tuple(v * s for v in rb.lengths), tuple(rb.masses)), dict(
-        inertias=rb.inertias, com=None if rb.com is None else tuple(v * s for v in rb.com),
-        gravity=rb.gravity, link_width=rb.link_width * s,
-        rk4_substeps=problem.simulation.substeps)
 
 
 @functools.lru_cache(maxsize=16)

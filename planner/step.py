@@ -59,7 +59,7 @@ class FusedStep:
     """``lp_data`` and ``closed_loop`` (see the module docstring) for one problem's loop.
 
     Args:
-        arm: the plant's :class:`planner.robot.PlanarArm` (SI).
+        arm: the plant's :class:`planner.robots.PlanarArm` (SI).
         controller: the :class:`ConfigurationController` whose law and states are used.
         compiled: code-generate both Functions to C, compile them with the system's C
             compiler and load the shared library (raises :class:`PlannerError` without one).
@@ -253,7 +253,7 @@ class FusedController:
     controller's adaptation states (``state``) and the LP bases itself.
 
     Args:
-        arm: the :class:`planner.robot.PlanarArm` whose kinematics the controller uses.
+        arm: the :class:`planner.robots.PlanarArm` whose kinematics the controller uses.
         controller: the :class:`ConfigurationController` whose law and initial states are used
             (its own ``step`` stays usable; the two keep separate states).
         compiled: code-generate the Function to C (needs a C compiler).
@@ -333,7 +333,7 @@ def library_key(*parts: str) -> str:
     caller's description of what is compiled, e.g. a problem's repr). A hit skips building
     the CasADi expressions and generating the code (~0.15 s a run of the CLI)."""
     digest = hashlib.sha256()
-    for path in sorted(Path(__file__).resolve().parent.glob("*.py")):
+    for path in sorted(Path(__file__).resolve().parent.rglob("*.py")):
         digest.update(path.read_bytes())
     digest.update(f"{ca.__version__} {np.__version__} {sys.version_info[:2]} "
                   f"{platform.machine()} {platform.system()}".encode())

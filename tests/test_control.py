@@ -19,7 +19,7 @@ from planner.control import (
 )
 from planner.describing import describing_matrix
 from planner.problem import ControlSpec
-from planner.robot import PlanarArm
+from planner.robots import PlanarArm
 
 ARM = PlanarArm([0.1] * 4, [1.0] * 4)
 GAINS = Gains.for_arm(4.0, ARM.reach, ControlSpec(), 4)
@@ -43,7 +43,7 @@ def test_controller_never_reads_the_dynamic_model():
                  "cartesian_inertia", "model_buffer"):
         assert name not in source
     imported = {n.module for n in ast.walk(ast.parse(source)) if isinstance(n, ast.ImportFrom)}
-    assert "planner.robot" not in imported
+    assert "planner.robots" not in imported
     path = LinePath(np.array([0.28, 0.0]), np.array([0.28, 0.08]), 1.0)
     box = np.array([[175, 105], [235, 105], [235, 135], [175, 135.0]])
     ctl = ConfigurationController(KinematicsOnly(ARM), path, GAINS,

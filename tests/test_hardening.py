@@ -22,7 +22,7 @@ from planner.describing import describing_function, describing_matrix
 from planner.errors import InputError, PlannerError, ProblemFileError, SolverError
 from planner.geometry import convex_hulls_intersect
 from planner.problem import from_dict, load
-from planner.robot import PlanarArm
+from planner.robots import PlanarArm
 from planner.rollout import rollout
 
 RECT = [(30, 20), (30, 50), (60, 50), (60, 20)]

@@ -11,7 +11,7 @@ from scenes import FIG4
 
 from planner.errors import InputError, ProblemFileError
 from planner.problem import bundled_problems, from_dict, load, parse_angle
-from planner.robot import PlanarArm
+from planner.robots import PlanarArm
 
 BASE = FIG4
 

@@ -1,4 +1,4 @@
-"""Tests of planner.robot.
+"""Tests of planner.robots.
 
 Kinematics against the paper's eq. 31-35 typed out by hand, dynamics against textbook closed forms
 and structural properties (symmetry, skew symmetry, energy conservation), the Cartesian model
@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from planner.errors import InputError
-from planner.robot import PlanarArm
+from planner.robots import PlanarArm
 
 SETTINGS = settings(max_examples=40, deadline=None)
 G = 9.81
