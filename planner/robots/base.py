@@ -16,7 +16,7 @@ import numpy.typing as npt
 
 from planner.errors import InputError
 
-__all__ = ["ArmFunctions", "ModelBuffer", "rk4_step", "spd_solve"]
+__all__ = ["ArmFunctions", "JointLimits", "ModelBuffer", "point_jacobian", "rk4_step", "spd_solve"]
 
 ArrayLike = npt.ArrayLike
 FloatArray = npt.NDArray[np.float64]
@@ -30,38 +30,60 @@ _OPTS = {"cse": True}
 class ArmFunctions:
     """The arm's CasADi Functions (SX). Vectors are columns: q, qd, tau are (n, 1).
 
-    World frame, SI units, 0-based links (link ``i`` is the paper's link ``i + 1``).
+    World frame, SI units, 0-based joints. ``d`` is the world's dimension: 2 for a planar arm
+    (:class:`~planner.robots.PlanarArm`), 3 for a spatial one
+    (:class:`~planner.robots.SpatialArm`); ``a`` is the dimension of rotations: 1 in the plane
+    (an angle about e_z), 3 in space. The collision **bodies** are the vertex sets
+    ``link_vertices`` holds: a planar arm's link ``i`` is body ``i``; a spatial arm's bodies
+    are its URDF links with collision geometry (the arm's ``bodies`` names them and
+    ``body_joints`` gives the last joint that moves each, -1 for the base).
 
     Attributes:
-        joint_positions: ``(q) -> P`` (2, n+1): base, joints 1..n-1 and the tip, as columns.
-        end_effector: ``(q) -> X`` (2, 1), eq. 31.
-        jacobian: ``(q) -> Je`` (2, n) = dX/dq, eq. 2.
-        jacobian_dot_qd: ``(q, qd) -> (2, 1)`` = (dJe/dt) qd, the velocity term of eq. 3.
-        link_point_jacobians: n Functions, element ``i``: ``(q, x) -> Jc`` (2, n), the Jacobian
-            of the world point ``x`` (2, 1) rigidly attached to link ``i`` (eq. 32-35 for any
-            point and any link, including the last).
-        point_jacobians: n Functions, element ``i``: ``(q, alpha) -> Jc`` (2, n), the Jacobian of
-            the point at distance ``alpha`` (m) along link ``i`` from its proximal joint
-            (eq. 32-35).
-        link_vertices: ``(q) -> V`` (2, n*v), the vertex sets h_i(q), link by link: link ``i`` is
-            columns ``i*v .. i*v + v - 1`` (v = vertices_per_link).
+        joint_positions: ``(q) -> P`` (d, n+1): joint 0..n-1's position (a point on its axis)
+            and the end effector's, as columns. Planar: the base (joint 0) is the origin.
+        joint_axes: ``(q) -> A`` (a, n): each joint's unit rotation axis in the world. Planar:
+            (1, n) of ones (every axis is e_z).
+        end_effector: ``(q) -> X`` (d, 1), eq. 31.
+        end_effector_rotation: ``(q) -> R`` (d, d): the end-effector frame's axes in the world
+            (world-from-frame). Planar: the rotation by the last link's absolute angle.
+        jacobian: ``(q) -> Je`` (d, n) = dX/dq, eq. 2.
+        angular_jacobian: ``(q) -> Jw`` (a, n): the end-effector frame's angular velocity is
+            ``Jw qd`` (world frame). Planar: (1, n) of ones.
+        jacobian_dot_qd: ``(q, qd) -> (d, 1)`` = (dJe/dt) qd, the velocity term of eq. 3.
+        angular_jacobian_dot_qd: ``(q, qd) -> (a, 1)`` = (dJw/dt) qd.
+        link_point_jacobians: one Function per body, element ``i``: ``(q, x) -> Jc`` (d, n),
+            the Jacobian of the world point ``x`` (d, 1) rigidly attached to body ``i``
+            (eq. 32-35 for any point and any body): column ``j`` is ``a_j x (x - p_j)`` for the
+            joints that move the body (see :func:`point_jacobian`), zero for the others.
+        point_jacobians: one Function per body, element ``i``: ``(q, r) -> Jc`` (d, n), the
+            Jacobian of the point with body-fixed coordinates ``r``. Planar: ``r = alpha``
+            (1, 1), the distance (m) along link ``i`` from its proximal joint (eq. 32-35);
+            spatial: ``r`` (3, 1) in the body's URDF link frame.
+        link_vertices: ``(q) -> V`` (d, bodies*v), the vertex sets h_i(q), body by body:
+            body ``i`` is columns ``i*v .. i*v + v - 1`` (v = vertices_per_link; a body with
+            fewer vertices repeats one).
         mass_matrix: ``(q) -> H`` (n, n), eq. 4.
         coriolis: ``(q, qd) -> l`` (n, 1), the centrifugal and Coriolis torque l(q, qd) of eq. 4.
         gravity_torque: ``(q) -> g`` (n, 1), eq. 4.
         bias: ``(q, qd) -> l + g`` (n, 1).
         forward_dynamics: ``(q, qd, tau) -> qdd`` (n, 1) = H^-1 (tau - l - g).
-        cartesian_inertia: ``(q) -> Hx`` (2, 2), eq. 7.
-        cartesian_bias: ``(q, qd) -> Vx`` (2, 1), eq. 8.
-        energy: ``(q, qd) -> (kinetic, potential)`` in J; potential is zero at y = 0.
+        cartesian_inertia: ``(q) -> Hx`` (d, d), eq. 7.
+        cartesian_bias: ``(q, qd) -> Vx`` (d, 1), eq. 8.
+        energy: ``(q, qd) -> (kinetic, potential)`` in J; potential is zero at height 0 (y = 0
+            planar, z = 0 spatial).
         model: ``(q, qd) -> (P, Je, V, H, bias)``, the above evaluated at once.
         step: ``(x, tau, dt) -> x_next`` (2n, 1): RK4 over ``dt`` (s) of the state
             ``x = [q; qd]`` with ``tau`` held constant, in ``rk4_substeps`` equal substeps.
     """
 
     joint_positions: ca.Function
+    joint_axes: ca.Function
     end_effector: ca.Function
+    end_effector_rotation: ca.Function
     jacobian: ca.Function
+    angular_jacobian: ca.Function
     jacobian_dot_qd: ca.Function
+    angular_jacobian_dot_qd: ca.Function
     link_point_jacobians: tuple[ca.Function, ...]
     point_jacobians: tuple[ca.Function, ...]
     link_vertices: ca.Function
@@ -77,6 +99,51 @@ class ArmFunctions:
     step: ca.Function
 
 
+@dataclass(frozen=True, eq=False)
+class JointLimits:
+    """Per-joint limits, arrays of shape (n,), read-only: position ``lower`` <= q <= ``upper``
+    (rad; -inf/inf where the joint has none, e.g. continuous joints), |qd| <= ``velocity``
+    (rad/s) and |tau| <= ``effort`` (N m) (inf where none)."""
+
+    lower: FloatArray
+    upper: FloatArray
+    velocity: FloatArray
+    effort: FloatArray
+
+    @staticmethod
+    def unlimited(n: int) -> JointLimits:
+        inf = _frozen(np.full(n, np.inf))
+        return JointLimits(_frozen(-np.full(n, np.inf)), inf, inf, inf)
+
+
+def point_jacobian(joints, axes, joint: int, x):
+    """Jc (d, n) of the world point ``x`` (d, 1) moved by joints 0..``joint``: column ``j`` is
+    ``a_j x (x - p_j)`` for ``j <= joint`` and zero for the others (eq. 32-35, any arm).
+
+    ``joints`` is (d, n+1) or (d, n) with p_j as columns (:attr:`ArmFunctions.joint_positions`),
+    ``axes`` (a, n) with a_j as columns (:attr:`ArmFunctions.joint_axes`): in the plane
+    (d = 2, a = 1) a_j is the e_z component and the cross product is
+    ``a_j (-(x_y - p_y), x_x - p_x)``. ``joint = -1`` (a body fixed to the base) gives zeros.
+    CasADi or NumPy inputs; a CasADi matrix comes back.
+    """
+    joints, axes, x = (v if isinstance(v, (ca.SX, ca.MX, ca.DM)) else ca.DM(np.asarray(v, float))
+                       for v in (joints, axes, x))
+    d = joints.shape[0]
+    n = axes.shape[1]
+    cols = []
+    for j in range(n):
+        if j > joint:
+            cols.append(ca.DM.zeros(d, 1))
+            continue
+        r = x - joints[:, j]
+        a = axes[:, j]
+        if d == 2:
+            cols.append(a[0] * ca.vertcat(-r[1], r[0]))
+        else:
+            cols.append(ca.vertcat(a[1] * r[2] - a[2] * r[1], a[2] * r[0] - a[0] * r[2],
+                                   a[0] * r[1] - a[1] * r[0]))
+    return ca.horzcat(*cols)
+
 
 class ModelBuffer:
     """Evaluates :attr:`ArmFunctions.model` through :meth:`casadi.Function.buffer`.
@@ -90,7 +157,8 @@ class ModelBuffer:
 
     Inputs :attr:`q`, :attr:`qd`; outputs :attr:`joint_positions`, :attr:`jacobian`,
     :attr:`link_vertices`, :attr:`mass_matrix`, :attr:`bias` (world frame, SI units, 0-based
-    links).
+    joints and bodies; the world's dimension d, 2 or 3, and the number of bodies are read from
+    ``model``'s output shapes).
     """
 
     __slots__ = ("_bias", "_f", "_jacobian", "_mass", "_n", "_points", "_q", "_qd", "_vertices")
@@ -102,7 +170,8 @@ class ModelBuffer:
         self._f = Buffered(model)
         self._q, self._qd = self._f.args
         self._points, self._jacobian, vertices, self._mass, self._bias = self._f.results
-        self._vertices = vertices.reshape(n, vertices_per_link, 2)
+        dim, columns = model.size_out(2)
+        self._vertices = vertices.reshape(columns // vertices_per_link, vertices_per_link, dim)
 
     # Read-only properties: rebinding an array would silently detach it from the buffer.
     @property
@@ -117,17 +186,17 @@ class ModelBuffer:
 
     @property
     def joint_positions(self) -> FloatArray:
-        """Base, joints and tip (m) as rows, shape (n+1, 2)."""
+        """Joints and end effector (m) as rows, shape (n+1, d)."""
         return self._points
 
     @property
     def jacobian(self) -> FloatArray:
-        """End effector Jacobian Je (m/rad), shape (2, n), eq. 2."""
+        """End effector Jacobian Je (m/rad), shape (d, n), eq. 2."""
         return self._jacobian.T
 
     @property
     def link_vertices(self) -> FloatArray:
-        """Vertex sets (m), shape (n, v, 2): ``link_vertices[i]`` is link ``i``'s h_i(q)."""
+        """Vertex sets (m), shape (bodies, v, d): ``link_vertices[i]`` is body ``i``'s h_i(q)."""
         return self._vertices
 
     @property

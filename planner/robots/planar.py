@@ -30,6 +30,7 @@ from planner.robots.base import (
     ArmFunctions,
     ArrayLike,
     FloatArray,
+    JointLimits,
     ModelBuffer,
     _column,
     _frozen,
@@ -172,6 +173,33 @@ class PlanarArm:
         return self._rk4_substeps
 
     @property
+    def dim(self) -> int:
+        """The world's dimension: 2."""
+        return 2
+
+    @property
+    def bodies(self) -> tuple[str, ...]:
+        """The collision bodies' names, in the order of :meth:`link_vertices`: link i is
+        ``"link{i}"`` (0-based)."""
+        return tuple(f"link{i}" for i in range(self._n))
+
+    @property
+    def body_joints(self) -> tuple[int, ...]:
+        """For each body, the last joint that moves it: link i is moved by joints 0..i."""
+        return tuple(range(self._n))
+
+    @property
+    def self_collision_pairs(self) -> tuple[tuple[int, int], ...]:
+        """Body pairs (i, j), i < j, that can meet: the links that share no joint (j >= i + 2);
+        neighbours always touch at their common joint."""
+        return tuple((i, j) for i in range(self._n) for j in range(i + 2, self._n))
+
+    @property
+    def limits(self) -> JointLimits:
+        """The joint limits: none (the paper's arm turns freely, with unbounded torque)."""
+        return JointLimits.unlimited(self._n)
+
+    @property
     def functions(self) -> ArmFunctions:
         """The CasADi Functions of this arm (see :class:`ArmFunctions`)."""
         return self._functions
@@ -269,15 +297,28 @@ class PlanarArm:
         hx = ca.solve(lam_inv, ca.SX.eye(2))
         vx = hx @ (je @ ca.solve(mass, bias) - je_dot_qd)
 
+        # The frame at the tip turns with the last link: rotation and angular rate in the plane.
+        c_tip, s_tip = axes[n - 1][0], axes[n - 1][1]
+        tip_rotation = ca.vertcat(ca.horzcat(c_tip, -s_tip), ca.horzcat(s_tip, c_tip))
+        ones = ca.DM.ones(1, n)
+
         forward = _function("forward_dynamics", [q, qd, tau], [qdd], ["q", "qd", "tau"], ["qdd"])
         step = rk4_step(forward, n, self._rk4_substeps)
 
         return ArmFunctions(
             joint_positions=_function("joint_positions", [q], [points], ["q"], ["P"]),
+            joint_axes=_function("joint_axes", [q], [ones], ["q"], ["A"]),
             end_effector=_function("end_effector", [q], [tip], ["q"], ["X"]),
+            end_effector_rotation=_function("end_effector_rotation", [q], [tip_rotation],
+                                            ["q"], ["R"]),
             jacobian=_function("jacobian", [q], [je], ["q"], ["Je"]),
+            angular_jacobian=_function("angular_jacobian", [q], [ones], ["q"], ["Jw"]),
             jacobian_dot_qd=_function(
                 "jacobian_dot_qd", [q, qd], [je_dot_qd], ["q", "qd"], ["Je_dot_qd"]
+            ),
+            angular_jacobian_dot_qd=_function(
+                "angular_jacobian_dot_qd", [q, qd], [ca.DM.zeros(1, 1)], ["q", "qd"],
+                ["Jw_dot_qd"]
             ),
             link_point_jacobians=tuple(link_point_jacobians),
             point_jacobians=point_jacobians,
@@ -331,6 +372,19 @@ class PlanarArm:
     def jacobian(self, q: ArrayLike) -> FloatArray:
         """End effector Jacobian Je = dX/dq (m/rad), shape (2, n), eq. 2."""
         return _matrix(self._functions.jacobian(self._q(q)))
+
+    def joint_axes(self, q: ArrayLike) -> FloatArray:
+        """The joints' rotation axes as their e_z components: ones, shape (n, 1)."""
+        return _matrix(self._functions.joint_axes(self._q(q))).T.copy()
+
+    def end_effector_rotation(self, q: ArrayLike) -> FloatArray:
+        """The tip frame's rotation (world from frame), shape (2, 2): by the last link's
+        absolute angle q_1 + ... + q_n."""
+        return _matrix(self._functions.end_effector_rotation(self._q(q)))
+
+    def angular_jacobian(self, q: ArrayLike) -> FloatArray:
+        """The tip frame's angular-rate Jacobian (rad/s per rad/s), shape (1, n): ones."""
+        return _matrix(self._functions.angular_jacobian(self._q(q)))
 
     def jacobian_dot_qd(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
         """(dJe/dt) qd (m/s^2), shape (2,), the velocity term of eq. 3."""
