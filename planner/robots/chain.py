@@ -113,6 +113,10 @@ def serial_chain(description: RobotDescription,
                 raise InputError(
                     f"{where}: joint {joint.name!r} mimics the moving joint "
                     f"{joint.mimic[0]!r}: coupled joints are not supported; fix one of them")
+            if not (joint.velocity > 0 and joint.effort > 0):
+                raise InputError(
+                    f"{where}: joint {joint.name!r} has limit velocity {joint.velocity} and "
+                    f"effort {joint.effort}: a moving joint needs both positive")
             if group in hanging:
                 raise InputError(
                     f"{where}: joints {hanging[group]!r} and {joint.name!r} both hang from "

@@ -394,8 +394,8 @@ def _joint(element: ET.Element, ctx: str, links: dict[str, Link]) -> Joint:
         raise InputError(f"{ctx}: a {kind} joint needs a <limit> (URDF)")
     if lower > upper:
         raise InputError(f"{ctx}: limit lower {lower} is above upper {upper}")
-    if velocity <= 0 or effort <= 0:
-        raise InputError(f"{ctx}: limit velocity and effort must be positive, got "
+    if velocity < 0 or effort < 0:
+        raise InputError(f"{ctx}: limit velocity and effort must be non-negative, got "
                          f"{velocity} and {effort}")
     mimic = None
     mimic_el = element.find("mimic")

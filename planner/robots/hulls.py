@@ -9,12 +9,15 @@ vertices. :func:`containing_hull` returns a polytope with at most ``max_vertices
   values ``h(d) = max_p d . p`` of the source points along unit directions ``d``; each such
   half-space contains every source point, so their intersection contains the hull (it is
   simplified only outward);
-* the directions are chosen greedily among a fixed candidate set (the hull's own facet
-  normals, the principal axes and 128 directions spread over the sphere) to remove the most
-  volume per plane while the vertex count stays within the budget, then improved by swapping
-  planes (remove one, add the best other) while the volume falls. Volumes are ranked on a
-  fixed quasi-random sample of the starting box (deterministic); the answer's vertices and
-  volume are exact (qhull).
+* the planes are chosen among a fixed candidate set (the principal axes, the hull's own facet
+  planes (its 256 largest facets) and 128 directions spread over the sphere), starting from the
+  box along the principal axes: greedily, each step cuts off the polytope's vertex farthest
+  from the hull with the candidate plane (of the 12 that cut it deepest) that leaves the
+  smallest largest protrusion, then the smallest volume, while the vertex count stays within
+  the budget; then planes are swapped (drop one, grow again) while that score falls. The
+  largest protrusion (how far the polytope reaches beyond the mesh: what a clearance measured
+  on it loses) comes first because a thin spike costs little volume but a lot of clearance.
+  Deterministic: the same points give the same polytope.
 
 :func:`geometry_points` gives each URDF collision element as points whose hull contains it:
 mesh vertices as loaded by coal's mesh loader (the loader Pinocchio and coal use, so the hull
@@ -24,11 +27,12 @@ circumscribed polytopes of cylinders and spheres (their faces tangent to the rou
 
 from __future__ import annotations
 
+import hashlib
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
 from planner.errors import InputError
 from planner.robots.description import Box, Collision, Cylinder, Mesh, Sphere
@@ -38,6 +42,7 @@ __all__ = ["ContainingHull", "containing_hull", "geometry_points", "sphere_direc
 FloatArray = npt.NDArray[np.float64]
 
 _DIRECTIONS = 128  # spread candidate directions, besides the hull's facet normals
+_FACETS = 256  # the largest facets of the hull whose planes are candidates
 _TRIES = 12  # candidates judged exactly per greedy step, deepest cut first
 _PASSES = 6  # swap passes at most
 _ROUND_SEGMENTS = 16  # sides of the polygon circumscribing a cylinder's circle
@@ -97,6 +102,8 @@ def geometry_points(collision: Collision) -> FloatArray:
         local = np.vstack([np.column_stack([ring, np.full(k, z)])
                            for z in (-shape.length / 2, shape.length / 2)])
     elif isinstance(shape, Sphere):
+        from scipy.spatial import HalfspaceIntersection
+
         d = sphere_directions(_SPHERE_PLANES)
         cut = HalfspaceIntersection(np.column_stack([d, -np.full(len(d), shape.radius)]),
                                     np.zeros(3))
@@ -124,18 +131,41 @@ def _mesh_vertices(mesh: Mesh) -> FloatArray:
 def containing_hull(points: npt.ArrayLike, max_vertices: int) -> ContainingHull:
     """A polytope with at most ``max_vertices`` (>= 8) vertices containing ``points`` (k x 3).
 
-    When the points' own hull has few enough vertices it is returned as it is. Otherwise see
-    the module docstring. Deterministic: the same points give the same polytope.
+    When the points' own hull has few enough vertices it is returned as it is; otherwise see
+    the module docstring. Answers are kept (the same points and budget come back with every
+    arm built from the same URDF); their arrays are read-only.
 
     Raises:
         InputError: fewer than 8 vertices asked for, or the points span no volume (a flat
-            or degenerate shape; ``what`` names it).
+            or degenerate shape).
     """
     if isinstance(max_vertices, bool) or not isinstance(max_vertices, (int, np.integer)):
         raise InputError(f"max_vertices: must be an integer, got {max_vertices!r}")
     if max_vertices < 8:
         raise InputError(f"max_vertices: must be at least 8 (a box), got {max_vertices}")
-    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    p = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
+    key = (hashlib.sha256(p.tobytes()).hexdigest(), int(max_vertices))
+    with _LOCK:
+        found = _KEPT.get(key)
+    if found is None:
+        found = _fit(p, int(max_vertices))
+        for array in (found.vertices, found.normals, found.offsets):
+            array.flags.writeable = False
+        with _LOCK:
+            _KEPT[key] = found
+            while len(_KEPT) > _KEEP:
+                _KEPT.pop(next(iter(_KEPT)))
+    return found
+
+
+_KEEP = 256  # hulls kept (a few KB each)
+_KEPT: dict[tuple[str, int], ContainingHull] = {}
+_LOCK = threading.Lock()
+
+
+def _fit(p: FloatArray, max_vertices: int) -> ContainingHull:
+    from scipy.spatial import ConvexHull, QhullError  # imported here: slow, and only 3D needs it
+
     try:
         hull = ConvexHull(p)
     except QhullError:
@@ -148,7 +178,13 @@ def containing_hull(points: npt.ArrayLike, max_vertices: int) -> ContainingHull:
 
     centre = source.mean(axis=0)  # strictly inside a full-dimensional hull
     _, axes = np.linalg.eigh(np.cov((source - centre).T))
-    candidates = np.vstack([axes.T, -axes.T, hull.equations[:, :3],
+    # The hull's facet planes (a fine mesh has thousands: the largest, where the surface is
+    # flat, are the ones worth a plane), then directions spread over the sphere.
+    corners = p[hull.simplices]
+    areas = np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0],
+                                    corners[:, 2] - corners[:, 0]), axis=1)
+    largest = np.argsort(-areas, kind="stable")[:_FACETS]
+    candidates = np.vstack([axes.T, -axes.T, hull.equations[largest, :3],
                             sphere_directions(_DIRECTIONS)])
     candidates /= np.linalg.norm(candidates, axis=1, keepdims=True)
     _, first = np.unique(np.round(candidates, 9), axis=0, return_index=True)
@@ -226,6 +262,8 @@ def _polytope(normals: FloatArray, offsets: FloatArray, interior: FloatArray, bo
               ) -> tuple[FloatArray, float] | None:
     """(vertices, volume) of ``{x : normals x <= offsets}`` (``interior`` strictly inside), or
     None when the set is unbounded (the normals do not surround the origin)."""
+    from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
+
     if not bounded:
         try:
             around = ConvexHull(normals)

@@ -373,7 +373,9 @@ class SpatialArm:
 
     def _check_mass_matrix(self) -> None:
         lower, upper = self._limits.lower, self._limits.upper
-        q = np.where(np.isfinite(lower) & np.isfinite(upper), (lower + upper) / 2, 0.0)
+        bounded = np.isfinite(lower) & np.isfinite(upper)
+        q = np.zeros(self._n)
+        q[bounded] = (lower[bounded] + upper[bounded]) / 2  # mid-range, 0 where unbounded
         eig = np.linalg.eigvalsh(self.mass_matrix(q))
         if not eig.min() > 1e-12 * max(1.0, eig.max()):
             raise InputError(f"{self._urdf}: the mass matrix is singular (a joint moves no "
