@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from planner.errors import InputError
-from planner.robots import PlanarArm
+from planner.robots import PlanarArm, point_jacobian
 
 SETTINGS = settings(max_examples=40, deadline=None)
 G = 9.81
@@ -476,6 +476,42 @@ def test_rectangle_vertices_are_half_width_off_axis_convex_counter_clockwise(
         following = np.roll(edges, -1, axis=0)
         turns = edges[:, 0] * following[:, 1] - edges[:, 1] * following[:, 0]
         assert (turns > 0).all()  # every turn left: convex and counter-clockwise
+
+
+# --------------------------------------------------------------------- shared with spatial arms
+@SETTINGS
+@given(q=angles(3), link=st.integers(0, 2),
+       x=arrays(np.float64, 2, elements=st.floats(-3.0, 3.0)))
+def test_the_point_jacobian_helper_is_link_point_jacobian(q: np.ndarray, link: int,
+                                                         x: np.ndarray) -> None:
+    arm = varied_arm(3)
+    joints = arm.joint_positions(q).T
+    axes = arm.joint_axes(q).T
+    assert axes.shape == (1, 3) and (axes == 1).all()  # every axis is e_z
+    np.testing.assert_allclose(np.array(point_jacobian(joints, axes, link, x)),
+                               arm.link_point_jacobian(q, link, x), atol=1e-12)
+
+
+@SETTINGS
+@given(q=angles(3))
+def test_the_tip_frame_turns_with_the_last_link(q: np.ndarray) -> None:
+    arm = varied_arm(3)
+    angle = q.sum()
+    np.testing.assert_allclose(arm.end_effector_rotation(q),
+                               [[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]],
+                               atol=1e-12)
+    # the tip's angular rate is qd_1 + ... + qd_n: Jw is ones, and its rate is zero
+    np.testing.assert_array_equal(arm.angular_jacobian(q), np.ones((1, 3)))
+    assert float(arm.functions.angular_jacobian_dot_qd(q, np.ones(3))) == 0.0
+
+
+def test_the_planar_arms_bodies_pairs_and_limits() -> None:
+    arm = varied_arm(4)
+    assert arm.dim == 2 and arm.bodies == ("link0", "link1", "link2", "link3")
+    assert arm.body_joints == (0, 1, 2, 3)
+    assert arm.self_collision_pairs == ((0, 2), (0, 3), (1, 3))
+    assert np.isinf(arm.limits.lower).all() and (arm.limits.lower < 0).all()
+    assert np.isinf(arm.limits.upper).all() and np.isinf(arm.limits.effort).all()
 
 
 # --------------------------------------------------------------------- fast evaluation
