@@ -25,7 +25,13 @@ pytest.importorskip("coal")
 from scipy.spatial import ConvexHull  # noqa: E402
 
 from planner.errors import InputError  # noqa: E402
-from planner.robots import ROBOTS, SpatialArm, named_arm, point_jacobian  # noqa: E402
+from planner.robots import (  # noqa: E402
+    ROBOTS,
+    SpatialArm,
+    named_arm,
+    orientation_error,
+    point_jacobian,
+)
 from planner.robots.catalog import example_robot_data  # noqa: E402
 from planner.robots.description import read_srdf  # noqa: E402
 
@@ -429,3 +435,17 @@ def test_bad_arguments_are_refused_before_any_work():
         arm.jacobian(np.zeros(6))
     with pytest.raises(InputError, match="body: no collision body"):
         arm.point_jacobian(np.zeros(7), "panda_link8", np.zeros(3))
+
+
+def test_holding_the_hands_orientation_has_rate_minus_l_jw_qd():
+    """The model half of orientation = "hold": the error to a fixed hand orientation changes
+    at -L Jw qd along the arm's motion."""
+    arm = panda()
+    h = 1e-6
+    for q, qd in random_states(arm, 3, seed=16):
+        desired = arm.end_effector_rotation(q + 0.1)
+        e_plus = np.array(orientation_error(arm.end_effector_rotation(q + h * qd), desired)[0])
+        e_minus = np.array(orientation_error(arm.end_effector_rotation(q - h * qd), desired)[0])
+        lmat = np.array(orientation_error(arm.end_effector_rotation(q), desired)[1])
+        np.testing.assert_allclose((e_plus - e_minus).ravel() / (2 * h),
+                                   -lmat @ arm.angular_jacobian(q) @ qd, atol=1e-7)

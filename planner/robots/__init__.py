@@ -11,7 +11,13 @@ step). Each model offers the same quantities as NumPy methods of the same names.
   (``"panda"``, ...) from example-robot-data.
 """
 
-from planner.robots.base import ArmFunctions, JointLimits, ModelBuffer, point_jacobian
+from planner.robots.base import (
+    ArmFunctions,
+    JointLimits,
+    ModelBuffer,
+    orientation_error,
+    point_jacobian,
+)
 from planner.robots.catalog import ROBOTS, named_arm
 from planner.robots.planar import PlanarArm, cached_arm
 from planner.robots.urdf import SpatialArm
@@ -25,5 +31,6 @@ __all__ = [
     "SpatialArm",
     "cached_arm",
     "named_arm",
+    "orientation_error",
     "point_jacobian",
 ]

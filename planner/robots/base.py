@@ -16,7 +16,15 @@ import numpy.typing as npt
 
 from planner.errors import InputError
 
-__all__ = ["ArmFunctions", "JointLimits", "ModelBuffer", "point_jacobian", "rk4_step", "spd_solve"]
+__all__ = [
+    "ArmFunctions",
+    "JointLimits",
+    "ModelBuffer",
+    "orientation_error",
+    "point_jacobian",
+    "rk4_step",
+    "spd_solve",
+]
 
 ArrayLike = npt.ArrayLike
 FloatArray = npt.NDArray[np.float64]
@@ -221,6 +229,35 @@ class ModelBuffer:
         self._f()
         return self
 
+
+
+def orientation_error(rotation, desired):
+    """The orientation error of a frame and its rate matrix: ``(e, L)``.
+
+    ``rotation`` and ``desired`` are world-from-frame rotations (d, d), d = 2 or 3 (as
+    :attr:`ArmFunctions.end_effector_rotation` gives). ``e = 1/2 sum_k r_k x d_k`` over their
+    columns (a, 1) (Siciliano et al., *Robotics*, 2009, eq. 3.85): ``sin(phi) u`` when
+    ``desired`` is ``rotation`` turned by ``phi`` about the world axis ``u`` (in the plane:
+    ``sin(theta_d - theta)``), zero when they agree. Its rate is
+    ``de/dt = L^T w_d - L w`` for the frames' angular velocities w (= Jw qd) and w_d, with
+    ``L = -1/2 sum_k [d_k]x [r_k]x`` (a, a), the identity where the error is zero; so holding
+    an orientation (w_d = 0) is the task e -> 0 with de/dt = -L Jw qd. CasADi or NumPy inputs;
+    CasADi matrices come back.
+    """
+    r, d = (v if isinstance(v, (ca.SX, ca.MX, ca.DM)) else ca.DM(np.asarray(v, float))
+            for v in (rotation, desired))
+    if r.shape[0] == 2:
+        c = ca.dot(r[:, 0], d[:, 0]) / 2 + ca.dot(r[:, 1], d[:, 1]) / 2  # cos(theta_d - theta)
+        e = (r[0, 0] * d[1, 0] - r[1, 0] * d[0, 0] + r[0, 1] * d[1, 1] - r[1, 1] * d[0, 1]) / 2
+        return e, c
+    e = sum((ca.cross(r[:, k], d[:, k]) for k in range(3)), ca.DM.zeros(3, 1)) / 2
+    lmat = sum((_skew(d[:, k]) @ _skew(r[:, k]) for k in range(3)), ca.DM.zeros(3, 3)) / -2
+    return e, lmat
+
+
+def _skew(v):
+    return ca.vertcat(ca.horzcat(0, -v[2], v[1]), ca.horzcat(v[2], 0, -v[0]),
+                      ca.horzcat(-v[1], v[0], 0))
 
 
 def rk4_step(forward: ca.Function, n: int, substeps: int) -> ca.Function:
