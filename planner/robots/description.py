@@ -8,9 +8,10 @@ Only what a fixed-base arm model needs is read: every ``<link>``'s ``<inertial>`
 
 Why a reader of our own (the standard library's ``xml.etree``) and not ``urdf_parser_py`` or
 Pinocchio's parser: ``urdf_parser_py`` prints a warning to stderr for every attribute it does
-not know (68 lines for the Panda, whose joints carry ``mu_coulomb``, ``K``, ...) and reports
-errors by printing, not raising; Pinocchio's parser would make the model share code with the
-Pinocchio model its tests check it against. The URDF elements read here are few and stable.
+not know (28 lines for the Panda, whose joints carry ``mu_coulomb``, ``K``, ...), and errors
+here must name the file and the element; Pinocchio's parser would make the model share code
+with the Pinocchio model its tests check it against. The URDF elements read here are few and
+stable.
 
 Conventions (the URDF specification's):
 

@@ -7,14 +7,16 @@ its kinematics and dynamics are written as SX expressions by :mod:`planner.robot
 (forward kinematics, RNEA for l + g and g, CRBA for H, a Cholesky solve for the forward
 dynamics). Reasons, against building the expressions with adam-robotics[casadi]:
 
-* size: on the Panda, H takes 1281 SX instructions here against adam's 2649 (its
-  floating-base CRBA, the fixed-base block cut out), l + g 811 against 1692, and the
-  kinematics the controller reads (joints, Je, link vertices) are written directly (Je's
-  columns as ``a_j x (x - p_j)``) instead of differentiated;
+* size: on the Panda (fingers fixed), H takes 680 SX instructions here against adam 0.5's
+  2649 (its floating-base CRBA, the fixed-base block cut out), l + g 944 against 1692, g 259
+  against 573, Je and Jw 220 + 112 against 798: the kinematics the controller reads are
+  written directly (Je's columns as ``a_j x (x - p_j)``), and the local rotations of
+  URDF arms are mostly signed permutations whose products by 0 and 1 CasADi drops;
 * independence: the model shares no code with Pinocchio, so numeric Pinocchio loaded from the
   same URDF checks it (tests/test_robots_urdf.py, to 1e-8);
-* adam's prismatic joints come out wrong (a 12 x 1 motion subspace), and it reads the URDF
-  through urdf_parser_py, which prints a warning per unknown attribute.
+* adam's prismatic joints come out wrong (a 12 x 1 motion subspace: the Panda's fingers crash
+  its CRBA), and it reads the URDF through urdf_parser_py, which prints a warning per unknown
+  attribute.
 
 Conventions (SI units): the world frame is the URDF root link's frame, gravity acts along world
 -z; joint ``i``'s frame is its child link's frame (its origin on the joint's axis); the
