@@ -56,8 +56,9 @@ def pinocchio_model(name: str) -> tuple[object, object, object]:
     robot = ROBOTS[name]
     urdf = str(robots_dir() / robot.urdf)
     full = pin.buildModelFromUrdf(urdf)
-    geometry = pin.buildGeomFromUrdf(full, urdf, pin.COLLISION,
-                                    package_dirs=[str(example_robot_data())])
+    geometry = (pin.buildGeomFromUrdf(full, urdf, pin.COLLISION,
+                                      package_dirs=[str(example_robot_data())])
+                if name == "panda" else pin.GeometryModel())  # meshes: only the Panda's
     if robot.fixed_joints:
         q_ref = pin.neutral(full)
         for joint, value in robot.fixed_joints.items():
@@ -121,6 +122,11 @@ def agree(name: str, arm: SpatialArm, states) -> None:
         np.testing.assert_allclose(arm.coriolis(q, qd),
                                    pin.nonLinearEffects(model, data, qp, qd) - gravity,
                                    atol=TOL, rtol=0)
+        kinetic, potential = arm.energy(q, qd)
+        assert kinetic == pytest.approx(pin.computeKineticEnergy(model, data, qp, qd),
+                                        abs=TOL)
+        assert potential == pytest.approx(pin.computePotentialEnergy(model, data, qp),
+                                          abs=TOL)
 
 
 # ------------------------------------------------------------------ against Pinocchio
@@ -136,6 +142,38 @@ def test_panda_forward_dynamics_match_pinocchio_aba():
         tau = rng.normal(scale=5.0, size=arm.n)
         np.testing.assert_allclose(arm.forward_dynamics(q, qd, tau),
                                    pin.aba(model, data, q, qd, tau), atol=1e-7, rtol=1e-9)
+
+
+def test_the_rk4_step_is_rk4_of_pinocchios_forward_dynamics():
+    arm = named_arm("panda", rk4_substeps=2)
+    model, _, data = pinocchio_model("panda")
+    q, qd = random_states(arm, 1, seed=17)[0]
+    tau = np.random.default_rng(18).normal(scale=3.0, size=arm.n)
+    dt, n = 2e-3, arm.n
+
+    def rate(x):
+        return np.concatenate([x[n:], pin.aba(model, data, x[:n], x[n:], tau)])
+
+    x = np.concatenate([q, qd])
+    for _ in range(2):
+        h = dt / 2
+        k1 = rate(x)
+        k2 = rate(x + h / 2 * k1)
+        k3 = rate(x + h / 2 * k2)
+        k4 = rate(x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    q_next, qd_next = arm.step(q, qd, tau, dt)
+    np.testing.assert_allclose(np.concatenate([q_next, qd_next]), x, atol=1e-10)
+
+
+def test_the_cartesian_model_is_eq7_and_eq8():
+    arm = panda()
+    for q, qd in random_states(arm, 3, seed=19):
+        je, mass = arm.jacobian(q), arm.mass_matrix(q)
+        hx = np.linalg.inv(je @ np.linalg.solve(mass, je.T))
+        np.testing.assert_allclose(arm.cartesian_inertia(q), hx, rtol=1e-8, atol=1e-10)
+        vx = hx @ (je @ np.linalg.solve(mass, arm.bias(q, qd)) - arm.jacobian_dot_qd(q, qd))
+        np.testing.assert_allclose(arm.cartesian_bias(q, qd), vx, rtol=1e-8, atol=1e-8)
 
 
 @pytest.mark.parametrize("name", ["ur5", "xarm7", "kinova"])

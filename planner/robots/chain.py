@@ -138,7 +138,7 @@ def serial_chain(description: RobotDescription,
                  if links[name][0] == group and link.inertial is not None]
         masses[group], coms[group], inertias[group] = _merged(parts)
     axes = np.array([_snap(j.axis) for j in moving])
-    return SerialChain(
+    return _frozen_arrays(SerialChain(
         name=description.name,
         joints=tuple(j.name for j in moving),
         placements=tuple(placements),
@@ -152,7 +152,18 @@ def serial_chain(description: RobotDescription,
         velocity=np.array([j.velocity for j in moving]),
         effort=np.array([j.effort for j in moving]),
         fixed=values,
-    )
+    ))
+
+
+def _frozen_arrays(chain: SerialChain) -> SerialChain:
+    """The chain with its arrays (and its placements') read-only: arms are immutable."""
+    arrays = [chain.axes, chain.masses, chain.coms, chain.inertias, chain.lower, chain.upper,
+              chain.velocity, chain.effort]
+    arrays += [a for t in chain.placements for a in (t.rotation, t.translation)]
+    arrays += [a for _, t in chain.links.values() for a in (t.rotation, t.translation)]
+    for array in arrays:
+        array.flags.writeable = False
+    return chain
 
 
 def _fixed_values(description: RobotDescription, asked: dict[str, float]) -> dict[str, float]:

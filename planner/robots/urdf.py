@@ -30,6 +30,7 @@ from __future__ import annotations
 import operator
 import os
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -62,6 +63,7 @@ __all__ = ["Body", "SpatialArm"]
 DEFAULT_HULL_VERTICES = 24
 
 
+@dataclass(frozen=True, eq=False)
 class Body:
     """A collision body: a URDF link with collision geometry, and its convex vertex set.
 
@@ -73,11 +75,10 @@ class Body:
             the link frame (m).
     """
 
-    __slots__ = ("hull", "joint", "name", "placement")
-
-    def __init__(self, name: str, joint: int, placement: Transform, hull: ContainingHull
-                 ) -> None:
-        self.name, self.joint, self.placement, self.hull = name, joint, placement, hull
+    name: str
+    joint: int
+    placement: Transform
+    hull: ContainingHull
 
     def __repr__(self) -> str:
         return (f"Body({self.name!r}, joint={self.joint}, vertices={len(self.hull.vertices)}, "
