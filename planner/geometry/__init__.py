@@ -1,23 +1,40 @@
 """Geometry that shares no code with the LPs: the independent witnesses for J and D.
 
-* :mod:`planner.geometry.planar`: point-set validation, separating-axis intersection (p = 2, 3)
-  and the closed-form planar polygon distance.
+* :mod:`planner.geometry.points`: point-set validation.
+* :mod:`planner.geometry.planar`: intersection (p = 2, 3; separating axes in 2D, the 3D fast
+  path below in 3D) and the closed-form planar polygon distance.
+* :mod:`planner.geometry.polyhedra`: 3D convex hulls of any dimension, exact intersection,
+  distance and penetration depth (scipy's Qhull and closed forms).
 """
 
 from planner.geometry.planar import (
-    as_points,
     check_convex_polygon,
     convex_hulls_intersect,
     planar_clearance,
     polygon_area,
     polygon_distance,
+    separating_axes_intersect,
+)
+from planner.geometry.points import as_points
+from planner.geometry.polyhedra import (
+    ConvexPolytope,
+    convex_hull,
+    polyhedra_intersect,
+    polyhedron_distance,
+    polyhedron_signed_distance,
 )
 
 __all__ = [
+    "ConvexPolytope",
     "as_points",
     "check_convex_polygon",
+    "convex_hull",
     "convex_hulls_intersect",
     "planar_clearance",
     "polygon_area",
     "polygon_distance",
+    "polyhedra_intersect",
+    "polyhedron_distance",
+    "polyhedron_signed_distance",
+    "separating_axes_intersect",
 ]

@@ -2,8 +2,9 @@
 
 Links and obstacles are convex hulls of finite point sets in R^p, p = 2 or 3 (paper eq. 13-15).
 This module checks such sets and answers two questions *without* the describing function:
-do two hulls intersect (separating-axis theorem), and how far apart are two planar hulls
-(closed form over edges). The tests and the rollout's collision check use it as the
+do two hulls intersect (separating-axis theorem in 2D; in 3D the exact Minkowski-difference test
+of :mod:`planner.geometry.polyhedra`), and how far apart are two planar hulls (closed form over
+edges). The tests and the rollout's collision check use it as the
 independent witness for J and D.
 """
 
@@ -15,6 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planner.errors import InputError
+from planner.geometry.points import as_points
+from planner.geometry.polyhedra import polyhedra_intersect
 
 __all__ = [
     "as_points",
@@ -23,36 +26,8 @@ __all__ = [
     "planar_clearance",
     "polygon_area",
     "polygon_distance",
+    "separating_axes_intersect",
 ]
-
-
-def as_points(name: str, points: Any, *, dim: int | None = None) -> NDArray[np.float64]:
-    """Return ``points`` as a float array of shape (s, p), p in {2, 3}, or raise.
-
-    Args:
-        name: argument name used in the error message.
-        points: array-like of s points, each with p coordinates.
-        dim: the required p, if the caller already knows it.
-
-    Raises:
-        InputError: empty set, wrong shape, p not in {2, 3}, p != dim, NaN or inf.
-    """
-    try:
-        arr = np.array(points, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name}: not an array of numbers ({exc})") from None
-    if arr.size == 0:
-        raise InputError(f"{name}: empty point set")
-    if arr.ndim != 2:
-        raise InputError(f"{name}: expected an (s, p) array of points, got shape {arr.shape}")
-    if arr.shape[1] not in (2, 3):
-        raise InputError(f"{name}: points must have p = 2 or 3 coordinates, got {arr.shape[1]}")
-    if dim is not None and arr.shape[1] != dim:
-        raise InputError(f"{name}: points have {arr.shape[1]} coordinates, expected {dim}")
-    if not np.all(np.isfinite(arr)):
-        bad = int(np.argwhere(~np.isfinite(arr))[0][0])
-        raise InputError(f"{name}: non-finite coordinate (NaN or inf) in point {bad}")
-    return arr
 
 
 def _candidate_axes(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -85,7 +60,33 @@ def _candidate_axes(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[n
 
 
 def convex_hulls_intersect(a: Any, b: Any, *, tol: float = 1e-9) -> bool:
-    """True when conv(a) and conv(b) share a point (touching counts), by separating axes.
+    """True when conv(a) and conv(b) share a point (touching counts).
+
+    p = 2: separating axes over every vertex difference and its normal
+    (:func:`separating_axes_intersect`). p = 3: the Minkowski-difference hull of
+    :func:`planner.geometry.polyhedra.polyhedra_intersect` (exact, ~0.1 ms for two 8-vertex
+    polyhedra where the separating axes of all vertex differences took 170 ms).
+
+    Args:
+        a, b: (s, p) and (k, p) point sets, p = 2 or 3.
+        tol: a gap up to ``tol`` times the scene's size (max(1, largest coordinate
+            magnitude)) counts as touching. In 3D the gap is the Euclidean distance; in 2D
+            the largest separation along a candidate axis (a lower bound of it).
+    """
+    a = as_points("a", a)
+    b = as_points("b", b, dim=a.shape[1])
+    if a.shape[1] == 3:
+        return polyhedra_intersect(a, b, tol=tol)
+    return separating_axes_intersect(a, b, tol=tol)
+
+
+def separating_axes_intersect(a: Any, b: Any, *, tol: float = 1e-9) -> bool:
+    """True when conv(a) and conv(b) share a point, by brute-force separating axes.
+
+    Every vertex difference, its normal (2D) and every cross product of two differences (3D)
+    is a candidate axis: complete for convex sets of any dimension but O((s + k)^4) axes in 3D
+    (170 ms for two 8-vertex polyhedra, 29 s for two 32-vertex ones). Kept as the reference
+    that the 3D fast path is tested against.
 
     Args:
         a, b: (s, p) and (k, p) point sets, p = 2 or 3.
