@@ -315,7 +315,8 @@ def polyhedron_signed_distance(a: Any, b: Any) -> float:
     depth (the length of the shortest translation of b that leaves the two merely touching).
 
     Exact up to rounding (closed form on Qhull's hull of the vertex differences; module notes).
-    The depth is 0 when the overlap has no interior (flat or lower-dimensional sets).
+    The depth is 0 when conv(a) - conv(b) has no interior (both sets flat in one plane or in
+    parallel planes, segments, points): a nudge off that plane separates them.
 
     Args:
         a, b: (s, 3) and (k, 3) point sets in one frame and length unit.
