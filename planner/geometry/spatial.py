@@ -1,0 +1,1027 @@
+"""Spatial arms' collision geometry from their URDF, measured with coal: the independent check.
+
+The rollout of a spatial arm is checked for collisions against the arm's own collision geometry
+as its URDF describes it, loaded by Pinocchio (``buildModelFromUrdf``, ``buildGeomFromUrdf``
+with ``COLLISION``, SRDF pairs through ``removeCollisionPairs``) and measured by coal's GJK/EPA.
+It shares no code with the controller's model (planner.robots) or with the convex vertex sets
+the controller avoids; where coal's answer is used, a separating-plane certificate computed here
+in NumPy bounds it (library GJKs are known to return wrong distances on some inputs).
+
+:class:`ArmCollision`
+    ``ArmCollision.panda()`` or ``ArmCollision.from_urdf(urdf, srdf=...)``. The configuration
+    q (N, n) is in radians, its columns in :attr:`ArmCollision.joint_names` order: Pinocchio's
+    depth-first order of the kinematic tree, for a serial chain the URDF chain order from the
+    base (the Panda: ``panda_joint1`` .. ``panda_joint7``; its finger joints are fixed at 0).
+    Every length is in the URDF's unit (metres, by the URDF specification) and every point in
+    the URDF's root (world) frame.
+
+:meth:`ArmCollision.obstacle_clearance`, :meth:`ArmCollision.self_clearance`
+    Per sample, the least distance and the pair that attains it, between the bodies (collision
+    geometry objects) and convex polyhedral obstacles (vertex lists; static, or translating:
+    their vertices at each sample), and between the body pairs the SRDF does not disable.
+
+Bodies. A link's collision mesh whose convex hull stands off the mesh by at most ``convex_tol``
+(1 mm; ``hull_gap`` per body) is measured as that hull (kind ``"convex mesh"``): a solid, so a
+body inside an obstacle is found, and at most ``hull_gap`` conservative. The Panda's nine
+meshes all are (their hulls stand off them by at most 0.23 mm: the tessellation's sag). Other
+meshes are measured as triangle surfaces (kind ``"mesh"``: coal's BVH, 10x slower), made solid
+by a containment test (a vertex of the other shape inside the closed mesh, by ray parity).
+Boxes are their eight corners; spheres, capsules and cylinders stay coal's primitives.
+
+Certificate (convex kinds). For coal's witness points p (on the body) and o (on the other
+shape) and the unit n = (o - p) / |o - p|, every point of the first shape lies below the plane
+n . x = max_s n . v_s and every point of the second above n . x = min_k n . f_k, so::
+
+    lower = min_k n . f_k - max_s n . v_s  <=  D  <=  |o - p| + dist(p, body) + dist(o, other)
+    = upper,
+
+whatever coal did (dist(p, body) is 0 when the witness lies in its shape; computed in closed
+form otherwise). Per sample, the reported minimum is certified when upper - max(lower over
+every pair, 0) <= ``tol`` times the pair's size (half the width of the pair's bounding box),
+1e-9 by default, as planner.distance certifies D. Pairs whose lower bound does not clear the
+sample's reported minimum are measured again exactly (planner.geometry.polyhedra: the
+Minkowski-difference hull), so the reported minimum is the true one to ``tol`` on every sample.
+A contact (coal's distance <= 0) is certified by a common point (a witness point inside the
+other shape); otherwise it is decided exactly by :func:`polyhedra_intersect`. For
+``"mesh"`` bodies the plane bound holds for the mesh's hull: it certifies the sample only
+where the nearest points lie on the hull; elsewhere ``certified`` is False and the distance is
+coal's. A negative distance is coal's EPA penetration depth (not certified; the contact is).
+
+Measured (2-core VM under load, coal 3.0.3): see ``planner bench geometry3d`` and the README.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from planner.errors import InputError
+from planner.geometry.points import as_points
+from planner.geometry.polyhedra import (
+    ConvexPolytope,
+    convex_hull,
+    polyhedron_signed_distance,
+)
+
+__all__ = [
+    "PIP_HINT",
+    "ArmCollision",
+    "CertifiedDistance",
+    "Clearance",
+    "CollisionBody",
+    "ConvexShape",
+    "certified_distance",
+    "convex_shape",
+    "panda_paths",
+]
+
+PIP_HINT = 'pip install "planner[spatial]"'
+"""How to install the optional 3D stack (Pinocchio with coal, example-robot-data)."""
+
+_Array = NDArray[np.float64]
+_GJK_TOL = 1e-12  # coal's relative GJK tolerance (its default 1e-6 failed the certificate on
+# 34 % of nearly parallel box faces, measured; 1e-12 on none of 810 adversarial pairs)
+_CONVEX_TOL = 1e-3  # m: a mesh whose hull stands off it by at most this is checked as the hull
+_SUPPORTED = ("convex mesh", "mesh", "box", "sphere", "capsule", "cylinder")
+
+
+def _backend() -> tuple[Any, Any]:
+    """(pinocchio, coal), or an ImportError that says how to install them."""
+    try:
+        import pinocchio
+    except ImportError as exc:
+        raise ImportError(
+            f"planner.geometry.spatial needs Pinocchio and coal ({exc}); install the 3D stack "
+            f"with: {PIP_HINT}") from None
+    import coal  # Pinocchio's wheels depend on coal
+
+    return pinocchio, coal
+
+
+def panda_paths() -> tuple[Path, Path, Path]:
+    """(URDF, SRDF, package directory) of the Franka Panda bundled by example-robot-data.
+
+    Raises:
+        ImportError: example-robot-data is not installed (the message gives the pip command).
+    """
+    import importlib.util
+
+    for root in _share_dirs():
+        robot = root / "example-robot-data" / "robots" / "panda_description"
+        if (robot / "urdf" / "panda.urdf").is_file():
+            return robot / "urdf" / "panda.urdf", robot / "srdf" / "panda.srdf", root
+    found = importlib.util.find_spec("example_robot_data") is not None
+    raise ImportError("the Panda's description files were not found"
+                      + (" (example-robot-data is importable but has no panda_description)"
+                         if found else "") + f"; install them with: {PIP_HINT}")
+
+
+def _share_dirs() -> list[Path]:
+    """Where cmeel wheels (example-robot-data) keep data: <site-packages>/cmeel.prefix/share."""
+    import site
+    import sys
+
+    roots = [*site.getsitepackages(), site.getusersitepackages(), *sys.path]
+    return [Path(r) / "cmeel.prefix" / "share" for r in dict.fromkeys(roots) if r]
+
+
+# --------------------------------------------------------------------------- convex shapes
+
+
+@dataclass(frozen=True, eq=False)
+class ConvexShape:
+    """A convex vertex set prepared once for coal and for the certificate, in its own frame.
+
+    Attributes:
+        hull: the set's :class:`~planner.geometry.polyhedra.ConvexPolytope` (scipy's Qhull).
+        geometry: the coal ``Convex`` of the same hull.
+    """
+
+    hull: ConvexPolytope
+    geometry: Any
+
+    @property
+    def vertices(self) -> _Array:
+        """(v, 3) the hull's vertices, in the shape's frame."""
+        return self.hull.vertices
+
+
+def convex_shape(vertices: Any, *, name: str = "vertices") -> ConvexShape:
+    """A :class:`ConvexShape` of conv(vertices): any affine dimension (a flat plate, a segment
+    and a point are convex shapes too).
+
+    Raises:
+        InputError: not an (s, 3) array of finite numbers (the message starts with ``name``).
+        ImportError: coal is not installed.
+    """
+    hull = convex_hull(vertices, name=name)
+    _, coal = _backend()
+    return ConvexShape(hull, _coal_convex(coal, hull))
+
+
+def _coal_convex(coal: Any, hull: ConvexPolytope) -> Any:
+    points = coal.StdVec_Vec3s()
+    for p in hull.vertices:
+        points.append(np.array(p, dtype=float))
+    tris = coal.StdVec_Triangle()
+    for a, b, c in hull.triangles:
+        tris.append(coal.Triangle(int(a), int(b), int(c)))
+    return coal.Convex(points, tris)
+
+
+@dataclass(frozen=True)
+class CertifiedDistance:
+    """The distance between two convex shapes, bracketed by the separating-plane certificate.
+
+    Attributes:
+        value: the distance, in the shapes' length unit; 0 when they meet.
+        lower, upper: certified bounds: lower <= true distance <= upper, and
+            upper - lower <= tol times the pair's size.
+        point_a, point_b: (3,) closest points on a and on b, world frame.
+        source: ``"coal"``, or ``"planner.distance"`` when coal's answer failed the
+            certificate and the pair was solved again by planner.distance's certified QP.
+    """
+
+    value: float
+    lower: float
+    upper: float
+    point_a: _Array
+    point_b: _Array
+    source: str
+
+
+def _pose(name: str, pose: Any) -> tuple[_Array, _Array]:
+    if pose is None:
+        return np.eye(3), np.zeros(3)
+    try:
+        rot, trans = (np.asarray(x, dtype=float) for x in pose)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected (R (3, 3), t (3,)) or None") from None
+    if rot.shape != (3, 3) or trans.shape != (3,) or not (np.isfinite(rot).all()
+                                                         and np.isfinite(trans).all()):
+        raise InputError(f"{name}: expected a finite rotation (3, 3) and translation (3,), "
+                         f"got shapes {rot.shape} and {trans.shape}")
+    if not np.allclose(rot @ rot.T, np.eye(3), atol=1e-9) or np.linalg.det(rot) < 0:
+        raise InputError(f"{name}: the rotation is not orthonormal with det +1")
+    return rot, trans
+
+
+def certified_distance(
+    a: ConvexShape, b: ConvexShape, *, pose_a: Any = None, pose_b: Any = None,
+    tol: float = 1e-9,
+) -> CertifiedDistance:
+    """Distance between two convex shapes by coal's GJK, certified; planner.distance if not.
+
+    Args:
+        a, b: shapes from :func:`convex_shape` (build them once; poses change per call).
+        pose_a, pose_b: (R, t) placing each shape's frame in the world (x_world = R x + t),
+            or None for the identity.
+        tol: certificate tolerance, relative to the pair's size.
+
+    Returns:
+        The :class:`CertifiedDistance`, world frame.
+    """
+    _, coal = _backend()
+    ra, ta = _pose("pose_a", pose_a)
+    rb, tb = _pose("pose_b", pose_b)
+    req, res = coal.DistanceRequest(), coal.DistanceResult()
+    req.gjk_tolerance = _GJK_TOL
+    d = coal.distance(a.geometry, coal.Transform3s(ra, ta), b.geometry, coal.Transform3s(rb, tb),
+                      req, res)
+    pa, pb = np.array(res.getNearestPoint1()), np.array(res.getNearestPoint2())
+    va, vb = a.vertices @ ra.T + ta, b.vertices @ rb.T + tb
+    size = _pair_size(va, vb)
+    lower, upper = _bracket(a.hull, (ra, ta), b.hull, (rb, tb), va, vb, d, pa, pb)
+    if upper - max(lower, 0.0) <= tol * size:
+        return CertifiedDistance(max(float(d), 0.0), max(lower, 0.0), upper, pa, pb, "coal")
+    from planner.distance import euclidean_distance  # the certified QP (controller's D)
+
+    r = euclidean_distance(va, vb)
+    slack = 1e-9 * size
+    return CertifiedDistance(r.value, max(r.value - slack, 0.0), r.value + slack, r.link_point,
+                             r.obstacle_point, "planner.distance")
+
+
+def _pair_size(va: _Array, vb: _Array) -> float:
+    """Half the largest width of the pair's bounding box (planner.distance's L)."""
+    hi = np.maximum(va.max(axis=0), vb.max(axis=0))
+    lo = np.minimum(va.min(axis=0), vb.min(axis=0))
+    return max(0.5 * float((hi - lo).max()), np.finfo(float).tiny)
+
+
+def _bracket(ha: ConvexPolytope, pose_a: tuple[_Array, _Array], hb: ConvexPolytope,
+             pose_b: tuple[_Array, _Array], va: _Array, vb: _Array, d: float, pa: _Array,
+             pb: _Array) -> tuple[float, float]:
+    """(lower, upper) on the distance of two posed hulls from coal's answer (module notes)."""
+    (ra, ta), (rb, tb) = pose_a, pose_b
+    la, lb = ra.T @ (pa - ta), rb.T @ (pb - tb)  # the witnesses in their shapes' frames
+    if d <= 0.0:  # contact claimed: certified by a point of both shapes, else decided exactly
+        for x in (pa, pb, 0.5 * (pa + pb)):
+            if ha.contains(ra.T @ (x - ta), tol=1e-12)[0] and hb.contains(rb.T @ (x - tb),
+                                                                            tol=1e-12)[0]:
+                return 0.0, 0.0
+        exact = max(polyhedron_signed_distance(va, vb), 0.0)
+        return exact, exact
+    w = pb - pa
+    length = float(np.linalg.norm(w))
+    if length == 0.0:
+        return -np.inf, np.inf
+    n = w / length
+    lower = float((vb @ n).min() - (va @ n).max())
+    upper = length + max(ha.signed_distance(la), 0.0) + max(hb.signed_distance(lb), 0.0)
+    if not lower <= d * (1 + 1e-12) + 1e-300 or not d <= upper * (1 + 1e-12):
+        return -np.inf, np.inf  # coal's own number lies outside its bracket
+    return lower, upper
+
+
+# --------------------------------------------------------------------------- the arm
+
+
+@dataclass(frozen=True)
+class CollisionBody:
+    """One collision geometry object of the arm, as the check measures it.
+
+    Attributes:
+        name: Pinocchio's geometry object name (the URDF link name and an index, e.g.
+            ``"panda_link4_0"``).
+        link: the URDF link it belongs to.
+        kind: ``"convex mesh"`` (measured as its hull), ``"mesh"`` (its triangles, made
+            solid), ``"box"``, ``"sphere"``, ``"capsule"`` or ``"cylinder"``.
+        hull_gap: for a mesh, how far its convex hull stands off it (m, URDF unit; the largest
+            distance to the mesh of points sampled on the hull's facets): a ``"convex mesh"``
+            body's distances are smaller than the mesh's by at most this. 0 for primitives.
+        vertices: (v, 3) the points the certificate's plane bound runs over, in the body's
+            frame (the mesh's vertices, a box's corners; empty for curved primitives).
+    """
+
+    name: str
+    link: str
+    kind: str
+    hull_gap: float
+    vertices: _Array
+
+
+@dataclass(frozen=True)
+class Clearance:
+    """Per sample, the least distance over pairs of shapes and the pair that attains it.
+
+    Attributes:
+        distance: (N,) the least distance (URDF unit, m): > 0 apart, 0 touching, < 0 coal's
+            EPA penetration depth (the contact is certified, the depth is not).
+        pair: (N,) the index into ``pairs`` of the pair that attains it.
+        pairs: (P,) the pairs measured, as (body name, other name): the other is a body
+            (self pairs) or an obstacle.
+        per_pair: (N, P) every pair's distance, same convention.
+        lower, upper: (N,) certified bounds on the least distance (module notes): where
+            ``certified`` holds, upper - lower <= tol times the pair's size.
+        certified: (N,) the certificate holds for the sample.
+        exact: (N, P) True where the pair was measured again exactly (coal's answer failed or
+            did not clear the sample's minimum).
+    """
+
+    distance: _Array
+    pair: NDArray[np.int64]
+    pairs: tuple[tuple[str, str], ...]
+    per_pair: _Array
+    lower: _Array
+    upper: _Array
+    certified: NDArray[np.bool_]
+    exact: NDArray[np.bool_]
+
+    @property
+    def collides(self) -> NDArray[np.bool_]:
+        """(N,) the collision verdict: distance <= 0."""
+        return self.distance <= 0.0
+
+    def names(self, k: int) -> tuple[str, str]:
+        """The pair (body, other) that attains the least distance at sample k."""
+        return self.pairs[int(self.pair[k])]
+
+
+@dataclass
+class _Body:
+    info: CollisionBody
+    geometry: Any  # the coal geometry measured
+    hull: ConvexPolytope | None  # local hull (convex kinds: the shape; "mesh": its hull)
+    tris: _Array | None  # (t, 3, 3) local triangles ("mesh" kind)
+    support: Any  # (n_local (N, 3)) -> (N,) max over the body of n . x, local frame
+    centre: _Array  # bounding sphere, local frame
+    radius: float
+
+
+@dataclass
+class _Obstacle:
+    name: str
+    shape: ConvexShape
+    offsets: _Array  # (N, 3) translation of the base vertices at each sample
+    centre: _Array
+    radius: float
+
+
+class ArmCollision:
+    """The arm's collision geometry from its URDF (Pinocchio) and its distances (coal).
+
+    Build with :meth:`from_urdf` or :meth:`panda`; then :meth:`obstacle_clearance` and
+    :meth:`self_clearance` take a batch of configurations q (N, n), radians, columns in
+    :attr:`joint_names` order. Not thread-safe (it keeps Pinocchio's data buffers).
+    """
+
+    def __init__(self, *, model: Any, geom: Any, joints: tuple[str, ...], shapes: str,
+                 convex_tol: float, source: str) -> None:
+        pin, coal = _backend()
+        self._pin, self._coal = pin, coal
+        self._model = model
+        self._data = model.createData()
+        self.joint_names: tuple[str, ...] = joints
+        """Names of the joints that q drives, in q's column order."""
+        self.source = source
+        self._jq = [(model.idx_qs[model.getJointId(j)], model.nqs[model.getJointId(j)])
+                    for j in joints]
+        self.lower_limits = np.array([model.lowerPositionLimit[i] if nq == 1 else -np.inf
+                                      for i, nq in self._jq])
+        self.upper_limits = np.array([model.upperPositionLimit[i] if nq == 1 else np.inf
+                                      for i, nq in self._jq])
+        self._bodies = [_make_body(coal, model, g, shapes, convex_tol, source)
+                        for g in geom.geometryObjects]
+        for g, body in zip(geom.geometryObjects, self._bodies, strict=True):
+            g.geometry = body.geometry  # what coal measures: the hull, the mesh, the corners
+        self.bodies: tuple[CollisionBody, ...] = tuple(b.info for b in self._bodies)
+        """The collision geometry objects, in Pinocchio's order."""
+        self._geom = geom
+        self._gdata = _geometry_data(pin, geom)
+        self.self_pairs: tuple[tuple[int, int], ...] = tuple(
+            (int(p.first), int(p.second)) for p in geom.collisionPairs)
+        """Body index pairs measured by :meth:`self_clearance` (all but the SRDF's disabled
+        pairs and pairs rigidly attached to one joint)."""
+
+    # ------------------------------------------------------------------ construction
+
+    @classmethod
+    def from_urdf(
+        cls, urdf: str | os.PathLike[str], *, srdf: str | os.PathLike[str] | None = None,
+        package_dirs: Sequence[str | os.PathLike[str]] = (), joints: Sequence[str] | None = None,
+        locked: Mapping[str, float] | None = None, shapes: str = "auto",
+        convex_tol: float = _CONVEX_TOL,
+    ) -> ArmCollision:
+        """Load the arm's collision geometry with Pinocchio.
+
+        Args:
+            urdf: the URDF file.
+            srdf: an SRDF whose ``disable_collisions`` entries remove self pairs; without one
+                every pair of bodies on different joints is measured.
+            package_dirs: where ``package://`` mesh paths resolve (the URDF's folder and its
+                parents are searched too).
+            joints: the joints q drives, in q's column order; default every revolute,
+                continuous and prismatic joint not in ``locked``, in Pinocchio's order.
+            locked: joints fixed at the given position (m or rad); default every joint not in
+                ``joints`` at 0.
+            shapes: ``"auto"`` (meshes within ``convex_tol`` of their hull as the hull, others
+                as meshes), ``"hull"`` (every mesh as its hull: faster, conservative) or
+                ``"mesh"`` (every mesh as triangles).
+            convex_tol: m (URDF unit): see ``shapes``.
+
+        Raises:
+            InputError: a missing file, an unknown joint, an unsupported geometry, bad
+                ``shapes`` (the message names the argument).
+            ImportError: Pinocchio or coal is not installed (the message gives the pip command).
+        """
+        pin, _ = _backend()
+        path = Path(urdf)
+        if not path.is_file():
+            raise InputError(f"urdf: no such file: {path}")
+        if srdf is not None and not Path(srdf).is_file():
+            raise InputError(f"srdf: no such file: {srdf}")
+        if shapes not in ("auto", "hull", "mesh"):
+            raise InputError(f"shapes: expected 'auto', 'hull' or 'mesh', got {shapes!r}")
+        if not (np.isfinite(convex_tol) and convex_tol >= 0):
+            raise InputError(f"convex_tol: expected a length >= 0, got {convex_tol!r}")
+        dirs = [str(Path(d)) for d in package_dirs] + [str(p) for p in path.resolve().parents]
+        try:
+            full = pin.buildModelFromUrdf(str(path))
+            geom = pin.buildGeomFromUrdf(full, str(path), pin.COLLISION, package_dirs=dirs)
+        except (RuntimeError, ValueError) as exc:
+            raise InputError(f"urdf: Pinocchio could not load {path}: {exc}") from None
+        movable = [full.names[j] for j in range(1, full.njoints)
+                   if full.joints[j].nq > 0]
+        locked = dict(locked or {})
+        for name in locked:
+            if name not in movable:
+                raise InputError(f"locked: no movable joint {name!r} in {path.name}")
+        if joints is None:
+            joints = [j for j in movable if j not in locked
+                      and _is_revolute(full.joints[full.getJointId(j)])]
+        joints = [str(j) for j in joints]
+        for name in joints:
+            if name not in movable:
+                raise InputError(f"joints: no movable joint {name!r} in {path.name}; movable: "
+                                 f"{', '.join(movable)}")
+            if name in locked:
+                raise InputError(f"joints: {name!r} is also in locked")
+        to_lock = [j for j in movable if j not in joints]
+        q_ref = pin.neutral(full)
+        for name in to_lock:
+            jid = full.getJointId(name)
+            if full.joints[jid].nq != 1:
+                raise InputError(f"locked: joint {name!r} has {full.joints[jid].nq} "
+                                 "coordinates; only 1-coordinate joints can be locked")
+            q_ref[full.idx_qs[jid]] = float(locked.get(name, 0.0))
+        if to_lock:
+            model, geom = pin.buildReducedModel(full, geom, [full.getJointId(j) for j in to_lock],
+                                                q_ref)
+        else:
+            model = full
+        # Pairs on one joint cannot move relative to each other: addAllCollisionPairs leaves
+        # them out; the SRDF's disable_collisions entries go too.
+        geom.addAllCollisionPairs()
+        if srdf is not None:
+            pin.removeCollisionPairs(model, geom, str(srdf))
+        return cls(model=model, geom=geom, joints=tuple(joints), shapes=shapes,
+                   convex_tol=convex_tol, source=str(path))
+
+    @classmethod
+    def panda(cls, *, shapes: str = "auto", convex_tol: float = _CONVEX_TOL) -> ArmCollision:
+        """The Franka Panda of example-robot-data: 7 joints, fingers fixed at 0, its SRDF."""
+        urdf, srdf, share = panda_paths()
+        return cls.from_urdf(urdf, srdf=srdf, package_dirs=[share],
+                             locked={"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0},
+                             shapes=shapes, convex_tol=convex_tol)
+
+    # ------------------------------------------------------------------ kinematics
+
+    def _configurations(self, q: Any) -> _Array:
+        """q (N, n) or (n,) in joint_names order -> Pinocchio's q (N, nq)."""
+        try:
+            arr = np.array(q, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"q: not an array of numbers ({exc})") from None
+        if arr.ndim == 1:
+            arr = arr[None]
+        n = len(self.joint_names)
+        if arr.ndim != 2 or arr.shape[1] != n or arr.shape[0] == 0:
+            raise InputError(f"q: expected shape (N, {n}) (columns {', '.join(self.joint_names)})"
+                             f", got {np.shape(q)}")
+        if not np.isfinite(arr).all():
+            bad = int(np.argwhere(~np.isfinite(arr))[0][0])
+            raise InputError(f"q: non-finite value (NaN or inf) in sample {bad}")
+        out = np.tile(self._pin.neutral(self._model), (arr.shape[0], 1))
+        for col, (i, nq) in enumerate(self._jq):
+            if nq == 1:
+                out[:, i] = arr[:, col]
+            else:  # continuous joint: Pinocchio stores (cos, sin)
+                out[:, i], out[:, i + 1] = np.cos(arr[:, col]), np.sin(arr[:, col])
+        return out
+
+    def placements(self, q: Any) -> tuple[_Array, _Array]:
+        """World poses of every body at one configuration q (n,): R (B, 3, 3), t (B, 3), with
+        x_world = R x_body + t."""
+        qp = self._configurations(q)
+        if qp.shape[0] != 1:
+            raise InputError(f"q: expected one configuration ({len(self.joint_names)},)")
+        rot, trans = self._poses(qp)
+        return rot[0], trans[0]
+
+    def _poses(self, qp: _Array) -> tuple[_Array, _Array]:
+        pin, model, data, geom, gd = self._pin, self._model, self._data, self._geom, self._gdata
+        nb = len(self._bodies)
+        rot = np.empty((qp.shape[0], nb, 3, 3))
+        trans = np.empty((qp.shape[0], nb, 3))
+        for k, qk in enumerate(qp):
+            pin.forwardKinematics(model, data, qk)
+            pin.updateGeometryPlacements(model, data, geom, gd)
+            for b in range(nb):
+                m = gd.oMg[b]
+                rot[k, b] = m.rotation
+                trans[k, b] = m.translation
+        return rot, trans
+
+    # ------------------------------------------------------------------ distances
+
+    def obstacle_clearance(self, q: Any, obstacles: Sequence[Any], *,
+                           names: Sequence[str] | None = None, tol: float = 1e-9) -> Clearance:
+        """Least distance per sample between the bodies and convex obstacles, certified.
+
+        Args:
+            q: (N, n) configurations, radians, columns in :attr:`joint_names` order.
+            obstacles: K vertex sets: each (k, 3) (static) or (N, k, 3) (its vertices at each
+                sample: translations of the first sample's, as a moving obstacle of a problem
+                file has), world frame, URDF unit (m).
+            names: the obstacles' names (default ``"obstacles[j]"``).
+            tol: the certificate's tolerance, relative to a pair's size.
+
+        Returns:
+            The :class:`Clearance`; pairs are (body name, obstacle name).
+
+        Raises:
+            InputError: bad q, obstacles, names or tol (the message names the argument).
+        """
+        _check_tol(tol)
+        qp = self._configurations(q)
+        obs = self._obstacles(obstacles, names, qp.shape[0])
+        pin = self._pin
+        geom = self._geom.copy()
+        geom.removeAllCollisionPairs()
+        nb = len(self._bodies)
+        ids = []
+        for o in obs:
+            ids.append(geom.addGeometryObject(pin.GeometryObject(
+                f"obstacle {o.name}", 0, pin.SE3.Identity(), o.shape.geometry)))
+        pairs = [(b, j) for j in range(len(obs)) for b in range(nb)]
+        for b, j in pairs:
+            geom.addCollisionPair(pin.CollisionPair(b, ids[j]))
+        moving = [(ids[j], o.offsets) for j, o in enumerate(obs) if np.any(o.offsets != 0.0)]
+        return self._measure(qp, geom, pairs, obs, moving, tol)
+
+    def self_clearance(self, q: Any, *, tol: float = 1e-9) -> Clearance:
+        """Least distance per sample over the self pairs (:attr:`self_pairs`), certified.
+
+        Args:
+            q: (N, n) configurations, radians, columns in :attr:`joint_names` order.
+            tol: the certificate's tolerance, relative to a pair's size.
+        """
+        _check_tol(tol)
+        qp = self._configurations(q)
+        return self._measure(qp, self._geom, list(self.self_pairs), None, [], tol)
+
+    def _obstacles(self, obstacles: Sequence[Any], names: Sequence[str] | None,
+                   count: int) -> list[_Obstacle]:
+        if isinstance(obstacles, (str, bytes)) or not hasattr(obstacles, "__len__"):
+            raise InputError("obstacles: expected a sequence of vertex sets")
+        if len(obstacles) == 0:
+            raise InputError("obstacles: need at least one obstacle")
+        if names is None:
+            names = [f"obstacles[{j}]" for j in range(len(obstacles))]
+        names = [str(n) for n in names]
+        if len(names) != len(obstacles):
+            raise InputError(f"names: {len(names)} names for {len(obstacles)} obstacles")
+        out = []
+        for j, raw in enumerate(obstacles):
+            label = f"obstacles[{j}]"
+            try:
+                arr = np.array(raw, dtype=float)
+            except (TypeError, ValueError) as exc:
+                raise InputError(f"{label}: not an array of numbers ({exc})") from None
+            if arr.ndim == 3:
+                if arr.shape[0] != count:
+                    raise InputError(f"{label}: {arr.shape[0]} samples of vertices for "
+                                     f"{count} configurations")
+                base = as_points(label, arr[0], dim=3)
+                if not np.isfinite(arr).all():
+                    raise InputError(f"{label}: non-finite coordinate (NaN or inf)")
+                offsets = arr[:, 0] - base[0]
+                drift = np.abs(arr - base[None] - offsets[:, None]).max()
+                if drift > 1e-9 * max(1.0, float(np.abs(arr).max())):
+                    raise InputError(f"{label}: the vertices must move by one translation per "
+                                     "sample (a rigid, non-rotating motion)")
+            else:
+                base = as_points(label, arr, dim=3)
+                offsets = np.zeros((count, 3))
+            shape = convex_shape(base, name=label)
+            centre = 0.5 * (shape.vertices.max(axis=0) + shape.vertices.min(axis=0))
+            radius = float(np.linalg.norm(shape.vertices - centre, axis=1).max())
+            out.append(_Obstacle(names[j], shape, offsets, centre, radius))
+        return out
+
+    def _measure(self, qp: _Array, geom: Any, pairs: list[tuple[int, int]],
+                 obs: list[_Obstacle] | None, moving: list[tuple[int, _Array]], tol: float
+                 ) -> Clearance:
+        """coal on every pair and sample (one Pinocchio call a sample), then the certificate."""
+        n = qp.shape[0]
+        names = tuple((self.bodies[a].name, obs[b].name if obs is not None
+                       else self.bodies[b].name) for a, b in pairs)
+        if not pairs:
+            empty = np.full(n, np.inf)
+            return Clearance(empty, np.zeros(n, dtype=np.int64), names, np.zeros((n, 0)),
+                             empty, empty, np.ones(n, dtype=bool), np.zeros((n, 0), dtype=bool))
+        raw = self._raw(qp, geom, len(pairs), moving)
+        return self._certify(*raw[:2], pairs, obs, *raw[2:], names, tol)
+
+    def _raw(self, qp: _Array, geom: Any, npair: int, moving: list[tuple[int, _Array]]
+             ) -> tuple[_Array, _Array, _Array, _Array, _Array]:
+        """coal's answers: body poses R (N, B, 3, 3), t (N, B, 3), distances (N, P) and
+        witness points on the first and second shape of each pair (N, P, 3), world frame."""
+        pin = self._pin
+        n, nb = qp.shape[0], len(self._bodies)
+        gd = self._gdata if geom is self._geom else _geometry_data(pin, geom)
+        model, data = self._model, self._data
+        dist = np.empty((n, npair))
+        p1 = np.empty((n, npair, 3))
+        p2 = np.empty((n, npair, 3))
+        rot = np.empty((n, nb, 3, 3))
+        trans = np.empty((n, nb, 3))
+        ident = np.eye(3)
+        results = gd.distanceResults
+        for k, qk in enumerate(qp):
+            pin.forwardKinematics(model, data, qk)
+            pin.updateGeometryPlacements(model, data, geom, gd)
+            for idx, offsets in moving:
+                gd.oMg[idx] = pin.SE3(ident, offsets[k])
+            pin.computeDistances(geom, gd)
+            dist[k] = [r.min_distance for r in results]
+            p1[k] = [r.getNearestPoint1() for r in results]
+            p2[k] = [r.getNearestPoint2() for r in results]
+            oMg = gd.oMg
+            for b in range(nb):
+                m = oMg[b]
+                rot[k, b] = m.rotation
+                trans[k, b] = m.translation
+        return rot, trans, dist, p1, p2
+
+    # ------------------------------------------------------------------ certificate
+
+    def _shapes(self, pair: tuple[int, int], obs: list[_Obstacle] | None, rot: _Array,
+                trans: _Array, k: int) -> tuple[Any, _Array, _Array, Any, _Array, _Array]:
+        """(shape a, R_a, t_a, shape b, R_b, t_b) of a pair at sample k."""
+        a, b = pair
+        if obs is None:
+            return self._bodies[a], rot[k, a], trans[k, a], self._bodies[b], rot[k, b], trans[k, b]
+        return self._bodies[a], rot[k, a], trans[k, a], obs[b], np.eye(3), obs[b].offsets[k]
+
+    def _certify(self, rot, trans, pairs, obs, dist, p1, p2, names, tol) -> Clearance:
+        n, npair = dist.shape
+        per_pair = dist.copy()
+        low = np.full((n, npair), -np.inf)  # certified lower bounds on each pair's clearance
+        known = np.zeros((n, npair), dtype=bool)  # clearance known exactly (0 or re-measured)
+        exact = np.zeros((n, npair), dtype=bool)
+        sphere, sizes = self._spheres(rot, trans, pairs, obs)
+        slack = tol * sizes
+        for i, pair in enumerate(pairs):
+            for k in np.flatnonzero(dist[:, i] <= 0.0):  # contacts: a common point, or exact
+                if self._common_point(pair, obs, rot, trans, k, p1[k, i], p2[k, i]):
+                    low[k, i], known[k, i] = 0.0, True
+                else:
+                    self._remeasure(rot, trans, pair, obs, k, i, per_pair, low, known, exact)
+            if self._bodies[pair[0]].info.kind == "mesh" or (
+                    obs is None and self._bodies[pair[1]].info.kind == "mesh"):
+                for k in np.flatnonzero(dist[:, i] > 0.0):  # a surface distance: solid?
+                    if self._contained(pair, obs, rot, trans, k):
+                        per_pair[k, i], low[k, i], known[k, i], exact[k, i] = 0.0, 0.0, True, True
+        c_min = np.maximum(per_pair, 0.0).min(axis=1)
+        # Separated pairs: bounding spheres (cheap), then the plane bound where they do not
+        # already put the pair beyond the sample's minimum.
+        far = ~known & (sphere > c_min[:, None] + slack)
+        low[far] = sphere[far]
+        for i, pair in enumerate(pairs):
+            near = ~known[:, i] & ~far[:, i]
+            if near.any():
+                low[near, i] = self._plane_bound(rot[near], trans[near], pair, obs, near,
+                                                 p1[near, i], p2[near, i], dist[near, i])
+        # A pair whose bound does not clear the minimum could be the true minimum: exactly.
+        for k, i in zip(*np.nonzero(~known & (low < c_min[:, None] - slack)), strict=True):
+            self._remeasure(rot, trans, pairs[i], obs, k, i, per_pair, low, known, exact)
+        rows = np.arange(n)
+        best = np.argmin(per_pair, axis=1)
+        d_min = per_pair[rows, best]
+        upper = np.maximum(d_min, 0.0)
+        for i in np.unique(best):
+            ks = np.flatnonzero((best == i) & ~known[rows, best])
+            if ks.size:
+                upper[ks] = self._upper(pairs[i], obs, rot, trans, ks, p1[ks, i], p2[ks, i])
+        lower = np.maximum(low.min(axis=1), 0.0)
+        certified = upper - lower <= slack[rows, best]
+        return Clearance(d_min, best.astype(np.int64), names, per_pair, lower, upper,
+                         certified, exact)
+
+    def _spheres(self, rot, trans, pairs, obs) -> tuple[_Array, _Array]:
+        """(N, P) bounding-sphere lower bounds on each pair's distance, and each pair's size:
+        the radius of the sphere around both bounding spheres (the certificate's L)."""
+        centres = np.einsum("kbij,bj->kbi", rot, np.array([b.centre for b in self._bodies]))
+        centres += trans
+        radii = np.array([b.radius for b in self._bodies])
+        bound = np.empty((rot.shape[0], len(pairs)))
+        size = np.empty_like(bound)
+        for i, (a, b) in enumerate(pairs):
+            if obs is None:
+                cb, rb = centres[:, b], radii[b]
+            else:
+                cb, rb = obs[b].centre + obs[b].offsets, obs[b].radius
+            gap = np.linalg.norm(cb - centres[:, a], axis=1)
+            bound[:, i] = gap - radii[a] - rb
+            size[:, i] = 0.5 * (gap + radii[a] + rb)
+        return bound, np.maximum(size, np.finfo(float).tiny)
+
+    def _plane_bound(self, rot, trans, pair, obs, mask, pa, pb, d) -> _Array:
+        """min over the other of n . x - max over body a of n . x, n from coal's witnesses
+        (valid for any unit n; -inf where coal's own number lies outside it)."""
+        a, b = pair
+        w = pb - pa
+        length = np.linalg.norm(w, axis=1)
+        n = w / np.where(length > 0, length, 1.0)[:, None]
+        top = self._bodies[a].support(np.einsum("kji,kj->ki", rot[:, a], n)) + np.einsum(
+            "ki,ki->k", n, trans[:, a])
+        if obs is None:
+            bottom = -(self._bodies[b].support(np.einsum("kji,kj->ki", rot[:, b], -n))
+                       - np.einsum("ki,ki->k", n, trans[:, b]))
+        else:
+            o = obs[b]
+            bottom = (n @ o.shape.vertices.T).min(axis=1) + np.einsum("ki,ki->k", n,
+                                                                       o.offsets[mask])
+        out = bottom - top
+        bad = (length == 0.0) | (out > d + 1e-12 * np.maximum(np.abs(d), 1e-300))
+        out[bad] = -np.inf
+        return out
+
+    def _remeasure(self, rot, trans, pair, obs, k, i, per_pair, low, known, exact) -> None:
+        """The pair's distance at sample k by the exact polyhedral closed form (no-op where a
+        shape is not a polytope: a curved primitive or a non-convex mesh)."""
+        a, b = pair
+        for idx in (a,) if obs is not None else (a, b):
+            if self._bodies[idx].info.kind not in ("convex mesh", "box"):
+                return
+        va = self._world_vertices(a, rot[k], trans[k])
+        vb = (self._world_vertices(b, rot[k], trans[k]) if obs is None
+              else obs[b].shape.vertices + obs[b].offsets[k])
+        value = polyhedron_signed_distance(va, vb)
+        per_pair[k, i] = value
+        low[k, i] = max(value, 0.0)
+        known[k, i] = exact[k, i] = True
+
+    def _world_vertices(self, b: int, rot: _Array, trans: _Array) -> _Array:
+        return self._bodies[b].info.vertices @ rot[b].T + trans[b]
+
+    def _common_point(self, pair, obs, rot, trans, k, pa, pb) -> bool:
+        """Is one of coal's witnesses (or their midpoint) in both shapes?"""
+        sa, ra, ta, sb, rb, tb = self._shapes(pair, obs, rot, trans, k)
+        for x in (pa, pb, 0.5 * (pa + pb)):
+            scale = 1e-12 * max(1.0, float(np.abs(x).max()))
+            if (self._off(sa, ra.T @ (x - ta)) <= scale
+                    and self._off(sb, rb.T @ (x - tb)) <= scale):
+                return True
+        return False
+
+    def _contained(self, pair, obs, rot, trans, k) -> bool:
+        """Does one shape lie inside the other (a mesh's surface distance misses that)?"""
+        sa, ra, ta, sb, rb, tb = self._shapes(pair, obs, rot, trans, k)
+        xa, xb = ra @ _anchor(sa) + ta, rb @ _anchor(sb) + tb  # a point of each, world frame
+        return self._inside(sb, rb.T @ (xa - tb)) or self._inside(sa, ra.T @ (xb - ta))
+
+    @staticmethod
+    def _inside(shape: Any, x: _Array) -> bool:
+        if isinstance(shape, _Obstacle):
+            return bool(shape.shape.hull.contains(x, tol=0.0)[0])
+        if shape.info.kind == "mesh":
+            return bool(shape.hull.contains(x, tol=0.0)[0]) and _inside_mesh(x, shape.tris)
+        if shape.hull is not None:
+            return bool(shape.hull.contains(x, tol=0.0)[0])
+        return shape.support.outside(x) <= 0.0
+
+    def _upper(self, pair, obs, rot, trans, ks, pa, pb) -> _Array:
+        """Upper bounds on the pair's clearance at samples ks: |o - p| plus how far each
+        witness lies outside its shape."""
+        a, b = pair
+        ra, ta = rot[ks, a], trans[ks, a]
+        la = np.einsum("kji,kj->ki", ra, pa - ta)  # R^T (p - t): the body's frame
+        if obs is None:
+            rb, tb = rot[ks, b], trans[ks, b]
+            lb, other = np.einsum("kji,kj->ki", rb, pb - tb), self._bodies[b]
+        else:
+            lb, other = pb - obs[b].offsets[ks], obs[b]
+        return (np.linalg.norm(pb - pa, axis=1) + _outside(self._bodies[a], la)
+                + _outside(other, lb))
+
+    @staticmethod
+    def _off(shape: Any, x: _Array) -> float:
+        """How far the local point x lies outside a body or obstacle (0 inside it)."""
+        return float(_outside(shape, x[None])[0])
+
+
+def _outside(shape: Any, x: _Array) -> _Array:
+    """How far each local point x (m, 3) lies outside a body or obstacle (0 inside it).
+
+    A point within rounding of a hull (every plane violated by at most 1e-12 of its size) is
+    counted by its largest plane violation; others get their exact distance (closed form).
+    """
+    if isinstance(shape, _Obstacle):
+        hull = shape.shape.hull
+    elif shape.info.kind == "mesh":
+        return _point_triangles(x, shape.tris)
+    elif shape.hull is not None:
+        hull = shape.hull
+    else:
+        return np.maximum([shape.support.outside(p) for p in x], 0.0)
+    viol = (x @ hull.equations[:, :3].T + hull.equations[:, 3]).max(axis=1)
+    out = np.maximum(viol, 0.0)
+    far = viol > 1e-12 * max(1.0, hull.size)
+    for m in np.flatnonzero(far):
+        out[m] = max(hull.signed_distance(x[m]), 0.0)
+    return out
+
+
+# --------------------------------------------------------------------------- bodies
+
+
+def _geometry_data(pin: Any, geom: Any) -> Any:
+    """Pinocchio's GeometryData with coal's GJK tolerance tightened on every pair."""
+    gd = pin.GeometryData(geom)
+    for req in gd.distanceRequests:
+        req.gjk_tolerance = _GJK_TOL
+    return gd
+
+
+def _check_tol(tol: float) -> None:
+    if not (isinstance(tol, (int, float)) and np.isfinite(tol) and tol > 0):
+        raise InputError(f"tol: expected a number > 0, got {tol!r}")
+
+
+def _is_revolute(joint: Any) -> bool:
+    name = joint.shortname()
+    return "Revolute" in name or (name.startswith("JointModelR") and "Prismatic" not in name)
+
+
+def _make_body(coal: Any, model: Any, g: Any, shapes: str, convex_tol: float,
+               source: str) -> _Body:
+    link = model.frames[g.parentFrame].name if g.parentFrame < len(model.frames) else ""
+    geo = g.geometry
+    label = f"{source}: collision geometry {g.name!r}"
+    if isinstance(geo, coal.BVHModelBase):
+        verts = np.array(geo.vertices(), dtype=float)
+        tris = np.array([[geo.tri_indices(i)[k] for k in range(3)]
+                         for i in range(geo.num_tris)], dtype=np.int64)
+        if verts.shape[0] < 4 or tris.shape[0] == 0:
+            raise InputError(f"{label}: a mesh needs a closed triangle surface")
+        hull = convex_hull(verts, name=label)
+        gap = _hull_gap(hull, verts, tris)
+        convex = shapes == "hull" or (shapes == "auto" and gap <= convex_tol)
+        if convex:
+            geo.buildConvexHull(True, "Qt")  # coal's own Qhull: independent of scipy's
+            geometry = geo.convex
+            kind = "convex mesh"
+        else:
+            geometry, kind = geo, "mesh"
+        info = CollisionBody(g.name, link, kind, gap, verts)
+        body = _Body(info, geometry, hull, verts[tris] if kind == "mesh" else None,
+                     _VertexSupport(verts), *_sphere(verts))
+        return body
+    if isinstance(geo, coal.Box):
+        half = np.asarray(geo.halfSide, dtype=float)
+        corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * half
+        hull = convex_hull(corners, name=label)
+        info = CollisionBody(g.name, link, "box", 0.0, corners)
+        return _Body(info, _coal_convex(coal, hull), hull, None, _VertexSupport(corners),
+                     *_sphere(corners))
+    for kind, cls in (("sphere", coal.Sphere), ("capsule", coal.Capsule),
+                      ("cylinder", coal.Cylinder)):
+        if isinstance(geo, cls):
+            support = _CurvedSupport(kind, float(geo.radius),
+                                     float(getattr(geo, "halfLength", 0.0)))
+            info = CollisionBody(g.name, link, kind, 0.0, np.zeros((0, 3)))
+            reach = float(np.hypot(support.radius, support.half)) if kind == "cylinder" else (
+                support.radius + support.half)
+            return _Body(info, geo, None, None, support, np.zeros(3), reach)
+    raise InputError(f"{label}: unsupported geometry {type(geo).__name__} (supported: "
+                     f"{', '.join(_SUPPORTED)})")
+
+
+def _anchor(shape: Any) -> _Array:
+    """A point of the shape, in its frame (if two shapes' surfaces do not meet, one contains
+    the other exactly when it contains any point of it)."""
+    if isinstance(shape, _Obstacle):
+        return shape.shape.vertices[0]
+    return shape.info.vertices[0] if shape.info.vertices.size else shape.centre
+
+
+def _inside_mesh(x: _Array, tris: _Array) -> bool:
+    """Is x inside the closed triangle mesh (t, 3, 3)? Ray parity (Moller-Trumbore) along a
+    fixed direction chosen off every axis, so that it meets no edge of a regular mesh."""
+    ray = np.array([0.3221, 0.6123, 0.7221])
+    ray /= np.linalg.norm(ray)
+    a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
+    e1, e2 = b - a, c - a
+    h = np.cross(ray, e2)
+    det = np.einsum("ij,ij->i", e1, h)
+    ok = np.abs(det) > 1e-300
+    inv = 1.0 / np.where(ok, det, 1.0)
+    s = x - a
+    u = np.einsum("ij,ij->i", s, h) * inv
+    qv = np.cross(s, e1)
+    v = (qv @ ray) * inv
+    t = np.einsum("ij,ij->i", e2, qv) * inv
+    hits = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
+    return bool(np.count_nonzero(hits) % 2)
+
+
+def _sphere(verts: _Array) -> tuple[_Array, float]:
+    centre = 0.5 * (verts.max(axis=0) + verts.min(axis=0))
+    return centre, float(np.linalg.norm(verts - centre, axis=1).max())
+
+
+class _VertexSupport:
+    """max over a vertex set of n . v, for rows of local directions n."""
+
+    def __init__(self, verts: _Array) -> None:
+        self.verts = verts
+
+    def __call__(self, n: _Array) -> _Array:
+        return (n @ self.verts.T).max(axis=1)
+
+
+class _CurvedSupport:
+    """Support function and outside-distance of coal's sphere, capsule and cylinder (axis z,
+    centred at the origin; ``half`` is half the length along z)."""
+
+    def __init__(self, kind: str, radius: float, half: float) -> None:
+        self.kind, self.radius, self.half = kind, radius, half
+
+    def __call__(self, n: _Array) -> _Array:
+        norm = np.linalg.norm(n, axis=1)
+        if self.kind == "sphere":
+            return self.radius * norm
+        if self.kind == "capsule":
+            return self.half * np.abs(n[:, 2]) + self.radius * norm
+        return self.half * np.abs(n[:, 2]) + self.radius * np.hypot(n[:, 0], n[:, 1])
+
+    def outside(self, x: _Array) -> float:
+        if self.kind == "sphere":
+            return float(np.linalg.norm(x)) - self.radius
+        if self.kind == "capsule":
+            z = float(np.clip(x[2], -self.half, self.half))
+            return float(np.linalg.norm(x - np.array([0.0, 0.0, z]))) - self.radius
+        rho = float(np.hypot(x[0], x[1]))
+        dr, dz = rho - self.radius, abs(float(x[2])) - self.half
+        return float(np.hypot(max(dr, 0.0), max(dz, 0.0))) if (dr > 0 or dz > 0) else max(dr, dz)
+
+
+def _point_triangles(x: _Array, tris: _Array) -> _Array:
+    """Least distance from each point x (m, 3) (or one, (3,)) to the triangles (t, 3, 3)."""
+    pts = np.atleast_2d(x)[:, None, :]  # (m, 1, 3)
+    a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
+    normal = np.cross(b - a, c - a)
+    area = np.linalg.norm(normal, axis=1)
+    unit = normal / np.where(area > 0, area, 1.0)[:, None]
+    off = np.einsum("mtj,tj->mt", pts - a, unit)
+    foot = pts - off[..., None] * unit
+    inside = np.broadcast_to(area > 0, off.shape).copy()
+    best = np.full(off.shape, np.inf)
+    for p, q in ((a, b), (b, c), (c, a)):
+        inside &= np.einsum("mtj,tj->mt", np.cross(q - p, foot - p), unit) >= 0.0
+        e = q - p
+        ee = np.einsum("ij,ij->i", e, e)
+        t = np.clip(np.einsum("mtj,tj->mt", pts - p, e) / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
+        best = np.minimum(best, np.linalg.norm(pts - (p + t[..., None] * e), axis=2))
+    best = np.where(inside, np.abs(off), best)
+    out = best.min(axis=1)
+    return out if np.ndim(x) == 2 else out[0]
+
+
+def _hull_gap(hull: ConvexPolytope, verts: _Array, tris: NDArray[np.int64]) -> float:
+    """How far the hull stands off the mesh: the largest distance to the mesh's triangles of
+    points sampled on the hull's facets that are not mesh triangles (each such facet's centroid
+    and edge midpoints). A sampled estimate (the hull's vertices are the mesh's, so the gap is
+    largest inside the facets and along their edges)."""
+    mesh = {tuple(sorted(t)) for t in tris.tolist()}
+    own = hull.indices[hull.triangles]
+    extra = [i for i, t in enumerate(own.tolist()) if tuple(sorted(t)) not in mesh]
+    if not extra:
+        return 0.0
+    weights = np.array([[1, 1, 1], [1, 1, 0], [0, 1, 1], [1, 0, 1]], float)
+    weights /= weights.sum(axis=1, keepdims=True)
+    samples = np.einsum("gc,ecj->egj", weights, hull.vertices[hull.triangles[extra]])
+    samples = samples.reshape(-1, 3)
+    tri_pts = verts[tris]
+    return float(max(_point_triangles(chunk, tri_pts).max()
+                     for chunk in np.array_split(samples, max(1, samples.shape[0] // 128))))
