@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -222,10 +222,13 @@ def certified_distance(
         a, b: shapes from :func:`convex_shape` (build them once; poses change per call).
         pose_a, pose_b: (R, t) placing each shape's frame in the world (x_world = R x + t),
             or None for the identity.
-        tol: certificate tolerance, relative to the pair's size.
+        tol: certificate tolerance, relative to the pair's size (half the largest width of
+            their joint bounding box).
 
     Returns:
-        The :class:`CertifiedDistance`, world frame.
+        The :class:`CertifiedDistance`, world frame. coal's answer is kept when the plane
+        bound brackets it to ``tol`` (or, for a contact, when a witness lies in both shapes);
+        otherwise the pair is solved again by :func:`planner.distance.euclidean_distance`.
     """
     _, coal = _backend()
     ra, ta = _pose("pose_a", pose_a)
@@ -261,13 +264,12 @@ def _bracket(ha: ConvexPolytope, pose_a: tuple[_Array, _Array], hb: ConvexPolyto
     """(lower, upper) on the distance of two posed hulls from coal's answer (module notes)."""
     (ra, ta), (rb, tb) = pose_a, pose_b
     la, lb = ra.T @ (pa - ta), rb.T @ (pb - tb)  # the witnesses in their shapes' frames
-    if d <= 0.0:  # contact claimed: certified by a point of both shapes, else decided exactly
+    if d <= 0.0:  # contact claimed: certified by a point of both shapes
         for x in (pa, pb, 0.5 * (pa + pb)):
             if ha.contains(ra.T @ (x - ta), tol=1e-12)[0] and hb.contains(rb.T @ (x - tb),
                                                                             tol=1e-12)[0]:
                 return 0.0, 0.0
-        exact = max(polyhedron_signed_distance(va, vb), 0.0)
-        return exact, exact
+        return -np.inf, np.inf
     w = pb - pa
     length = float(np.linalg.norm(w))
     if length == 0.0:
@@ -304,7 +306,7 @@ class CollisionBody:
     link: str
     kind: str
     hull_gap: float
-    vertices: _Array
+    vertices: _Array = field(repr=False)
 
 
 @dataclass(frozen=True)
@@ -701,19 +703,31 @@ class ArmCollision:
                 for k in np.flatnonzero(dist[:, i] > 0.0):  # a surface distance: solid?
                     if self._contained(pair, obs, rot, trans, k):
                         per_pair[k, i], low[k, i], known[k, i], exact[k, i] = 0.0, 0.0, True, True
-        c_min = np.maximum(per_pair, 0.0).min(axis=1)
-        # Separated pairs: bounding spheres (cheap), then the plane bound where they do not
-        # already put the pair beyond the sample's minimum.
-        far = ~known & (sphere > c_min[:, None] + slack)
-        low[far] = sphere[far]
-        for i, pair in enumerate(pairs):
-            near = ~known[:, i] & ~far[:, i]
-            if near.any():
-                low[near, i] = self._plane_bound(rot[near], trans[near], pair, obs, near,
-                                                 p1[near, i], p2[near, i], dist[near, i])
-        # A pair whose bound does not clear the minimum could be the true minimum: exactly.
-        for k, i in zip(*np.nonzero(~known & (low < c_min[:, None] - slack)), strict=True):
-            self._remeasure(rot, trans, pairs[i], obs, k, i, per_pair, low, known, exact)
+        # Separated pairs: bounding spheres first (cheap); the plane bound where a pair's
+        # bound does not clear the sample's least distance; an exact re-measure where even
+        # that does not (the pair could be the true minimum). Re-measures can raise the least
+        # distance, so repeat until every pair clears it or is known.
+        low = np.where(known, low, sphere)
+        planed = known.copy()
+        stuck = np.zeros_like(known)  # no exact measure exists (curved or non-convex shapes)
+        while True:
+            c_min = np.maximum(per_pair, 0.0).min(axis=1)
+            need = ~known & ~stuck & (low < c_min[:, None] - slack)
+            todo = need & ~planed
+            if todo.any():
+                for i in np.flatnonzero(todo.any(axis=0)):
+                    ks = todo[:, i]
+                    bound = self._plane_bound(rot[ks], trans[ks], pairs[i], obs, ks,
+                                              p1[ks, i], p2[ks, i], dist[ks, i])
+                    low[ks, i] = np.maximum(low[ks, i], bound)
+                planed |= todo
+                continue
+            if not need.any():
+                break
+            for k, i in zip(*np.nonzero(need), strict=True):
+                if not self._remeasure(rot, trans, pairs[i], obs, k, i, per_pair, low, known,
+                                       exact):
+                    stuck[k, i] = True
         rows = np.arange(n)
         best = np.argmin(per_pair, axis=1)
         d_min = per_pair[rows, best]
@@ -766,13 +780,14 @@ class ArmCollision:
         out[bad] = -np.inf
         return out
 
-    def _remeasure(self, rot, trans, pair, obs, k, i, per_pair, low, known, exact) -> None:
-        """The pair's distance at sample k by the exact polyhedral closed form (no-op where a
-        shape is not a polytope: a curved primitive or a non-convex mesh)."""
+    def _remeasure(self, rot, trans, pair, obs, k, i, per_pair, low, known, exact) -> bool:
+        """The pair's distance at sample k by the exact polyhedral closed form; False (and
+        nothing changed) where a shape is not a polytope (a curved primitive, a non-convex
+        mesh)."""
         a, b = pair
         for idx in (a,) if obs is not None else (a, b):
             if self._bodies[idx].info.kind not in ("convex mesh", "box"):
-                return
+                return False
         va = self._world_vertices(a, rot[k], trans[k])
         vb = (self._world_vertices(b, rot[k], trans[k]) if obs is None
               else obs[b].shape.vertices + obs[b].offsets[k])
@@ -780,6 +795,7 @@ class ArmCollision:
         per_pair[k, i] = value
         low[k, i] = max(value, 0.0)
         known[k, i] = exact[k, i] = True
+        return True
 
     def _world_vertices(self, b: int, rot: _Array, trans: _Array) -> _Array:
         return self._bodies[b].info.vertices @ rot[b].T + trans[b]
