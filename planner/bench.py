@@ -11,6 +11,10 @@ Each item is one function returning :class:`Row` objects, registered in :data:`I
 * ``model``: the robot model (joint positions, Je, link vertices, H, l + g) at one state.
 * ``step``: one control step of the paper's Fig. 4 problem, broken down into its parts, next
   to the rollout's fused engine (:class:`planner.step.FusedStep`) where the package has it.
+* ``geometry3d``: the exact 3D intersection test against the brute-force separating axes, the
+  Panda's collision check (:class:`planner.geometry.ArmCollision`: coal through Pinocchio,
+  certified) against 3 boxes and over its self pairs, and how often coal's GJK answers fail the
+  separating-plane certificate on adversarial convex pairs.
 * ``rollout``: wall time and real-time factor of the Fig. 4 rollout, its fixed cost and (full
   mode) each engine; peak memory and real-time factor of a 10 s rollout at 1 kHz in a fresh
   process (peak = the process's own VmHWM: on Linux ru_maxrss is inherited across fork/exec).
@@ -875,6 +879,187 @@ def bench_rollout(quick: bool) -> list[Row]:
     return rows
 
 
+# --------------------------------------------------------------------------- item: geometry3d
+
+
+def _ellipsoid_points(rng: np.random.Generator, count: int, centre: Sequence[float],
+                      radii: Sequence[float]) -> np.ndarray:
+    """``count`` random points on an ellipsoid: all are hull vertices."""
+    d = rng.standard_normal((count, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return np.asarray(centre, dtype=float) + d * np.asarray(radii, dtype=float)
+
+
+def _near_pairs(rng: np.random.Generator, count: int, vertices: int
+                ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Pairs of random polyhedra, half overlapping and half apart by 1 % of their size along a
+    random direction (so that neither a coordinate axis nor the centres' line need separate)."""
+    out = []
+    for k in range(count):
+        a = _ellipsoid_points(rng, vertices, (0.0, 0.0, 0.0), rng.uniform(0.5, 1.5, 3))
+        b = _ellipsoid_points(rng, vertices, (0.0, 0.0, 0.0), rng.uniform(0.5, 1.5, 3))
+        u = rng.standard_normal(3)
+        u /= np.linalg.norm(u)
+        gap = 0.01 if k % 2 else -0.3
+        out.append((a, b + ((a @ u).max() - (b @ u).min() + gap) * u))
+    return out
+
+
+def _adversarial_pair(rng: np.random.Generator, kind: str) -> tuple[np.ndarray, np.ndarray]:
+    """A convex pair coal's GJK finds hard: touching or nearly (gaps 0, 1e-12 .. 1e-3 of the
+    size, or overlapping), nearly parallel faces, far from the origin, or one large hull."""
+    gap = float(rng.choice([0.0, 1e-12, 1e-9, 1e-6, 1e-3, -1e-3]))
+    if kind == "parallel faces":
+        angle = 10 ** rng.uniform(-9, -3)
+        axis = rng.standard_normal(3)
+        axis /= np.linalg.norm(axis)
+        k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+        turn = np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+        corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+        a = corners * rng.uniform(0.2, 1.0, 3)
+        b = (corners * rng.uniform(0.2, 1.0, 3)) @ turn.T
+        u = np.array([0.0, 0.0, 1.0])
+    else:
+        size = int(rng.integers(500, 2000)) if kind == "large hull" else int(rng.integers(4, 40))
+        a = rng.uniform(-1.0, 1.0, (size, 3)) if kind != "large hull" else _ellipsoid_points(
+            rng, size, (0.0, 0.0, 0.0), rng.uniform(0.5, 2.0, 3))
+        b = rng.uniform(-1.0, 1.0, (int(rng.integers(4, 40)), 3))
+        u = rng.standard_normal(3)
+        u /= np.linalg.norm(u)
+    lateral = rng.uniform(-0.3, 0.3, 3)
+    b = b + ((a @ u).max() - (b @ u).min() + gap) * u + (lateral - (lateral @ u) * u)
+    if kind == "far from the origin":
+        offset = rng.standard_normal(3) * 10 ** rng.uniform(3, 5)
+        a, b = a + offset, b + offset
+    return a, b
+
+
+_ADVERSARIAL = ("touching", "parallel faces", "far from the origin", "large hull")
+
+
+def _certificate_rows(quick: bool) -> list[Row]:
+    """How often coal's GJK answers fail the separating-plane certificate, by kind of pair."""
+    import coal
+
+    from planner.geometry import convex_shape, polyhedron_distance, spatial
+
+    rng = np.random.default_rng(11)
+    count = 12 if quick else 200
+    rows = []
+    for label, tol in (("coal's default GJK tolerance 1e-6", 1e-6),
+                       (f"planner's GJK tolerance {spatial._GJK_TOL:g}", spatial._GJK_TOL)):
+        failed, wrong, accepted_wrong, total = 0, 0, 0, 0
+        by_kind = []
+        for kind in _ADVERSARIAL:
+            kind_failed = 0
+            for _ in range(count if kind != "large hull" else max(4, count // 4)):
+                a, b = _adversarial_pair(rng, kind)
+                sa, sb = convex_shape(a), convex_shape(b)
+                req, res = coal.DistanceRequest(), coal.DistanceResult()
+                req.gjk_tolerance = tol
+                ident = coal.Transform3s()
+                d = coal.distance(sa.geometry, ident, sb.geometry, ident, req, res)
+                pa, pb = np.array(res.getNearestPoint1()), np.array(res.getNearestPoint2())
+                size = spatial._pair_size(sa.vertices, sb.vertices)
+                lower, upper = spatial._bracket(sa.hull, (np.eye(3), np.zeros(3)), sb.hull,
+                                                (np.eye(3), np.zeros(3)), sa.vertices,
+                                                sb.vertices, d, pa, pb, 1e-9 * size)
+                lower = max(lower, 0.0)
+                ok = upper - lower <= 1e-9 * size
+                exact = polyhedron_distance(a, b)
+                reported = min(max(d, lower), upper)  # what certified_distance keeps
+                total += 1
+                failed += not ok
+                kind_failed += not ok
+                wrong += abs(max(d, 0.0) - exact) > 1e-9 * size
+                accepted_wrong += ok and abs(reported - exact) > 1e-9 * size
+            by_kind.append(f"{kind} {kind_failed}")
+        rate = failed / total
+        rows.append(Row("geometry3d", f"coal GJK, adversarial convex pairs, {label}: share "
+                        "failing the certificate (1e-9 of the pair's size)", rate, rate, rate, "",
+                        None, None,
+                        f"n={total} pairs; failed by kind: {', '.join(by_kind)}; coal's raw "
+                        f"answers off the exact distance by > 1e-9 L: {wrong}; certified "
+                        f"answers off: {accepted_wrong} (must be 0); failures fall back to "
+                        "planner.distance"))
+    return rows
+
+
+def bench_geometry3d(quick: bool) -> list[Row]:
+    """3D intersection (new exact test vs the brute-force SAT) and the Panda's collision check
+    (coal through Pinocchio, certified) against 3 boxes and over its self pairs."""
+    from planner.geometry import polyhedra_intersect, separating_axes_intersect
+
+    rng = np.random.default_rng(9)
+    reps, rounds = (2, 2) if quick else (5, 10)
+    small = _near_pairs(rng, 4, 8)
+    large = _near_pairs(rng, 4, 32)
+    t = _interleaved({
+        "new8": (_cycle([(lambda a=a, b=b: polyhedra_intersect(a, b)) for a, b in small]),
+                 4 * reps),
+        "old8": (_cycle([(lambda a=a, b=b: separating_axes_intersect(a, b)) for a, b in small]),
+                 reps),
+        "new32": (_cycle([(lambda a=a, b=b: polyhedra_intersect(a, b)) for a, b in large]),
+                  4 * reps),
+    }, rounds, warmup=1)
+    new8 = _row("geometry3d", "3D intersection, two 8-vertex polyhedra: polyhedra_intersect "
+                "(Minkowski-difference hull)", t["new8"], unit="ms",
+                note="half overlapping, half 1 % apart along a random direction")
+    rows = [
+        new8,
+        _row("geometry3d", "3D intersection, two 8-vertex polyhedra: separating_axes_intersect "
+             "(brute-force SAT, the previous p = 3 path)", t["old8"], unit="ms", ref=new8),
+        _row("geometry3d", "3D intersection, two 32-vertex polyhedra: polyhedra_intersect", t[
+            "new32"], unit="ms", ref=new8, note="the brute-force SAT took 29 s on this pair size "
+             "(issue 11); not timed here"),
+    ]
+    if importlib.util.find_spec("pinocchio") is None:
+        return [*rows, Row("geometry3d", "Panda collision check: skipped", 0.0, 0.0, 0.0, "",
+                           note="Pinocchio/coal not installed (pip install \"planner[spatial]\")")]
+    return rows + _panda_check_rows(quick) + _certificate_rows(quick)
+
+
+def _panda_check_rows(quick: bool) -> list[Row]:
+    from planner.geometry import ArmCollision
+
+    t0 = time.perf_counter_ns()
+    arm = ArmCollision.panda()
+    load = time.perf_counter_ns() - t0
+    samples = 50 if quick else 400
+    ready = np.array([0.0, -0.785398, 0.0, -2.35619, 0.0, 1.5707, 0.785398])
+    other = np.array([0.8, 0.3, -0.4, -1.8, 0.3, 2.2, 0.2])
+    s = np.linspace(0.0, 1.0, samples)[:, None]
+    q = ready + (10 * s**3 - 15 * s**4 + 6 * s**5) * (other - ready)  # a smooth 7-joint move
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    boxes = [corners * (0.05, 0.05, 0.1) + c for c in ((0.55, 0.0, 0.3), (0.3, 0.45, 0.5),
+                                                       (0.0, -0.5, 0.4))]
+    nb, npair_self = len(arm.bodies), len(arm.self_pairs)
+    npair = nb * len(boxes)
+    qp = arm._configurations(q)
+    reps, rounds = (1, 2) if quick else (1, 8)
+    t = _interleaved({
+        "raw": (lambda: arm._raw(qp, arm._geom, npair_self, []), reps),
+        "obstacles": (lambda: arm.obstacle_clearance(q, boxes), reps),
+        "self": (lambda: arm.self_clearance(q), reps),
+    }, rounds, warmup=1)
+    full = _row("geometry3d", f"Panda vs 3 boxes, one sample ({npair} body-box pairs, coal via "
+                "Pinocchio, certified)", t["obstacles"], per=samples,
+                note=f"{samples} samples of a smooth move per call; every sample checked; a 2 s "
+                "rollout at 1 kHz costs 2000 such samples")
+    return [
+        Row("geometry3d", f"ArmCollision.panda(): load the URDF, {nb} bodies, {npair_self} SRDF "
+            "self pairs", load / 1e6, load / 1e6, load / 1e6, "ms", note="one load"),
+        full,
+        _row("geometry3d", "Panda vs 3 boxes, per body-box pair", t["obstacles"],
+             per=samples * npair),
+        _row("geometry3d", f"Panda self pairs, one sample ({npair_self} pairs, certified)",
+             t["self"], per=samples, ref=full),
+        _row("geometry3d", "Panda self pairs, coal alone (Pinocchio FK + computeDistances + "
+             "reading the answers), one sample", t["raw"], per=samples, ref=full,
+             note="what the certificate adds is the difference to the row above"),
+    ]
+
+
 # --------------------------------------------------------------------------- API
 
 
@@ -885,6 +1070,7 @@ ITEMS: dict[str, Callable[[bool], list[Row]]] = {
     "step": bench_step,
     "step-scaling": bench_step_scaling,
     "rollout": bench_rollout,
+    "geometry3d": bench_geometry3d,
 }
 """Bench items by name, in the order ``run(None)`` runs them."""
 

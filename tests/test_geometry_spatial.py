@@ -94,7 +94,7 @@ def test_a_box_through_link4_is_found_at_distance_zero_naming_link4(panda):
                                  names=["probe", "far"])
     assert c.distance[0] <= 0.0 and c.collides[0]
     assert c.names(0) == ("panda_link4_0", "probe")
-    assert c.upper[0] == 0.0 and c.certified[0]  # a common point was found
+    assert c.upper[0] <= 1e-9 and c.certified[0]  # a common point was found
     # Moved 0.3 m sideways, the same box is clear of the arm again.
     apart = panda.obstacle_clearance(READY, [box(centre + (0.0, 0.3, 0.0), (0.02,) * 3)])
     assert apart.distance[0] > 0.05 and not apart.collides[0]

@@ -240,9 +240,11 @@ def certified_distance(
     pa, pb = np.array(res.getNearestPoint1()), np.array(res.getNearestPoint2())
     va, vb = a.vertices @ ra.T + ta, b.vertices @ rb.T + tb
     size = _pair_size(va, vb)
-    lower, upper = _bracket(a.hull, (ra, ta), b.hull, (rb, tb), va, vb, d, pa, pb)
-    if upper - max(lower, 0.0) <= tol * size:
-        return CertifiedDistance(max(float(d), 0.0), max(lower, 0.0), upper, pa, pb, "coal")
+    lower, upper = _bracket(a.hull, (ra, ta), b.hull, (rb, tb), va, vb, d, pa, pb, tol * size)
+    lower = max(lower, 0.0)
+    if upper - lower <= tol * size:  # any value in the bracket is right to tol: keep coal's
+        value = min(max(float(d), lower), upper)
+        return CertifiedDistance(value, lower, upper, pa, pb, "coal")
     from planner.distance import euclidean_distance  # the certified QP (controller's D)
 
     r = euclidean_distance(va, vb)
@@ -260,26 +262,82 @@ def _pair_size(va: _Array, vb: _Array) -> float:
 
 def _bracket(ha: ConvexPolytope, pose_a: tuple[_Array, _Array], hb: ConvexPolytope,
              pose_b: tuple[_Array, _Array], va: _Array, vb: _Array, d: float, pa: _Array,
-             pb: _Array) -> tuple[float, float]:
-    """(lower, upper) on the distance of two posed hulls from coal's answer (module notes)."""
+             pb: _Array, slack: float) -> tuple[float, float]:
+    """(lower, upper) on the distance of two posed hulls from coal's answer (module notes).
+
+    upper = |pb - pa| plus how far each witness lies outside its hull (0 on it), for any
+    witnesses; lower = the plane gap along n = (pb - pa) / |pb - pa| (-inf without a direction).
+    A claimed contact is certified (0, e) by a witness or their midpoint lying within
+    e <= ``slack`` of both hulls in all (the true distance is then at most e).
+    """
     (ra, ta), (rb, tb) = pose_a, pose_b
-    la, lb = ra.T @ (pa - ta), rb.T @ (pb - tb)  # the witnesses in their shapes' frames
-    if d <= 0.0:  # contact claimed: certified by a point of both shapes
+    if d <= 0.0:
         for x in (pa, pb, 0.5 * (pa + pb)):
-            if ha.contains(ra.T @ (x - ta), tol=1e-12)[0] and hb.contains(rb.T @ (x - tb),
-                                                                            tol=1e-12)[0]:
-                return 0.0, 0.0
-        return -np.inf, np.inf
+            near = (_hull_outside(ha, (ra.T @ (x - ta))[None])[0]
+                    + _hull_outside(hb, (rb.T @ (x - tb))[None])[0])
+            if near <= slack:
+                return 0.0, float(near)
     w = pb - pa
     length = float(np.linalg.norm(w))
-    if length == 0.0:
-        return -np.inf, np.inf
-    n = w / length
-    lower = float((vb @ n).min() - (va @ n).max())
-    upper = length + max(ha.signed_distance(la), 0.0) + max(hb.signed_distance(lb), 0.0)
-    if not lower <= d * (1 + 1e-12) + 1e-300 or not d <= upper * (1 + 1e-12):
-        return -np.inf, np.inf  # coal's own number lies outside its bracket
-    return lower, upper
+    upper = (length + _hull_outside(ha, (ra.T @ (pa - ta))[None])[0]
+             + _hull_outside(hb, (rb.T @ (pb - tb))[None])[0])
+    lower = -np.inf
+    if length > 0.0:
+        n = w / length
+        lower = float((vb @ n).min() - (va @ n).max())
+    if upper - max(lower, 0.0) > slack:
+        lower = max(lower, _refined_lower(ha, pose_a, hb, pose_b, va, vb, pa, pb))
+    return lower, float(upper)
+
+
+def _hull_outside(hull: ConvexPolytope, x: _Array) -> _Array:
+    """How far each point x (m, 3) lies outside the hull: 0 inside, its largest plane
+    violation when that is at rounding level (64 ulp of the hull's size), else the exact
+    distance (closed form)."""
+    viol = (x @ hull.equations[:, :3].T + hull.equations[:, 3]).max(axis=1)
+    out = np.maximum(viol, 0.0)
+    for m in np.flatnonzero(viol > 64 * np.finfo(float).eps * max(1.0, hull.size)):
+        out[m] = max(hull.signed_distance(x[m]), 0.0)
+    return out
+
+
+def _refined_lower(ha: ConvexPolytope, pose_a: tuple[_Array, _Array], hb: ConvexPolytope,
+                   pose_b: tuple[_Array, _Array], va: _Array, vb: _Array, pa: _Array,
+                   pb: _Array) -> float:
+    """A sharper plane bound for a pair whose witnesses are very close.
+
+    Near contact pb - pa is short and the rounding of the witnesses tilts its direction (by
+    ~1e-16 / |pb - pa|), which costs the plane bound that tilt times the hulls' extent. The
+    true separating direction is a facet normal of either hull at its witness (vertex-face and
+    face-face contacts) or the cross product of an edge of each at the witnesses (edge-edge):
+    each is tried, and the best bound kept (every unit direction gives a valid one).
+    """
+    (ra, ta), (rb, tb) = pose_a, pose_b
+    la, lb = ra.T @ (pa - ta), rb.T @ (pb - tb)
+    cands = [pb - pa]
+    edges = []
+    for hull, rot, x, sign in ((ha, ra, la, 1.0), (hb, rb, lb, -1.0)):
+        tol = 1e-9 * max(1.0, hull.size)
+        on = np.abs(hull.equations[:, :3] @ x + hull.equations[:, 3]) <= tol
+        cands += list(sign * hull.equations[on, :3] @ rot.T)
+        if hull.edges.size:
+            p0, p1 = hull.vertices[hull.edges[:, 0]], hull.vertices[hull.edges[:, 1]]
+            e = p1 - p0
+            t = np.clip(np.einsum("ij,ij->i", x - p0, e) / np.maximum(
+                np.einsum("ij,ij->i", e, e), 1e-300), 0.0, 1.0)
+            near = np.linalg.norm(x - (p0 + t[:, None] * e), axis=1) <= tol
+            edges.append(e[near] @ rot.T)
+        else:
+            edges.append(np.zeros((0, 3)))
+    if edges[0].size and edges[1].size:
+        cross = np.cross(edges[0][:, None], edges[1][None]).reshape(-1, 3)
+        cands += list(cross) + list(-cross)
+    n = np.array(cands, dtype=float)
+    norm = np.linalg.norm(n, axis=1)
+    n = n[norm > 0] / norm[norm > 0, None]
+    if n.size == 0:
+        return -np.inf
+    return float(((vb @ n.T).min(axis=0) - (va @ n.T).max(axis=0)).max())
 
 
 # --------------------------------------------------------------------------- the arm
@@ -692,10 +750,13 @@ class ArmCollision:
         exact = np.zeros((n, npair), dtype=bool)
         sphere, sizes = self._spheres(rot, trans, pairs, obs)
         slack = tol * sizes
+        touch = np.zeros((n, npair))  # for a certified contact: how near the common point is
         for i, pair in enumerate(pairs):
             for k in np.flatnonzero(dist[:, i] <= 0.0):  # contacts: a common point, or exact
-                if self._common_point(pair, obs, rot, trans, k, p1[k, i], p2[k, i]):
-                    low[k, i], known[k, i] = 0.0, True
+                near = self._common_point(pair, obs, rot, trans, k, p1[k, i], p2[k, i],
+                                          slack[k, i])
+                if near is not None:
+                    low[k, i], known[k, i], touch[k, i] = 0.0, True, near
                 else:
                     self._remeasure(rot, trans, pair, obs, k, i, per_pair, low, known, exact)
             if self._bodies[pair[0]].info.kind == "mesh" or (
@@ -709,6 +770,7 @@ class ArmCollision:
         # distance, so repeat until every pair clears it or is known.
         low = np.where(known, low, sphere)
         planed = known.copy()
+        refined = known.copy()
         stuck = np.zeros_like(known)  # no exact measure exists (curved or non-convex shapes)
         while True:
             c_min = np.maximum(per_pair, 0.0).min(axis=1)
@@ -724,6 +786,13 @@ class ArmCollision:
                 continue
             if not need.any():
                 break
+            sharpen = need & ~refined
+            if sharpen.any():
+                for k, i in zip(*np.nonzero(sharpen), strict=True):
+                    low[k, i] = max(low[k, i], self._sharper(pairs[i], obs, rot, trans, k,
+                                                             p1[k, i], p2[k, i]))
+                refined |= sharpen
+                continue
             for k, i in zip(*np.nonzero(need), strict=True):
                 if not self._remeasure(rot, trans, pairs[i], obs, k, i, per_pair, low, known,
                                        exact):
@@ -731,7 +800,7 @@ class ArmCollision:
         rows = np.arange(n)
         best = np.argmin(per_pair, axis=1)
         d_min = per_pair[rows, best]
-        upper = np.maximum(d_min, 0.0)
+        upper = np.maximum(d_min, 0.0) + touch[rows, best]
         for i in np.unique(best):
             ks = np.flatnonzero((best == i) & ~known[rows, best])
             if ks.size:
@@ -780,6 +849,17 @@ class ArmCollision:
         out[bad] = -np.inf
         return out
 
+    def _sharper(self, pair, obs, rot, trans, k, pa, pb) -> float:
+        """:func:`_refined_lower` for one pair at one sample (-inf for curved primitives)."""
+        sa, ra, ta, sb, rb, tb = self._shapes(pair, obs, rot, trans, k)
+        ha = sa.hull
+        hb = sb.shape.hull if isinstance(sb, _Obstacle) else sb.hull
+        if ha is None or hb is None:
+            return -np.inf
+        va = sa.info.vertices @ ra.T + ta
+        vb = (sb.shape.vertices if isinstance(sb, _Obstacle) else sb.info.vertices) @ rb.T + tb
+        return _refined_lower(ha, (ra, ta), hb, (rb, tb), va, vb, pa, pb)
+
     def _remeasure(self, rot, trans, pair, obs, k, i, per_pair, low, known, exact) -> bool:
         """The pair's distance at sample k by the exact polyhedral closed form; False (and
         nothing changed) where a shape is not a polytope (a curved primitive, a non-convex
@@ -800,15 +880,15 @@ class ArmCollision:
     def _world_vertices(self, b: int, rot: _Array, trans: _Array) -> _Array:
         return self._bodies[b].info.vertices @ rot[b].T + trans[b]
 
-    def _common_point(self, pair, obs, rot, trans, k, pa, pb) -> bool:
-        """Is one of coal's witnesses (or their midpoint) in both shapes?"""
+    def _common_point(self, pair, obs, rot, trans, k, pa, pb, slack) -> float | None:
+        """e <= ``slack`` when one of coal's witnesses (or their midpoint) lies within e of
+        both shapes in all (the pair's true distance is then at most e); else None."""
         sa, ra, ta, sb, rb, tb = self._shapes(pair, obs, rot, trans, k)
         for x in (pa, pb, 0.5 * (pa + pb)):
-            scale = 1e-12 * max(1.0, float(np.abs(x).max()))
-            if (self._off(sa, ra.T @ (x - ta)) <= scale
-                    and self._off(sb, rb.T @ (x - tb)) <= scale):
-                return True
-        return False
+            near = self._off(sa, ra.T @ (x - ta)) + self._off(sb, rb.T @ (x - tb))
+            if near <= slack:
+                return near
+        return None
 
     def _contained(self, pair, obs, rot, trans, k) -> bool:
         """Does one shape lie inside the other (a mesh's surface distance misses that)?"""
@@ -847,25 +927,14 @@ class ArmCollision:
 
 
 def _outside(shape: Any, x: _Array) -> _Array:
-    """How far each local point x (m, 3) lies outside a body or obstacle (0 inside it).
-
-    A point within rounding of a hull (every plane violated by at most 1e-12 of its size) is
-    counted by its largest plane violation; others get their exact distance (closed form).
-    """
+    """How far each local point x (m, 3) lies outside a body or obstacle (0 inside it)."""
     if isinstance(shape, _Obstacle):
-        hull = shape.shape.hull
-    elif shape.info.kind == "mesh":
+        return _hull_outside(shape.shape.hull, x)
+    if shape.info.kind == "mesh":
         return _point_triangles(x, shape.tris)
-    elif shape.hull is not None:
-        hull = shape.hull
-    else:
-        return np.maximum([shape.support.outside(p) for p in x], 0.0)
-    viol = (x @ hull.equations[:, :3].T + hull.equations[:, 3]).max(axis=1)
-    out = np.maximum(viol, 0.0)
-    far = viol > 1e-12 * max(1.0, hull.size)
-    for m in np.flatnonzero(far):
-        out[m] = max(hull.signed_distance(x[m]), 0.0)
-    return out
+    if shape.hull is not None:
+        return _hull_outside(shape.hull, x)
+    return np.maximum([shape.support.outside(p) for p in x], 0.0)
 
 
 # --------------------------------------------------------------------------- bodies
