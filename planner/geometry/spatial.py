@@ -773,8 +773,18 @@ class ArmCollision:
         refined = known.copy()
         stuck = np.zeros_like(known)  # no exact measure exists (curved or non-convex shapes)
         while True:
-            c_min = np.maximum(per_pair, 0.0).min(axis=1)
+            clear = np.maximum(per_pair, 0.0)
+            c_min = clear.min(axis=1)
             need = ~known & ~stuck & (low < c_min[:, None] - slack)
+            # coal's number below its own certified bound: coal is wrong there; measure again.
+            wrong = ~known & ~stuck & (low > clear + slack)
+            for k, i in zip(*np.nonzero(wrong), strict=True):
+                if not self._remeasure(rot, trans, pairs[i], obs, k, i, per_pair, low, known,
+                                       exact):
+                    stuck[k, i] = True
+                    per_pair[k, i] = low[k, i]  # the certified bound is nearer the truth
+            if wrong.any():
+                continue
             todo = need & ~planed
             if todo.any():
                 for i in np.flatnonzero(todo.any(axis=0)):
@@ -830,7 +840,7 @@ class ArmCollision:
 
     def _plane_bound(self, rot, trans, pair, obs, mask, pa, pb, d) -> _Array:
         """min over the other of n . x - max over body a of n . x, n from coal's witnesses
-        (valid for any unit n; -inf where coal's own number lies outside it)."""
+        (a valid lower bound for any unit n)."""
         a, b = pair
         w = pb - pa
         length = np.linalg.norm(w, axis=1)
@@ -845,8 +855,7 @@ class ArmCollision:
             bottom = (n @ o.shape.vertices.T).min(axis=1) + np.einsum("ki,ki->k", n,
                                                                        o.offsets[mask])
         out = bottom - top
-        bad = (length == 0.0) | (out > d + 1e-12 * np.maximum(np.abs(d), 1e-300))
-        out[bad] = -np.inf
+        out[length == 0.0] = -np.inf  # no direction
         return out
 
     def _sharper(self, pair, obs, rot, trans, k, pa, pb) -> float:
