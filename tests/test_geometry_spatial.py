@@ -134,6 +134,39 @@ def test_a_translating_obstacle_is_measured_where_it_is_at_each_sample(panda):
         panda.obstacle_clearance(np.tile(READY, (2, 1)), [turned])
 
 
+def smooth_move(count: int) -> np.ndarray:
+    """A rollout-like path: READY to a pose that brings the hand past a box, quintic in time."""
+    other = np.array([0.8, 0.3, -0.4, -1.8, 0.3, 2.2, 0.2])
+    s = np.linspace(0.0, 1.0, count)[:, None]
+    return READY + (10 * s**3 - 15 * s**4 + 6 * s**5) * (other - READY)
+
+
+def test_a_stride_skips_only_samples_its_swept_bound_proves_free(panda):
+    q = smooth_move(400)
+    # A box the hand sweeps through mid-move, and one the arm passes at a few centimetres.
+    rot, trans = panda.placements(q[200])
+    hand = [b.name for b in panda.bodies].index("panda_hand_0")
+    centre = rot[hand] @ panda.bodies[hand].vertices.mean(axis=0) + trans[hand]
+    boxes = [box(centre, (0.03, 0.03, 0.03)), BOXES[0]]
+    full = panda.obstacle_clearance(q, boxes)
+    fast = panda.obstacle_clearance(q, boxes, stride=10)
+    assert full.collides.any() and (~full.collides).any()
+    np.testing.assert_array_equal(fast.collides, full.collides)  # no collision is skipped
+    m = fast.measured
+    assert m.sum() < 0.6 * q.shape[0]  # most samples were skipped ...
+    np.testing.assert_allclose(fast.distance[m], full.distance[m], atol=1e-12)
+    free = ~m  # ... each one proven free by a bound below its true clearance
+    assert np.all(fast.lower[free] > 0.0)
+    assert np.all(fast.lower[free] <= full.distance[free] + 1e-12)
+    assert np.all(np.isnan(fast.distance[free])) and np.all(fast.pair[free] == -1)
+    np.testing.assert_allclose(fast.clearance[m], np.maximum(full.distance[m], 0.0), atol=1e-12)
+    own = panda.self_clearance(q, stride=10)
+    whole = panda.self_clearance(q)
+    assert np.all(own.lower[~own.measured] <= whole.distance[~own.measured] + 1e-12)
+    with pytest.raises(InputError, match=r"^stride: expected an integer >= 1"):
+        panda.self_clearance(q, stride=0)
+
+
 # --------------------------------------------------------------------------- hand-computed
 
 
@@ -275,7 +308,7 @@ def test_the_certificate_rejects_deliberately_wrong_coal_answers(panda):
     pairs = list(panda.self_pairs)
     names = tuple((panda.bodies[a].name, panda.bodies[b].name) for a, b in pairs)
     rot, trans, dist, p1, p2 = panda._raw(panda._configurations(q), geom, len(pairs), [])
-    truth = panda._certify(rot, trans, pairs, None, dist, p1, p2, names, 1e-9)
+    truth = panda._certify(rot, trans, pairs, None, dist, p1, p2, names, 1e-9)[0]
     assert truth.certified.all() and not truth.exact.any()
     k = int(np.argmax(truth.distance > 0))
     i = int(truth.pair[k])
@@ -286,7 +319,7 @@ def test_the_certificate_rejects_deliberately_wrong_coal_answers(panda):
                         (-0.01, p2[k, i], "contact claimed")]:
             bad_d, bad_p2 = dist.copy(), p2.copy()
             bad_d[k, i], bad_p2[k, i] = d, q2
-            got = panda._certify(rot, trans, pairs, None, bad_d, p1, bad_p2, names, 1e-9)
+            got = panda._certify(rot, trans, pairs, None, bad_d, p1, bad_p2, names, 1e-9)[0]
             assert got.exact[k, i], what  # measured again exactly ...
             assert got.distance[k] == pytest.approx(truth.distance[k], abs=1e-9), what  # right
             assert got.certified[k], what

@@ -52,6 +52,7 @@ Measured (2-core VM under load, coal 3.0.3): see ``planner bench geometry3d`` an
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -383,6 +384,10 @@ class Clearance:
         certified: (N,) the certificate holds for the sample.
         exact: (N, P) True where the pair was measured again exactly (coal's answer failed or
             did not clear the sample's minimum).
+        measured: (N,) False where a ``stride`` skipped the sample because the swept-distance
+            bound from its measured neighbours proves it free (module notes): there
+            ``distance``, ``per_pair`` and ``upper`` are NaN, ``pair`` is -1 and ``lower`` is
+            that bound (> 0).
     """
 
     distance: _Array
@@ -393,11 +398,18 @@ class Clearance:
     upper: _Array
     certified: NDArray[np.bool_]
     exact: NDArray[np.bool_]
+    measured: NDArray[np.bool_]
 
     @property
     def collides(self) -> NDArray[np.bool_]:
-        """(N,) the collision verdict: distance <= 0."""
+        """(N,) the collision verdict: distance <= 0 (never at a skipped sample: proven free)."""
         return self.distance <= 0.0
+
+    @property
+    def clearance(self) -> _Array:
+        """(N,) the least distance clipped at 0 where measured, the certified swept bound (a
+        lower bound) where a stride skipped the sample."""
+        return np.where(self.measured, np.maximum(self.distance, 0.0), self.lower)
 
     def names(self, k: int) -> tuple[str, str]:
         """The pair (body, other) that attains the least distance at sample k."""
@@ -603,7 +615,8 @@ class ArmCollision:
     # ------------------------------------------------------------------ distances
 
     def obstacle_clearance(self, q: Any, obstacles: Sequence[Any], *,
-                           names: Sequence[str] | None = None, tol: float = 1e-9) -> Clearance:
+                           names: Sequence[str] | None = None, tol: float = 1e-9,
+                           stride: int = 1) -> Clearance:
         """Least distance per sample between the bodies and convex obstacles, certified.
 
         Args:
@@ -613,6 +626,9 @@ class ArmCollision:
                 file has), world frame, URDF unit (m).
             names: the obstacles' names (default ``"obstacles[j]"``).
             tol: the certificate's tolerance, relative to a pair's size.
+            stride: 1 (default) measures every sample; k > 1 measures every k-th and the
+                last, then every skipped sample that the swept-distance bound from its
+                measured neighbours does not prove free (so no collision is ever skipped).
 
         Returns:
             The :class:`Clearance`; pairs are (body name, obstacle name).
@@ -621,6 +637,7 @@ class ArmCollision:
             InputError: bad q, obstacles, names or tol (the message names the argument).
         """
         _check_tol(tol)
+        _check_stride(stride)
         qp = self._configurations(q)
         obs = self._obstacles(obstacles, names, qp.shape[0])
         pin = self._pin
@@ -634,19 +651,107 @@ class ArmCollision:
         pairs = [(b, j) for j in range(len(obs)) for b in range(nb)]
         for b, j in pairs:
             geom.addCollisionPair(pin.CollisionPair(b, ids[j]))
-        moving = [(ids[j], o.offsets) for j, o in enumerate(obs) if np.any(o.offsets != 0.0)]
-        return self._measure(qp, geom, pairs, obs, moving, tol)
+        moving = [(j, ids[j]) for j, o in enumerate(obs) if np.any(o.offsets != 0.0)]
+        return self._strided(q, qp, geom, pairs, obs, moving, tol, stride)
 
-    def self_clearance(self, q: Any, *, tol: float = 1e-9) -> Clearance:
+    def self_clearance(self, q: Any, *, tol: float = 1e-9, stride: int = 1) -> Clearance:
         """Least distance per sample over the self pairs (:attr:`self_pairs`), certified.
 
         Args:
             q: (N, n) configurations, radians, columns in :attr:`joint_names` order.
             tol: the certificate's tolerance, relative to a pair's size.
+            stride: as in :meth:`obstacle_clearance`.
         """
         _check_tol(tol)
+        _check_stride(stride)
         qp = self._configurations(q)
-        return self._measure(qp, self._geom, list(self.self_pairs), None, [], tol)
+        return self._strided(q, qp, self._geom, list(self.self_pairs), None, [], tol, stride)
+
+    # ------------------------------------------------------------------ stride
+
+    def _strided(self, q: Any, qp: _Array, geom: Any, pairs: list[tuple[int, int]],
+                 obs: list[_Obstacle] | None, moving: list[tuple[int, int]], tol: float,
+                 stride: int) -> Clearance:
+        """Every sample (stride 1), or every stride-th and the last, then each skipped
+        sample the swept-distance bound does not prove free; the parts assembled."""
+        n = qp.shape[0]
+        if stride == 1 or n <= 2:
+            return self._measure(qp, geom, pairs, obs, moving, tol, np.arange(n))[0]
+        angles = np.atleast_2d(np.asarray(q, dtype=float))
+        picked = np.unique(np.r_[np.arange(0, n, stride), n - 1])
+        first, low = self._measure(qp, geom, pairs, obs, moving, tol, picked)
+        skipped = np.setdiff1d(np.arange(n), picked)
+        bound = self._swept_bound(angles, pairs, obs, picked, low, skipped)
+        again = skipped[bound <= 0.0]
+        parts = [(picked, first)]
+        if again.size:
+            parts.append((again, self._measure(qp, geom, pairs, obs, moving, tol, again)[0]))
+        free = skipped[bound > 0.0]
+        npair = len(pairs)
+        distance = np.full(n, np.nan)
+        best = np.full(n, -1, dtype=np.int64)
+        per_pair = np.full((n, npair), np.nan)
+        lower = np.zeros(n)
+        upper = np.full(n, np.nan)
+        certified = np.zeros(n, dtype=bool)
+        exact = np.zeros((n, npair), dtype=bool)
+        for idx, c in parts:
+            distance[idx], best[idx], per_pair[idx] = c.distance, c.pair, c.per_pair
+            lower[idx], upper[idx], certified[idx], exact[idx] = (c.lower, c.upper, c.certified,
+                                                                  c.exact)
+        lower[free] = bound[bound > 0.0]
+        measured = np.ones(n, dtype=bool)
+        measured[free] = False
+        return Clearance(distance, best, first.pairs, per_pair, lower, upper, certified, exact,
+                         measured)
+
+    def _swept_bound(self, angles: _Array, pairs: list[tuple[int, int]],
+                     obs: list[_Obstacle] | None, picked: NDArray[np.int64], low: _Array,
+                     skipped: NDArray[np.int64]) -> _Array:
+        """A certified lower bound on the least distance at each skipped sample.
+
+        From a measured sample k, a point of body b has moved by at most sum_j rho_bj |q_j -
+        q_kj| (rho_bj: the body's reach from joint j, module notes) and an obstacle by its
+        translation; each pair's certified bound at k, less both motions, bounds the pair at
+        the skipped sample. The better of the two measured neighbours is kept.
+        """
+        rho = self._reach()
+        pos = np.searchsorted(picked, skipped)
+        out = np.full(skipped.size, -np.inf)
+        for nb in (picked[pos - 1], picked[np.minimum(pos, picked.size - 1)]):
+            row = np.searchsorted(picked, nb)
+            dq = np.abs(angles[skipped] - angles[nb])  # (S, n)
+            moved = dq @ rho.T  # (S, B): how far each body may have moved
+            bound = np.full(skipped.size, np.inf)
+            for i, (a, b) in enumerate(pairs):
+                other = (moved[:, b] if obs is None
+                         else np.linalg.norm(obs[b].offsets[skipped] - obs[b].offsets[nb], axis=1))
+                bound = np.minimum(bound, low[row, i] - moved[:, a] - other)
+            out = np.maximum(out, bound)
+        return out
+
+    def _reach(self) -> _Array:
+        """(B, n) rho_bj: how far any point of body b may lie from joint j's axis (0 where
+        joint j does not move b); for a prismatic joint 1 (its travel moves b by as much)."""
+        model = self._model
+        column = {model.getJointId(name): c for c, name in enumerate(self.joint_names)}
+        rho = np.zeros((len(self._bodies), len(self.joint_names)))
+        for b, g in enumerate(self._geom.geometryObjects):
+            body = self._bodies[b]
+            place = g.placement
+            reach = float(np.linalg.norm(place.rotation @ body.centre + place.translation))
+            reach += body.radius  # every point of b lies within this of its joint's origin
+            j = g.parentJoint
+            while j > 0:
+                prismatic = not _is_revolute(model.joints[j])
+                if j in column:
+                    rho[b, column[j]] = 1.0 if prismatic else reach
+                reach += float(np.linalg.norm(model.jointPlacements[j].translation))
+                if prismatic and j in column:  # its travel lengthens every lever above it
+                    c = column[j]
+                    reach += max(abs(self.lower_limits[c]), abs(self.upper_limits[c]))
+                j = model.parents[j]
+        return rho
 
     def _obstacles(self, obstacles: Sequence[Any], names: Sequence[str] | None,
                    count: int) -> list[_Obstacle]:
@@ -688,17 +793,22 @@ class ArmCollision:
         return out
 
     def _measure(self, qp: _Array, geom: Any, pairs: list[tuple[int, int]],
-                 obs: list[_Obstacle] | None, moving: list[tuple[int, _Array]], tol: float
-                 ) -> Clearance:
-        """coal on every pair and sample (one Pinocchio call a sample), then the certificate."""
-        n = qp.shape[0]
+                 obs: list[_Obstacle] | None, moving: list[tuple[int, int]], tol: float,
+                 idx: NDArray[np.int64]) -> tuple[Clearance, _Array]:
+        """coal on every pair at the samples idx (one Pinocchio call a sample), then the
+        certificate; the Clearance of those samples and each pair's certified lower bound."""
+        n = idx.size
         names = tuple((self.bodies[a].name, obs[b].name if obs is not None
                        else self.bodies[b].name) for a, b in pairs)
         if not pairs:
             empty = np.full(n, np.inf)
             return Clearance(empty, np.zeros(n, dtype=np.int64), names, np.zeros((n, 0)),
-                             empty, empty, np.ones(n, dtype=bool), np.zeros((n, 0), dtype=bool))
-        raw = self._raw(qp, geom, len(pairs), moving)
+                             empty, empty, np.ones(n, dtype=bool), np.zeros((n, 0), dtype=bool),
+                             np.ones(n, dtype=bool)), np.zeros((n, 0))
+        if obs is not None:
+            obs = [dataclasses.replace(o, offsets=o.offsets[idx]) for o in obs]
+        raw = self._raw(qp[idx], geom, len(pairs),
+                        [(gid, obs[j].offsets) for j, gid in moving] if obs is not None else [])
         return self._certify(*raw[:2], pairs, obs, *raw[2:], names, tol)
 
     def _raw(self, qp: _Array, geom: Any, npair: int, moving: list[tuple[int, _Array]]
@@ -818,7 +928,7 @@ class ArmCollision:
         lower = np.maximum(low.min(axis=1), 0.0)
         certified = upper - lower <= slack[rows, best]
         return Clearance(d_min, best.astype(np.int64), names, per_pair, lower, upper,
-                         certified, exact)
+                         certified, exact, np.ones(n, dtype=bool)), np.maximum(low, 0.0)
 
     def _spheres(self, rot, trans, pairs, obs) -> tuple[_Array, _Array]:
         """(N, P) bounding-sphere lower bounds on each pair's distance, and each pair's size:
@@ -955,6 +1065,11 @@ def _geometry_data(pin: Any, geom: Any) -> Any:
     for req in gd.distanceRequests:
         req.gjk_tolerance = _GJK_TOL
     return gd
+
+
+def _check_stride(stride: int) -> None:
+    if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
+        raise InputError(f"stride: expected an integer >= 1, got {stride!r}")
 
 
 def _check_tol(tol: float) -> None:
