@@ -1040,8 +1040,10 @@ def _panda_check_rows(quick: bool) -> list[Row]:
     t = _interleaved({
         "raw": (lambda: arm._raw(qp, arm._geom, npair_self, []), reps),
         "obstacles": (lambda: arm.obstacle_clearance(q, boxes), reps),
+        "stride": (lambda: arm.obstacle_clearance(q, boxes, stride=10), reps),
         "self": (lambda: arm.self_clearance(q), reps),
     }, rounds, warmup=1)
+    strided = arm.obstacle_clearance(q, boxes, stride=10)
     full = _row("geometry3d", f"Panda vs 3 boxes, one sample ({npair} body-box pairs, coal via "
                 "Pinocchio, certified)", t["obstacles"], per=samples,
                 note=f"{samples} samples of a smooth move per call; every sample checked; a 2 s "
@@ -1052,6 +1054,10 @@ def _panda_check_rows(quick: bool) -> list[Row]:
         full,
         _row("geometry3d", "Panda vs 3 boxes, per body-box pair", t["obstacles"],
              per=samples * npair),
+        _row("geometry3d", "Panda vs 3 boxes, stride=10 (skipped samples proven free by the "
+             "swept-distance bound), per sample of the move", t["stride"], per=samples, ref=full,
+             note=f"{int(strided.measured.sum())} of {samples} samples measured; least "
+             f"clearance {float(np.nanmin(strided.clearance)) * 1e3:.1f} mm"),
         _row("geometry3d", f"Panda self pairs, one sample ({npair_self} pairs, certified)",
              t["self"], per=samples, ref=full),
         _row("geometry3d", "Panda self pairs, coal alone (Pinocchio FK + computeDistances + "
