@@ -2,54 +2,67 @@
 
 The rollout of a spatial arm is checked for collisions against the arm's own collision geometry
 as its URDF describes it, loaded by Pinocchio (``buildModelFromUrdf``, ``buildGeomFromUrdf``
-with ``COLLISION``, SRDF pairs through ``removeCollisionPairs``) and measured by coal's GJK/EPA.
-It shares no code with the controller's model (planner.robots) or with the convex vertex sets
-the controller avoids; where coal's answer is used, a separating-plane certificate computed here
-in NumPy bounds it (library GJKs are known to return wrong distances on some inputs).
+with ``COLLISION``, ``buildReducedModel`` for fixed joints, SRDF pairs through
+``removeCollisionPairs``) and measured by coal's GJK/EPA. It shares no code with the
+controller's model (planner.robots) or with the convex vertex sets the controller avoids; a
+separating-plane certificate computed here in NumPy bounds every answer of coal that is used
+(library GJKs are known to return wrong distances on some inputs).
 
 :class:`ArmCollision`
     ``ArmCollision.panda()`` or ``ArmCollision.from_urdf(urdf, srdf=...)``. The configuration
     q (N, n) is in radians, its columns in :attr:`ArmCollision.joint_names` order: Pinocchio's
     depth-first order of the kinematic tree, for a serial chain the URDF chain order from the
-    base (the Panda: ``panda_joint1`` .. ``panda_joint7``; its finger joints are fixed at 0).
+    base (the Panda: ``panda_joint1`` .. ``panda_joint7``; its finger joints fixed at 0).
     Every length is in the URDF's unit (metres, by the URDF specification) and every point in
     the URDF's root (world) frame.
 
 :meth:`ArmCollision.obstacle_clearance`, :meth:`ArmCollision.self_clearance`
-    Per sample, the least distance and the pair that attains it, between the bodies (collision
-    geometry objects) and convex polyhedral obstacles (vertex lists; static, or translating:
-    their vertices at each sample), and between the body pairs the SRDF does not disable.
+    Per sample, the least distance and the pair that attains it, between the bodies (Pinocchio's
+    collision geometry objects) and convex polyhedral obstacles (vertex lists; static, or
+    translating: their vertices at each sample), and between the body pairs that the SRDF does
+    not disable (pairs on one joint cannot move relative to each other and are left out).
 
 Bodies. A link's collision mesh whose convex hull stands off the mesh by at most ``convex_tol``
-(1 mm; ``hull_gap`` per body) is measured as that hull (kind ``"convex mesh"``): a solid, so a
-body inside an obstacle is found, and at most ``hull_gap`` conservative. The Panda's nine
-meshes all are (their hulls stand off them by at most 0.23 mm: the tessellation's sag). Other
-meshes are measured as triangle surfaces (kind ``"mesh"``: coal's BVH, 10x slower), made solid
-by a containment test (a vertex of the other shape inside the closed mesh, by ray parity).
-Boxes are their eight corners; spheres, capsules and cylinders stay coal's primitives.
+(1 mm; ``hull_gap`` per body, sampled on the hull's facets) is measured as that hull (kind
+``"convex mesh"``, built by coal's own Qhull): a solid, so that a body inside an obstacle is
+found, and conservative by at most ``hull_gap``. The Panda's nine meshes all are (their hulls
+stand off them by at most 0.35 mm: the tessellation's sag). Other meshes are measured as their
+triangle surfaces (kind ``"mesh"``: coal's BVH, ~10x slower), made solid by a containment test
+(a point of the other shape inside the closed mesh, by ray parity). Boxes are their eight
+corners; spheres, capsules and cylinders stay coal's primitives.
 
-Certificate (convex kinds). For coal's witness points p (on the body) and o (on the other
-shape) and the unit n = (o - p) / |o - p|, every point of the first shape lies below the plane
-n . x = max_s n . v_s and every point of the second above n . x = min_k n . f_k, so::
+Certificate. For coal's witness points p (on the first shape) and o (on the second) and the
+unit n = (o - p) / |o - p|, the first shape lies below the plane n . x = max_s n . v_s and the
+second above n . x = min_k n . f_k, so, whatever coal did::
 
-    lower = min_k n . f_k - max_s n . v_s  <=  D  <=  |o - p| + dist(p, body) + dist(o, other)
-    = upper,
+    lower = min_k n . f_k - max_s n . v_s  <=  D  <=  |o - p| + dist(p, first) + dist(o, second)
+                                                     = upper
 
-whatever coal did (dist(p, body) is 0 when the witness lies in its shape; computed in closed
-form otherwise). Per sample, the reported minimum is certified when upper - max(lower over
-every pair, 0) <= ``tol`` times the pair's size (half the width of the pair's bounding box),
-1e-9 by default, as planner.distance certifies D. Pairs whose lower bound does not clear the
-sample's reported minimum are measured again exactly (planner.geometry.polyhedra: the
-Minkowski-difference hull), so the reported minimum is the true one to ``tol`` on every sample.
-A contact (coal's distance <= 0) is certified by a common point (a witness point inside the
-other shape); otherwise it is decided exactly by :func:`polyhedra_intersect`. For
-``"mesh"`` bodies the plane bound holds for the mesh's hull: it certifies the sample only
-where the nearest points lie on the hull; elsewhere ``certified`` is False and the distance is
-coal's. A negative distance is coal's EPA penetration depth (not certified; the contact is).
+(dist(p, shape) is 0 when the witness lies in its shape, a closed form otherwise). Near
+contact the rounding of a short o - p tilts n; the facet normals and edge cross products of the
+hulls at the witnesses, each a valid direction, give the exact bound there. Per sample and
+pair: a bounding-sphere bound first; the plane bound where that does not clear the sample's
+least distance; an exact re-measure (planner.geometry.polyhedra) where even that does not, or
+where coal's number lies below its own certified bound. So the reported minimum is certified
+to ``tol`` (1e-9 of the pair's size, the radius of the sphere around both bounding spheres)
+on every sample where the shapes are polytopes. A contact (coal's distance <= 0) is certified
+by a witness (or their midpoint) lying in both shapes to that tolerance, else re-measured; a
+negative distance is coal's EPA penetration depth (the contact is certified, the depth is not).
+For ``"mesh"`` bodies the plane bound holds for the mesh's hull: it certifies a sample only
+where the nearest points lie on the hull (elsewhere ``certified`` is False and the distance is
+coal's); curved primitives have closed-form support functions but no exact re-measure.
 
-Measured (2-core VM under load, coal 3.0.3): see ``planner bench geometry3d`` and the README.
+Stride. ``stride=k`` measures every k-th sample and the last; from a measured sample j a point
+of body b has moved by at most sum_i rho_bi |q_i - q_ji| at sample m, where rho_bi bounds its
+distance from joint i's axis (the chain's link offsets from joint i to b plus b's bounding
+radius, whatever the configuration), and an obstacle by its translation. Each pair's certified
+lower bound at j, less both motions, bounds the pair at m; a skipped sample whose bound (the
+better of its two measured neighbours) is not positive is measured too, so a stride never
+skips a collision.
+
+Measured: ``planner bench geometry3d`` and the README (the Panda against 3 boxes ~0.36 ms a
+sample, its 44 self pairs ~0.32 ms, on a loaded 2-core VM).
 """
-
 from __future__ import annotations
 
 import dataclasses
