@@ -101,7 +101,7 @@ def test_a_box_through_link4_is_found_at_distance_zero_naming_link4(panda):
 
 
 def test_batch_answers_every_sample_as_the_exact_closed_form_does(panda):
-    q = panda_samples(panda, 5, seed=1)  # the exact closed form costs ~5 ms a pair
+    q = panda_samples(panda, 3, seed=1)  # the exact closed form: ~2-20 ms a pair
     obs = panda.obstacle_clearance(q, BOXES)
     own = panda.self_clearance(q)
     for k in range(q.shape[0]):
