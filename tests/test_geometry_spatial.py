@@ -266,6 +266,35 @@ def test_probe_batch_over_q_rotates_the_bodies(probe):
     assert [c.names(k)[0] for k in range(3)] == ["arm_0", "arm_2", "arm_2"]
 
 
+CHAIN = """
+<robot name="chain"><link name="l0"/>
+  {links}
+  {joints}
+</robot>
+"""
+
+
+def test_without_an_srdf_only_links_on_adjacent_joints_are_left_unpaired(tmp_path):
+    # Joints 0.1 apart along z; l1's and l2's boxes 0.05 above their joints, l3's on its own.
+    links = "".join(
+        f'<link name="l{i}"><collision><origin xyz="0 0 {z}"/><geometry>'
+        f'<box size="0.05 0.05 0.05"/></geometry></collision></link>'
+        for i, z in ((1, 0.05), (2, 0.05), (3, 0.0)))
+    joints = "".join(
+        f'<joint name="j{i}" type="revolute"><parent link="l{i - 1}"/><child link="l{i}"/>'
+        f'<origin xyz="0 0 {0.1 if i > 1 else 0.0}"/><axis xyz="1 0 0"/>'
+        f'<limit lower="-3" upper="3" effort="1" velocity="1"/></joint>' for i in (1, 2, 3))
+    (tmp_path / "chain.urdf").write_text(CHAIN.format(links=links, joints=joints))
+    arm = ArmCollision.from_urdf(tmp_path / "chain.urdf")
+    assert arm.joint_names == ("j1", "j2", "j3")
+    assert [(arm.bodies[a].link, arm.bodies[b].link) for a, b in arm.self_pairs] == [
+        ("l1", "l3")]
+    # Straight, l3's box (at z = 0.2) is 0.1 above l1's (at 0.05, both 0.05 wide); folding j2
+    # by pi brings l3 back to z = 0, onto l1's box.
+    c = arm.self_clearance([[0.0, 0.0, 0.0], [0.0, np.pi, 0.0]])
+    assert c.distance[0] == pytest.approx(0.1, abs=1e-9) and c.distance[1] <= 0.0
+
+
 L_SHAPE = [(0.0, 0.0), (0.2, 0.0), (0.2, 0.1), (0.1, 0.1), (0.1, 0.2), (0.0, 0.2)]
 
 

@@ -499,7 +499,8 @@ class ArmCollision:
         Args:
             urdf: the URDF file.
             srdf: an SRDF whose ``disable_collisions`` entries remove self pairs; without one
-                every pair of bodies on different joints is measured.
+                every pair of bodies on different, non-adjacent joints is measured (links on
+                adjacent joints meet at their joint by construction).
             package_dirs: where ``package://`` mesh paths resolve (the URDF's folder and its
                 parents are searched too).
             joints: the joints q drives, in q's column order; default every revolute,
@@ -566,6 +567,12 @@ class ArmCollision:
         geom.addAllCollisionPairs()
         if srdf is not None:
             pin.removeCollisionPairs(model, geom, str(srdf))
+        else:  # links on adjacent joints meet at their joint by construction (MoveIt's rule)
+            objs = geom.geometryObjects
+            for pair in list(geom.collisionPairs):
+                ja, jb = objs[pair.first].parentJoint, objs[pair.second].parentJoint
+                if model.parents[ja] == jb or model.parents[jb] == ja:
+                    geom.removeCollisionPair(pair)
         return cls(model=model, geom=geom, joints=tuple(joints), shapes=shapes,
                    convex_tol=convex_tol, source=str(path))
 
@@ -1063,7 +1070,7 @@ def _outside(shape: Any, x: _Array) -> _Array:
     if isinstance(shape, _Obstacle):
         return _hull_outside(shape.shape.hull, x)
     if shape.info.kind == "mesh":
-        return _point_triangles(x, shape.tris)
+        return _mesh_distance(x, shape.tris)
     if shape.hull is not None:
         return _hull_outside(shape.hull, x)
     return np.maximum([shape.support.outside(p) for p in x], 0.0)
@@ -1107,7 +1114,7 @@ def _make_body(coal: Any, model: Any, g: Any, shapes: str, convex_tol: float,
         if verts.shape[0] < 4 or tris.shape[0] == 0:
             raise InputError(f"{label}: a mesh needs a closed triangle surface")
         hull = convex_hull(verts, name=label)
-        gap = _hull_gap(hull, verts, tris)
+        gap = _hull_gap(coal, geo, hull, tris)
         convex = shapes == "hull" or (shapes == "auto" and gap <= convex_tol)
         if convex:
             geo.buildConvexHull(True, "Qt")  # coal's own Qhull: independent of scipy's
@@ -1208,6 +1215,19 @@ class _CurvedSupport:
         return float(np.hypot(max(dr, 0.0), max(dz, 0.0))) if (dr > 0 or dz > 0) else max(dr, dz)
 
 
+def _mesh_distance(x: _Array, tris: _Array) -> _Array:
+    """Least distance from each point x (m, 3) to the triangles (t, 3, 3), pruned: a triangle
+    whose bounding sphere lies farther than the nearest one's far side cannot be nearest."""
+    centres = tris.mean(axis=1)
+    radii = np.linalg.norm(tris - centres[:, None], axis=2).max(axis=1)
+    out = np.empty(x.shape[0])
+    for m, p in enumerate(x):
+        gap = np.linalg.norm(centres - p, axis=1)
+        keep = gap - radii <= (gap + radii).min()
+        out[m] = _point_triangles(p[None], tris[keep])[0]
+    return out
+
+
 def _point_triangles(x: _Array, tris: _Array) -> _Array:
     """Least distance from each point x (m, 3) (or one, (3,)) to the triangles (t, 3, 3)."""
     pts = np.atleast_2d(x)[:, None, :]  # (m, 1, 3)
@@ -1230,20 +1250,28 @@ def _point_triangles(x: _Array, tris: _Array) -> _Array:
     return out if np.ndim(x) == 2 else out[0]
 
 
-def _hull_gap(hull: ConvexPolytope, verts: _Array, tris: NDArray[np.int64]) -> float:
-    """How far the hull stands off the mesh: the largest distance to the mesh's triangles of
-    points sampled on the hull's facets that are not mesh triangles (each such facet's centroid
-    and edge midpoints). A sampled estimate (the hull's vertices are the mesh's, so the gap is
-    largest inside the facets and along their edges)."""
-    mesh = {tuple(sorted(t)) for t in tris.tolist()}
+def _hull_gap(coal: Any, mesh: Any, hull: ConvexPolytope, tris: NDArray[np.int64]) -> float:
+    """How far the hull stands off the mesh: the largest distance from the mesh (coal's BVH
+    query of a point) of points sampled on the hull's facets that are not mesh triangles (each
+    one's centroid and edge midpoints; on a large hull, those of its 500 largest such facets).
+    A sampled estimate: the hull's vertices are the mesh's, so the gap is largest inside the
+    facets and along their edges. A point of the hull's boundary is never inside the mesh."""
+    faces = {tuple(sorted(t)) for t in tris.tolist()}
     own = hull.indices[hull.triangles]
-    extra = [i for i, t in enumerate(own.tolist()) if tuple(sorted(t)) not in mesh]
-    if not extra:
+    extra = np.array([i for i, t in enumerate(own.tolist()) if tuple(sorted(t)) not in faces],
+                     dtype=np.int64)
+    if extra.size == 0:
         return 0.0
+    corners = hull.vertices[hull.triangles[extra]]  # (e, 3, 3)
+    area = np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0],
+                                   corners[:, 2] - corners[:, 0]), axis=1)
+    corners = corners[np.argsort(area)[::-1][:500]]
     weights = np.array([[1, 1, 1], [1, 1, 0], [0, 1, 1], [1, 0, 1]], float)
     weights /= weights.sum(axis=1, keepdims=True)
-    samples = np.einsum("gc,ecj->egj", weights, hull.vertices[hull.triangles[extra]])
-    samples = samples.reshape(-1, 3)
-    tri_pts = verts[tris]
-    return float(max(_point_triangles(chunk, tri_pts).max()
-                     for chunk in np.array_split(samples, max(1, samples.shape[0] // 128))))
+    samples = np.einsum("gc,ecj->egj", weights, corners).reshape(-1, 3)
+    point, req, ident, rot = coal.Sphere(0.0), coal.DistanceRequest(), coal.Transform3s(), np.eye(3)
+    gap = 0.0
+    for x in samples:
+        gap = max(gap, float(coal.distance(point, coal.Transform3s(rot, x), mesh, ident, req,
+                                           coal.DistanceResult())))
+    return gap
