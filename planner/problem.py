@@ -13,6 +13,7 @@ value depends on the unit (see :mod:`planner.describing`).
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 import sys
@@ -24,8 +25,8 @@ from typing import Any
 import numpy as np
 
 from planner.errors import InputError, ProblemFileError
-from planner.geometry import check_convex_polygon, convex_hulls_intersect
-from planner.robots import PlanarArm, cached_arm
+from planner.geometry import check_convex_polygon, convex_hull, convex_hulls_intersect
+from planner.robots import ROBOTS, PlanarArm, SpatialArm, cached_arm, named_arm
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -35,10 +36,12 @@ else:  # pragma: no cover
 __all__ = [
     "AvoidanceSpec",
     "ControlSpec",
+    "JointLimitSpec",
     "ObstacleSpec",
     "Problem",
     "RobotSpec",
     "SimulationSpec",
+    "SpatialRobotSpec",
     "TrajectorySpec",
     "build_arm",
     "bundled_problems",
@@ -49,6 +52,7 @@ __all__ = [
 UNITS: dict[str, float] = {"m": 1.0, "mm": 1e-3}
 METRICS = ("describing", "l1", "distance")
 PROFILES = ("linear", "quintic")
+ORIENTATIONS = ("free", "hold")
 
 
 @dataclass(frozen=True)
@@ -68,30 +72,90 @@ class RobotSpec:
     def n(self) -> int:
         return len(self.lengths)
 
+    @property
+    def dim(self) -> int:
+        """The world's dimension: 2."""
+        return 2
+
+
+@dataclass(frozen=True)
+class SpatialRobotSpec:
+    """A spatial arm from a URDF (:class:`planner.robots.SpatialArm`), in SI units.
+
+    Either ``model``, a named robot (:data:`planner.robots.ROBOTS`, e.g. ``"panda"``: its URDF,
+    SRDF, fixed fingers and tip come with it), or ``urdf``, a file (with an optional ``srdf``
+    whose disabled pairs are not self-collision pairs, ``fixed_joints`` name -> value held
+    fixed, ``package_dirs`` where ``package://`` meshes resolve); paths are absolute (the
+    loader resolves them against the problem file's folder). ``tip``: the end-effector frame
+    (a URDF link; default the robot's). ``q0``, ``dq0``: rad, rad/s, in the URDF chain order.
+    ``gravity``: m/s^2 along world -z. ``gravity_compensation``: the plant adds g(q) to the
+    commanded torque, as a real Panda's torque interface does (off by default: the controller
+    then holds the arm against gravity itself, without a model). ``hull_vertices``: the most
+    vertices of each body's convex set (see :mod:`planner.robots.hulls`).
+    """
+
+    q0: tuple[float, ...]
+    dq0: tuple[float, ...]
+    model: str | None = None
+    urdf: str | None = None
+    srdf: str | None = None
+    tip: str | None = None
+    fixed_joints: tuple[tuple[str, float], ...] = ()
+    package_dirs: tuple[str, ...] = ()
+    gravity: float = 9.81
+    gravity_compensation: bool = False
+    hull_vertices: int = 24
+
+    @property
+    def n(self) -> int:
+        return len(self.q0)
+
+    @property
+    def dim(self) -> int:
+        """The world's dimension: 3."""
+        return 3
+
+    @property
+    def label(self) -> str:
+        """The named robot, or the URDF file's name."""
+        return self.model if self.model is not None else Path(str(self.urdf)).name
+
 
 @dataclass(frozen=True)
 class TrajectorySpec:
     """X_d(t): ``approach`` s from the start pose's end effector to ``start`` (quintic, at rest
-    at both ends), then from ``start`` to ``end`` in ``duration`` s with ``profile``."""
+    at both ends), then from ``start`` to ``end`` in ``duration`` s with ``profile``.
 
-    start: tuple[float, float]
-    end: tuple[float, float]
+    Points have the robot's dimension (2 planar, 3 spatial). ``orientation``: "free" (the
+    default: a position task, m = 2 or 3) or "hold" (spatial arms: the end-effector frame also
+    keeps the orientation it has at q0, a 6-D task; see :class:`planner.control.TrackingTask`).
+    """
+
+    start: tuple[float, ...]
+    end: tuple[float, ...]
     duration: float
     profile: str = "linear"
     approach: float = 0.0
     kind: str = "line"
+    orientation: str = "free"  # "hold": keep the start pose's end-effector orientation (3D)
 
 
 @dataclass(frozen=True)
 class ObstacleSpec:
-    """A convex polygon (vertices in order, either way round) moving at ``velocity``."""
+    """A convex obstacle moving at ``velocity`` (length_unit/s): in the plane a convex polygon
+    (vertices in order, either way round), in space a convex polyhedron (the vertices of the
+    convex hull of the file's points, or of a box given by ``centre`` and ``size``)."""
 
     name: str
-    vertices: tuple[tuple[float, float], ...]
-    velocity: tuple[float, float] = (0.0, 0.0)
+    vertices: tuple[tuple[float, ...], ...]
+    velocity: tuple[float, ...] = (0.0, 0.0)
+
+    @property
+    def dim(self) -> int:
+        return len(self.vertices[0])
 
     def vertices_at(self, t: float) -> np.ndarray:
-        """Vertices (k, 2) at time t (s), in the problem's length unit."""
+        """Vertices (k, p) at time t (s), in the problem's length unit."""
         return np.asarray(self.vertices) + t * np.asarray(self.velocity)
 
 
@@ -109,6 +173,20 @@ class AvoidanceSpec:
     metric: str = "describing"
     j_min: float = 0.05
     band: float = 0.25
+    self_collision: bool = False  # spatial arms (default on there): body pairs are channels too
+
+
+@dataclass(frozen=True)
+class JointLimitSpec:
+    """The joint-limit channels of a spatial arm (one per joint, in the spirit of eq. 26-30):
+    a joint nearer than ``threshold`` (rad) to one of its URDF limits is pushed away from it by
+    a torque on that joint alone; the measure is the distance to the nearer limit and the
+    channel keeps it above the same floor the avoidance channels keep, (1 - margin) threshold
+    (:class:`planner.control.AvoidancePolicy`). Leaving a limit counts as a failure of the run,
+    like a collision."""
+
+    enabled: bool = True
+    threshold: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -141,7 +219,7 @@ class Problem:
     """A validated problem; a rollout is a pure function of it (:func:`planner.rollout.rollout`)."""
 
     name: str
-    robot: RobotSpec
+    robot: RobotSpec | SpatialRobotSpec
     trajectory: TrajectorySpec
     obstacles: tuple[ObstacleSpec, ...]
     avoidance: AvoidanceSpec
@@ -150,11 +228,22 @@ class Problem:
     description: str = ""
     length_unit: str = "m"
     source: str = "<dict>"
+    joint_limits: JointLimitSpec = JointLimitSpec(enabled=False)
 
     @property
     def scale(self) -> float:
         """Metres per length unit."""
         return UNITS[self.length_unit]
+
+    @property
+    def spatial(self) -> bool:
+        """True for a spatial arm from a URDF (:class:`SpatialRobotSpec`)."""
+        return isinstance(self.robot, SpatialRobotSpec)
+
+    @property
+    def dim(self) -> int:
+        """The world's dimension p: 2 (planar) or 3 (spatial)."""
+        return self.robot.dim
 
     def with_avoidance(self, enabled: bool) -> Problem:
         """The same problem with avoidance switched on or off."""
@@ -269,12 +358,82 @@ class _Reader:
             raise self.fail(unknown[0], "unknown key (misspelt?)")
 
 
-def _point(reader: _Reader, name: str, value: Any = ...) -> tuple[float, float]:
-    pts = reader.numbers(name, value, length=2)
-    return (pts[0], pts[1])
+def _point(reader: _Reader, name: str, value: Any = ..., dim: int = 2) -> tuple[float, ...]:
+    pts = reader.numbers(name, value, length=dim)
+    return tuple(pts)
 
 
-def _robot(r: _Reader) -> RobotSpec:
+def _robot(r: _Reader) -> RobotSpec | SpatialRobotSpec:
+    """The planar chain of the paper (``lengths``, ``masses``) or a spatial arm from a URDF
+    (``model`` or ``urdf``)."""
+    if "model" in r.table or "urdf" in r.table:
+        return _spatial_robot(r)
+    return _planar_robot(r)
+
+
+def _folder(file: str) -> Path:
+    """Where paths in the problem file are relative to: its folder (a dict: the working
+    directory)."""
+    path = Path(file)
+    return path.parent if path.is_file() else Path.cwd()
+
+
+def _path(r: _Reader, name: str) -> str | None:
+    value = r.get(name, None)
+    if value is None:
+        return None
+    if not isinstance(value, str) or not value.strip():
+        raise r.fail(name, f"expected a file path, got {value!r}")
+    path = (_folder(r.file) / value).resolve()
+    if not path.is_file():
+        raise r.fail(name, f"no such file: {path}")
+    return str(path)
+
+
+def _spatial_robot(r: _Reader) -> SpatialRobotSpec:
+    model = r.get("model", None)
+    urdf = _path(r, "urdf")
+    if model is not None and urdf is not None:
+        raise r.fail("urdf", "give either model (a named robot) or urdf (a file), not both")
+    if model is not None:
+        if not isinstance(model, str) or model not in ROBOTS:
+            raise r.fail("model", f"unknown robot {model!r} (known: {', '.join(sorted(ROBOTS))};"
+                         " or give urdf = \"my_arm.urdf\")")
+        for key in ("srdf", "fixed_joints", "package_dirs"):
+            if key in r.table:
+                raise r.fail(key, f"only with urdf = ...: the named robot {model!r} comes "
+                             "with its own")
+    srdf = _path(r, "srdf")
+    tip = r.get("tip", None)
+    if tip is not None and (not isinstance(tip, str) or not tip):
+        raise r.fail("tip", f"expected a URDF link name, got {tip!r}")
+    raw_fixed = r.get("fixed_joints", {})
+    if not isinstance(raw_fixed, Mapping):
+        raise r.fail("fixed_joints", "expected a table of joint name = value (rad or m)")
+    fixed = tuple((str(k), r.check_number(f"fixed_joints.{k}", v))
+                  for k, v in sorted(raw_fixed.items()))
+    raw_dirs = r.get("package_dirs", [])
+    if not isinstance(raw_dirs, list) or not all(isinstance(d, str) for d in raw_dirs):
+        raise r.fail("package_dirs", "expected a list of folder paths")
+    dirs = tuple(str((_folder(r.file) / d).resolve()) for d in raw_dirs)
+    q0_raw = r.get("q0", required=True)
+    if not isinstance(q0_raw, list) or not q0_raw:
+        raise r.fail("q0", "expected a list of joint angles (rad), one per moving joint")
+    q0 = tuple(parse_angle(v, r.key(f"q0[{i}]"), r.file) for i, v in enumerate(q0_raw))
+    n = len(q0)
+    dq0 = r.numbers("dq0", [0.0] * n, length=n)
+    hull = r.get("hull_vertices", SpatialRobotSpec.hull_vertices)
+    if isinstance(hull, bool) or not isinstance(hull, int) or hull < 8:
+        raise r.fail("hull_vertices", f"expected a whole number >= 8, got {hull!r}")
+    spec = SpatialRobotSpec(
+        q0=q0, dq0=dq0, model=model, urdf=urdf, srdf=srdf, tip=tip, fixed_joints=fixed,
+        package_dirs=dirs, gravity=r.number("gravity", SpatialRobotSpec.gravity, low=0.0),
+        gravity_compensation=r.boolean("gravity_compensation", False), hull_vertices=hull)
+    r.done()
+    return spec
+
+
+def _planar_robot(r: _Reader) -> RobotSpec:
     lengths = r.numbers("lengths", low=0.0, strict=True)
     n = len(lengths)
     masses = r.numbers("masses", length=n, low=0.0, strict=True)
@@ -297,19 +456,25 @@ def _robot(r: _Reader) -> RobotSpec:
     return spec
 
 
-def _trajectory(r: _Reader) -> TrajectorySpec:
+def _trajectory(r: _Reader, dim: int = 2) -> TrajectorySpec:
     spec = TrajectorySpec(
         kind=r.string("kind", "line", choices=("line",)),
-        start=_point(r, "start"), end=_point(r, "end"),
+        start=_point(r, "start", dim=dim), end=_point(r, "end", dim=dim),
         duration=r.number("duration", low=0.0, strict=True, required=True),
         profile=r.string("profile", "linear", choices=PROFILES),
         approach=r.number("approach", 0.0, low=0.0),
+        orientation=r.string("orientation", "free", choices=ORIENTATIONS),
     )
+    if spec.orientation == "hold" and dim != 3:
+        raise r.fail("orientation", "\"hold\" needs a spatial arm ([robot] model or urdf); "
+                     "a planar arm's task is its end-effector position")
     r.done()
     return spec
 
 
-def _obstacle(r: _Reader, j: int) -> ObstacleSpec:
+def _obstacle(r: _Reader, j: int, dim: int = 2) -> ObstacleSpec:
+    if dim == 3:
+        return _polyhedron(r, j)
     raw = r.get("vertices", required=True)
     if not isinstance(raw, list) or not all(isinstance(v, list) for v in raw):
         raise r.fail("vertices", "expected a list of [x, y] points")
@@ -322,6 +487,41 @@ def _obstacle(r: _Reader, j: int) -> ObstacleSpec:
     spec = ObstacleSpec(name=r.string("name", f"obstacle{j}"),
                         vertices=tuple((float(x), float(y)) for x, y in verts),
                         velocity=_point(r, "velocity", [0.0, 0.0]))
+    r.done()
+    return spec
+
+
+def _polyhedron(r: _Reader, j: int) -> ObstacleSpec:
+    """A 3D obstacle: ``vertices`` (any points: their convex hull) or a box, ``centre`` and
+    ``size`` (its edge lengths along x, y, z)."""
+    if "vertices" in r.table and ("centre" in r.table or "size" in r.table):
+        raise r.fail("vertices", "give either vertices or a box (centre and size), not both")
+    if "vertices" in r.table:
+        raw = r.get("vertices")
+        if not isinstance(raw, list) or not all(isinstance(v, list) for v in raw):
+            raise r.fail("vertices", "expected a list of [x, y, z] points")
+        pts = np.array([_point(r, f"vertices[{i}]", v, dim=3) for i, v in enumerate(raw)])
+        try:
+            hull = convex_hull(pts, name="vertices")
+        except InputError as exc:
+            raise r.fail("vertices", str(exc).removeprefix("vertices: ")) from None
+        if hull.dim < 3:
+            raise r.fail("vertices", f"the points span only {hull.dim} dimension(s): an "
+                         "obstacle must be a solid (four points not in one plane at least)")
+        verts = np.asarray(hull.vertices)
+    elif "centre" in r.table or "size" in r.table:
+        centre = np.array(_point(r, "centre", r.get("centre", required=True), dim=3))
+        size = np.array(r.numbers("size", r.get("size", required=True), length=3, low=0.0,
+                                  strict=True))
+        corners = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5)
+                            for z in (-0.5, 0.5)])
+        verts = centre + corners * size
+    else:
+        raise r.fail("vertices", "missing (required): the obstacle's points, or a box's centre "
+                     "and size")
+    spec = ObstacleSpec(name=r.string("name", f"obstacle{j}"),
+                        vertices=tuple(tuple(float(c) for c in v) for v in verts),
+                        velocity=_point(r, "velocity", [0.0, 0.0, 0.0], dim=3))
     r.done()
     return spec
 
@@ -347,13 +547,19 @@ def _dataclass_table(r: _Reader, cls: type, **fixed: Any) -> Any:
     return cls(**fixed, **values)
 
 
-def _avoidance(r: _Reader) -> AvoidanceSpec:
+def _avoidance(r: _Reader, spatial: bool = False) -> AvoidanceSpec:
+    # A spatial scene sits in metres far from the origin, where the paper's J is not a
+    # distance (docs: J depends on the origin and the unit): its default is the L1 distance.
     spec = AvoidanceSpec(
         enabled=r.boolean("enabled", True),
-        metric=r.string("metric", "describing", choices=METRICS),
+        metric=r.string("metric", "l1" if spatial else "describing", choices=METRICS),
         j_min=r.number("j_min", AvoidanceSpec.j_min, low=0.0, strict=True),
         band=r.number("band", AvoidanceSpec.band, low=0.0, strict=True),
+        self_collision=r.boolean("self_collision", spatial),
     )
+    if spec.self_collision and not spatial:
+        raise r.fail("self_collision", "only spatial arms avoid their own links (a planar "
+                     "arm's links move in one plane)")
     if spec.metric == "describing" and spec.j_min >= 2.0:
         raise r.fail("j_min", "the paper's J never exceeds 2: j_min must be < 2")
     if spec.band > 1.0:
@@ -379,15 +585,25 @@ def from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Problem:
     description = top.string("description", "")
     unit = top.string("length_unit", "m", choices=tuple(UNITS))
     robot = _robot(_Reader(top.get("robot", required=True), "robot", source))
-    trajectory = _trajectory(_Reader(top.get("trajectory", required=True), "trajectory", source))
+    dim, spatial = robot.dim, isinstance(robot, SpatialRobotSpec)
+    trajectory = _trajectory(_Reader(top.get("trajectory", required=True), "trajectory", source),
+                             dim)
     raw_obstacles = top.get("obstacles", [])
     if not isinstance(raw_obstacles, list):
         raise top.fail("obstacles", "expected an array of tables ([[obstacles]])")
-    obstacles = tuple(_obstacle(_Reader(o, f"obstacles[{j}]", source), j)
+    obstacles = tuple(_obstacle(_Reader(o, f"obstacles[{j}]", source), j, dim)
                       for j, o in enumerate(raw_obstacles))
-    avoidance = _avoidance(_Reader(top.get("avoidance", {}), "avoidance", source))
-    if avoidance.enabled and not obstacles:
+    avoidance = _avoidance(_Reader(top.get("avoidance", {}), "avoidance", source), spatial)
+    if avoidance.enabled and not obstacles and not avoidance.self_collision:
         avoidance = replace(avoidance, enabled=False)
+    limits_r = _Reader(top.get("joint_limits", {}), "joint_limits", source)
+    if limits_r.table and not spatial:
+        raise top.fail("joint_limits", "only spatial arms have joint limits (a planar arm's "
+                       "joints turn freely)")
+    joint_limits = JointLimitSpec(
+        enabled=limits_r.boolean("enabled", spatial),
+        threshold=limits_r.number("threshold", JointLimitSpec.threshold, low=0.0, strict=True))
+    limits_r.done()
     control = _control(_Reader(top.get("control", {}), "control", source))
     sim_r = _Reader(top.get("simulation", {}), "simulation", source)
     total = trajectory.approach + trajectory.duration
@@ -396,19 +612,25 @@ def from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Problem:
     top.done()
     problem = Problem(name=name, description=description, length_unit=unit, robot=robot,
                       trajectory=trajectory, obstacles=obstacles, avoidance=avoidance,
-                      control=control, simulation=sim, source=source)
+                      control=control, simulation=sim, source=source, joint_limits=joint_limits)
     _check_scene(problem)
     return problem
 
 
 def _check_scene(problem: Problem) -> None:
-    """Reject scenes no controller can start: an arm inside an obstacle, a line out of reach."""
+    """Reject scenes no controller can start: an arm inside an obstacle, a line out of reach
+    (and, for a spatial arm, a start pose outside its joint limits)."""
     src, rb = problem.source, problem.robot
     try:
         arm = build_arm(problem)
     except InputError as exc:  # e.g. "inertias: link 3 has no inertia about its joint ..."
         key, _, what = str(exc).partition(": ")
         raise ProblemFileError(src, f"robot.{key}", what) from None
+    except ImportError as exc:  # a named robot without example-robot-data
+        raise ProblemFileError(src, "robot.model", str(exc)) from None
+    if isinstance(rb, SpatialRobotSpec):
+        _check_spatial_scene(problem, arm)
+        return
     links = [v / problem.scale for v in arm.link_vertices(np.asarray(rb.q0))]
     for j, obs in enumerate(problem.obstacles):
         for i, link in enumerate(links):
@@ -424,14 +646,73 @@ def _check_scene(problem: Problem) -> None:
                                    f"reach {reach:g} {problem.length_unit}")
 
 
-def build_arm(problem: Problem) -> PlanarArm:
-    """The plant's arm in SI units (lengths scaled by ``problem.scale``).
+def _check_spatial_scene(problem: Problem, arm: SpatialArm) -> None:
+    """A spatial arm's start: q0 has one angle per joint, inside the URDF's limits; no
+    obstacle overlaps a body's convex set (the controller's, which contains the collision
+    mesh) at t = 0; the line's ends lie within the chain's reach of its first joint."""
+    from planner.geometry import polyhedra_intersect
+
+    src, rb, unit = problem.source, problem.robot, problem.length_unit
+    if rb.n != arm.n:
+        raise ProblemFileError(src, "robot.q0", f"expected {arm.n} angles (joints "
+                               f"{', '.join(arm.joint_names)}), got {rb.n}")
+    q0 = np.asarray(rb.q0)
+    low, high = arm.limits.lower, arm.limits.upper
+    for i, name in enumerate(arm.joint_names):
+        if not low[i] <= q0[i] <= high[i]:
+            raise ProblemFileError(src, f"robot.q0[{i}]", f"{q0[i]:g} rad is outside joint "
+                                   f"{name}'s limits [{low[i]:g}, {high[i]:g}] rad")
+    bodies = arm.link_vertices(q0)
+    for j, obs in enumerate(problem.obstacles):
+        verts = obs.vertices_at(0.0) * problem.scale
+        for b, body in enumerate(bodies):
+            if polyhedra_intersect(body, verts):
+                raise ProblemFileError(src, f"obstacles[{j}]", f"overlaps body "
+                                       f"{arm.bodies[b]} of the arm at t = 0 (robot.q0; the "
+                                       "body's convex set, which contains its collision mesh)")
+    if problem.avoidance.self_collision:
+        for a, b in arm.self_collision_pairs:
+            if polyhedra_intersect(bodies[a], bodies[b]):
+                raise ProblemFileError(src, "robot.q0", f"bodies {arm.bodies[a]} and "
+                                       f"{arm.bodies[b]} overlap at q0 (their convex sets), "
+                                       "and avoidance.self_collision is on")
+    shoulder = arm.joint_positions(q0)[0]
+    for key in ("start", "end"):
+        point = np.asarray(getattr(problem.trajectory, key)) * problem.scale
+        gap = float(np.linalg.norm(point - shoulder))
+        if gap > arm.reach * (1 - 1e-9):
+            raise ProblemFileError(src, f"trajectory.{key}", (
+                f"out of reach: {gap / problem.scale:g} {unit} from the first joint "
+                f"({', '.join(f'{c / problem.scale:g}' for c in shoulder)}) but the chain "
+                f"reaches {arm.reach / problem.scale:g} {unit}"))
+
+
+def build_arm(problem: Problem) -> PlanarArm | SpatialArm:
+    """The plant's arm in SI units: a :class:`~planner.robots.PlanarArm` (lengths scaled by
+    ``problem.scale``) or a :class:`~planner.robots.SpatialArm` from the problem's URDF.
 
     Arms are immutable, so one is built per distinct robot and reused (building the CasADi
-    model takes tens of milliseconds, more than a short rollout).
+    model takes tens of milliseconds for a planar arm, 1-2 s for the Panda's hulls).
     """
+    if isinstance(problem.robot, SpatialRobotSpec):
+        return spatial_arm(problem.robot, problem.simulation.substeps)
     args, kwargs = _arm_arguments(problem)
     return cached_arm(*args, **kwargs)
+
+
+def spatial_arm(spec: SpatialRobotSpec, substeps: int = 1) -> SpatialArm:
+    """The :class:`~planner.robots.SpatialArm` of a spec, built once per process."""
+    if spec.model is not None:
+        return named_arm(spec.model, tip=spec.tip, gravity=spec.gravity,
+                         hull_vertices=spec.hull_vertices, rk4_substeps=substeps)
+    return _urdf_arm(spec.urdf, spec.tip, spec.srdf, spec.fixed_joints, spec.package_dirs,
+                     spec.gravity, spec.hull_vertices, substeps)
+
+
+@functools.lru_cache(maxsize=16)
+def _urdf_arm(urdf, tip, srdf, fixed, dirs, gravity, hull_vertices, substeps) -> SpatialArm:
+    return SpatialArm(urdf, tip=tip, srdf=srdf, fixed_joints=dict(fixed), gravity=gravity,
+                      hull_vertices=hull_vertices, rk4_substeps=substeps, package_dirs=dirs)
 
 
 def _arm_arguments(problem: Problem) -> tuple[tuple, dict]:
