@@ -81,7 +81,8 @@ GAIN_CAP = 2.0  # Kp and Kv adapt within [K(0), GAIN_CAP K(0)]
 
 
 def kinematics_function(arm) -> ca.Function:
-    """``(q) -> (P, Je, V)``: joint positions (2, n+1), Je (2, n) and link vertices (2, n v).
+    """``(q) -> (P, Je, V)``: joint positions (p, n+1), Je (p, n) and the bodies' vertices
+    (p, B v), p = 2 (planar) or 3 (spatial), B bodies of v vertices.
 
     Composed from the arm's kinematic Functions only; the controller never sees the dynamics.
     """
@@ -98,9 +99,9 @@ class Kinematics:
 
     q: FloatArray  # (n,) rad
     qd: FloatArray  # (n,) rad/s
-    joints: FloatArray  # (n+1, 2) m: base, joints, tip
-    jacobian: FloatArray  # (2, n) m/rad, Je (eq. 2)
-    vertices: FloatArray  # (n, v, 2) m, the link vertex sets h_i(q)
+    joints: FloatArray  # (n+1, p) m: joints (on their axes), tip
+    jacobian: FloatArray  # (p, n) m/rad, Je (eq. 2)
+    vertices: FloatArray  # (B, v, p) m, the body vertex sets h_i(q)
 
     @property
     def end_effector(self) -> FloatArray:
@@ -111,7 +112,8 @@ class KinematicsEvaluator:
     """Evaluates :func:`kinematics_function` through ``Function.buffer`` (about 1 us a call)."""
 
     def __init__(self, arm, function: ca.Function | None = None) -> None:
-        self.n, self.v = arm.n, arm.vertices_per_link
+        self.v, self.dim = arm.vertices_per_link, arm.dim
+        self.bodies = len(arm.bodies)
         self.function = function if function is not None else kinematics_function(arm)
         self._f = Buffered(self.function)
 
@@ -119,7 +121,7 @@ class KinematicsEvaluator:
         self._f.args[0][:] = q
         p, je, v = self._f()
         return Kinematics(q.copy(), qd.copy(), p.copy(), je.T.copy(),
-                          v.reshape(self.n, self.v, 2).copy())
+                          v.reshape(self.bodies, self.v, self.dim).copy())
 
 
 def planar_point_jacobian(joints, link: int, x):
@@ -144,7 +146,8 @@ def planar_point_jacobian(joints, link: int, x):
 
 @dataclass(frozen=True)
 class LinePath:
-    """X_d(t) (m): an optional approach from ``origin`` to ``start`` (quintic, rest to rest)
+    """X_d(t) (m, 2D or 3D): an optional approach from ``origin`` to ``start`` (quintic, rest
+    to rest)
     over ``approach`` s, then ``start`` to ``end`` over ``duration`` s, then held at ``end``.
 
     ``profile`` "linear" moves at constant velocity (the paper's X_d(t) = [282, 50 t]);
@@ -164,14 +167,15 @@ class LinePath:
         """(X_d, dX_d/dt, d2X_d/dt2) as CasADi expressions of time t (s)."""
         start, end = ca.DM(self.start), ca.DM(self.end)
         span = end - start
+        dim = start.shape[0]
         tau = (t - self.approach) / self.duration
         if self.profile == "linear":
-            line = (start + tau * span, span / self.duration, ca.DM.zeros(2))
+            line = (start + tau * span, span / self.duration, ca.DM.zeros(dim))
         else:
             s, ds, dds = _quintic(tau)
             line = (start + s * span, ds / self.duration * span,
                     dds / self.duration**2 * span)
-        held = (end, ca.DM.zeros(2), ca.DM.zeros(2))
+        held = (end, ca.DM.zeros(dim), ca.DM.zeros(dim))
         out = [ca.if_else(tau > 1.0, h, x) for h, x in zip(held, line, strict=True)]
         if self.approach > 0.0:
             origin = start if self.origin is None else ca.DM(self.origin)
@@ -226,6 +230,9 @@ class Gains:
     leak: float
     null: float
     regularisation: float
+    kq: float = 0.0
+    d1_q: float = 0.0
+    a1_q: float = 0.0
 
     @classmethod
     def for_arm(cls, total_mass: float, reach: float, spec, n_links: int = 1) -> Gains:
@@ -240,10 +247,14 @@ class Gains:
         model; the gain adaptations double Kp, Kv or Kj in about one second of a persistent
         error of 1% of the reach (e_ref), scaled by ``spec.adaptation``. Avoidance: the
         tracking stiffness times ``avoidance_gain`` on the error scaled to l_c = R / 10.
-        Self-motion damping: B = null_damping m l^2.
+        Self-motion damping: B = null_damping m l^2. Posture (:class:`PostureTask`, spatial
+        arms): the tracking law's structure in joint space on a typical link's inertia m l^2
+        at ``spec.posture`` rad/s (w_q): Kq = m l^2 w_q^2, integral rate
+        d1_q = m l^2 w_q^3 / (8 w_p); 0 switches it off.
         """
         m, r = float(total_mass) / n_links, float(reach)
         w, z = spec.frequency, spec.damping_ratio
+        wq = float(getattr(spec, "posture", 0.0))
         kp, kv = m * w**2, 2 * z * m * w
         e_ref = 0.01 * r
         v_ref, a_ref = e_ref * w, e_ref * w**2
@@ -257,6 +268,8 @@ class Gains:
             kp_c=spec.avoidance_gain * kp, kv_c=spec.avoidance_damping * kv,
             d1_c=rate * spec.avoidance_gain * m * w**3 / (8 * wp), length=0.1 * r, leak=0.05,
             null=spec.null_damping * m * (r / n_links) ** 2, regularisation=1e-3 * r,
+            kq=m * (r / n_links) ** 2 * wq**2,
+            d1_q=rate * m * (r / n_links) ** 2 * wq**3 / (8 * wp),
         )
 
 
@@ -290,19 +303,61 @@ def smoothstep_weight(value, j_min: float, band: float):
 
 
 @dataclass(frozen=True)
+class TaskSpace:
+    """The coordinates the tracking task controls, and their Jacobian (m, n).
+
+    Without ``orientation``: the end-effector position X (m = p, Je, eq. 2). With
+    ``orientation`` R_d (3 x 3, world from frame, held): also the end-effector frame's
+    orientation error e_o = 1/2 sum r_k x d_k (:func:`planner.robots.orientation_error`),
+    as the length ``length`` l_o times e_o (m), so that one set of Cartesian gains serves all
+    six coordinates: its rows of the task Jacobian are l_o L Jw (de_o/dt = -L Jw qd while R_d
+    is held), and a force F_o on them is the moment l_o L^T F_o (a stiffness Kp on l_o e_o is
+    Kp l_o^2 N m/rad). l_o is the arm's typical link length (reach / n): then the rotational
+    stiffness is the tracking stiffness of a typical link's mass at that radius.
+    """
+
+    orientation: FloatArray | None = None
+    length: float = 1.0
+
+    def dimension(self, dim: int) -> int:
+        """m: the position's dimension, plus 3 with an orientation held."""
+        return dim + (0 if self.orientation is None else 3)
+
+    def terms(self, arm, q):
+        """(J_task (m, n), extra error (m - p, 1)): the task Jacobian and the coordinates'
+        errors beyond the position (l_o e_o; none without an orientation)."""
+        f = arm.functions
+        je = f.jacobian(q)
+        if self.orientation is None:
+            return je, ca.SX(0, 1)
+        from planner.robots import orientation_error
+
+        e, lmat = orientation_error(f.end_effector_rotation(q), ca.DM(self.orientation))
+        return ca.vertcat(je, self.length * lmat @ f.angular_jacobian(q)), self.length * e
+
+
+@dataclass(frozen=True)
 class LawSymbols:
-    """The symbols every task may read (world frame, SI; pairs numbered i * K + j)."""
+    """The symbols every task may read (world frame, SI; pairs numbered i * K + j).
+
+    ``jacobian`` is the task Jacobian (m, n) of :class:`TaskSpace`: Je for a position task,
+    with the orientation rows l_o L Jw appended when one is held; its null space is the
+    self-motion. ``task_error`` holds the task coordinates' errors beyond the position
+    (l_o e_o, or none). ``axes`` (a, n) are the joint axes (a = 1 planar: e_z; 3 spatial).
+    """
 
     q: ca.SX  # (n, 1) rad
     qd: ca.SX  # (n, 1) rad/s
     t: ca.SX  # s
     dt: ca.SX  # s
-    joints: ca.SX  # (n+1, 2) m
-    jacobian: ca.SX  # (2, n) m/rad
+    joints: ca.SX  # (n+1, p) m
+    jacobian: ca.SX  # (m, n) m/rad: the task Jacobian
     values: ca.SX  # (nK, 1) clearance of every pair in the metric's unit
-    points: ca.SX  # (nK, 2) link critical points, m
-    directions: ca.SX  # (nK, 2) unit "away" directions, 0 where unknown
+    points: ca.SX  # (nK, p) link critical points, m
+    directions: ca.SX  # (nK, p) unit "away" directions, 0 where unknown
     located: ca.SX  # (nK, 1) 1 where the pair's critical points exist
+    axes: ca.SX | None = None  # (a, n) joint axes in the world
+    task_error: ca.SX | None = None  # (m - p, 1) m
 
     @property
     def end_effector(self) -> ca.SX:
@@ -319,27 +374,33 @@ class TaskTerm:
 
 
 class TrackingTask:
-    """End-effector tracking of X_d(t) with the adaptive law of eq. 9; torque Je^T F (eq. 6).
+    """End-effector tracking of X_d(t) with the adaptive law of eq. 9; torque J^T F (eq. 6).
 
-    States: (f, Kp, Kv, Kj) for x, then for y.
+    The task's m coordinates (:class:`TaskSpace`): the end-effector position (x, y or x, y,
+    z), then, with an orientation held, l_o e_o; errors e = (X_d - X, l_o e_o), rates
+    de = (dX_d/dt, 0) - J qd, feed-forward (d2X_d/dt2, 0).
+    States: (f, Kp, Kv, Kj) per coordinate, in that order.
     """
 
     name = "tracking"
 
-    def __init__(self, path: LinePath, gains: Gains) -> None:
-        self.path, self.gains = path, gains
+    def __init__(self, path: LinePath, gains: Gains, dimension: int = 2) -> None:
+        self.path, self.gains, self.dimension = path, gains, dimension
 
     def initial_state(self) -> FloatArray:
         g = self.gains
-        return np.array([0.0, g.kp, g.kv, g.kj] * 2)
+        return np.array([0.0, g.kp, g.kv, g.kj] * self.dimension)
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
         g = self.gains
         x_d, v_d, a_d = self.path.expressions(s.t)
-        e = x_d - s.end_effector
-        de = v_d - s.jacobian @ s.qd
+        extra = s.task_error if s.task_error is not None else ca.SX(0, 1)
+        zeros = ca.DM.zeros(extra.shape[0], 1)
+        e = ca.vertcat(x_d - s.end_effector, extra)
+        de = ca.vertcat(v_d, zeros) - s.jacobian @ s.qd
+        a_d = ca.vertcat(a_d, zeros)
         forces, nxt = [], []
-        for c in range(2):
+        for c in range(self.dimension):
             force, new = adaptive_update(
                 [state[4 * c + k] for k in range(4)], e[c], de[c], a_d[c], 1.0, s.dt,
                 kp0=g.kp, kv0=g.kv, kj0=g.kj, kj_max=g.kj_max, wp=g.wp, d1=g.d1, a1=g.a1,
@@ -366,8 +427,46 @@ class SelfMotionDamping:
         je = s.jacobian
         lam2 = self.gains.regularisation**2
         ee_rate = je @ s.qd
-        pinv_rate = je.T @ ca.solve(je @ je.T + lam2 * ca.DM.eye(2), ee_rate)
+        pinv_rate = je.T @ ca.solve(je @ je.T + lam2 * ca.DM.eye(je.shape[0]), ee_rate)
         return TaskTerm(-self.gains.null * (s.qd - pinv_rate), ca.SX(0, 1))
+
+
+class PostureTask:
+    """Holds the self-motion at a reference pose: T_h = N^T F_q (the homogeneous solution).
+
+    Gravity (and any other torque the end-effector task does not see) pushes a redundant arm
+    along its self-motion; the tracking law's f absorbs only what reaches the end effector.
+    This task adds, per joint, the adaptive law of eq. 9 in joint space on e_q = q_ref - q,
+    de_q = -qd, F_q = f_q + Kq e_q (f_q integrating r = w_p e_q + de_q, no damping term: that
+    is :class:`SelfMotionDamping`'s), and projects it into the task's null space with the
+    kinematic projector N^T = I - J^T (J J^T + lambda^2 I)^-1 J: it holds the self-motion
+    against gravity without reading g(q). States: (f, Kq, 0, 0) per joint.
+    """
+
+    name = "posture"
+
+    def __init__(self, reference: FloatArray, gains: Gains) -> None:
+        self.reference, self.gains = np.asarray(reference, dtype=float), gains
+
+    def initial_state(self) -> FloatArray:
+        return np.tile([0.0, self.gains.kq, 0.0, 0.0], self.reference.size)
+
+    def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
+        g = self.gains
+        e, de = ca.DM(self.reference) - s.q, -s.qd
+        forces, nxt = [], []
+        for j in range(self.reference.size):
+            force, new = adaptive_update(
+                [state[4 * j + k] for k in range(4)], e[j], de[j], 0.0, 1.0, s.dt,
+                kp0=g.kq, kv0=0.0, kj0=0.0, kj_max=0.0, wp=g.wp, d1=g.d1_q, a1=g.a1_q, b1=0.0,
+                g1=0.0)
+            forces.append(force)
+            nxt.extend(new)
+        je = s.jacobian
+        force = ca.vertcat(*forces)
+        lam2 = self.gains.regularisation**2
+        ranged = je.T @ ca.solve(je @ je.T + lam2 * ca.DM.eye(je.shape[0]), je @ force)
+        return TaskTerm(force - ranged, ca.vertcat(*nxt))
 
 
 class AvoidanceChannels:
@@ -440,29 +539,33 @@ class AvoidanceChannels:
 LAW_INPUTS = ["q", "qd", "t", "dt", "state", "values", "points", "directions", "located"]
 
 
-def control_law(arm, tasks: Sequence, pairs: int) -> ca.Function:
+def control_law(arm, tasks: Sequence, pairs: int, task_space: TaskSpace | None = None
+                ) -> ca.Function:
     """The whole law of eq. 12 as one Function: every task's torque, summed.
 
     Inputs: q (n), qd (n), t, dt, state (all tasks' states, concatenated), and the clearance of
-    ``pairs`` link-obstacle pairs: values (pairs), points (pairs x 2), directions (pairs x 2),
-    located (pairs). Outputs: tau (n), state_next, desired (2), active (1), avoidance_forces
-    (pairs), and one torque output per task (``torque_<name>``).
+    ``pairs`` pairs: values (pairs), points (pairs x p), directions (pairs x p), located
+    (pairs); p = 2 or 3, the arm's dimension. Outputs: tau (n), state_next, desired (p),
+    active (1), avoidance_forces (pairs), and one torque output per task
+    (``torque_<name>``). ``task_space`` gives the tracked coordinates (default: the
+    end-effector position).
     """
-    n = arm.n
+    n, dim = arm.n, arm.dim
     q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
     t, dt = ca.SX.sym("t"), ca.SX.sym("dt")
     sizes = [task.initial_state().size for task in tasks]
     state = ca.SX.sym("state", sum(sizes))
-    pts, dirs = ca.SX.sym("points", pairs, 2), ca.SX.sym("directions", pairs, 2)
+    pts, dirs = ca.SX.sym("points", pairs, dim), ca.SX.sym("directions", pairs, dim)
     values, located = ca.SX.sym("values", pairs), ca.SX.sym("located", pairs)
     f = arm.functions
-    sym = LawSymbols(q, qd, t, dt, f.joint_positions(q).T, f.jacobian(q), values, pts, dirs,
-                     located)
+    jacobian, task_error = (task_space or TaskSpace()).terms(arm, q)
+    sym = LawSymbols(q, qd, t, dt, f.joint_positions(q).T, jacobian, values, pts, dirs,
+                     located, f.joint_axes(q), task_error)
     terms, offset = [], 0
     for task, size in zip(tasks, sizes, strict=True):
         terms.append(task.term(sym, state[offset : offset + size]))
         offset += size
-    extra = {"desired": ca.DM.zeros(2), "active": ca.DM(0.0),
+    extra = {"desired": ca.DM.zeros(dim), "active": ca.DM(0.0),
              "avoidance_forces": ca.DM.zeros(pairs)}
     for term in terms:
         extra.update({k: v for k, v in term.outputs.items() if k in extra})
@@ -570,20 +673,28 @@ class ConfigurationController:
                  obstacles: Sequence[tuple[FloatArray, FloatArray]] = (),
                  metric: str = "describing", j_min: float = 0.05, band: float = 0.25,
                  avoid: bool = True, scale: float = 1.0,
-                 functions: tuple[ca.Function, ca.Function] | None = None) -> None:
+                 functions: tuple[ca.Function, ca.Function] | None = None,
+                 task_space: TaskSpace | None = None,
+                 posture: FloatArray | None = None) -> None:
         self.n, self.k = arm.n, len(obstacles)
+        self.bodies = len(arm.bodies)
+        self.dim = arm.dim
         self.scale = scale
-        self.clearance = (ClearanceEvaluator(obstacles, metric, scale, arm.n,
+        self.task_space = task_space or TaskSpace()
+        self.clearance = (ClearanceEvaluator(obstacles, metric, scale, self.bodies,
                                              arm.vertices_per_link) if obstacles else None)
-        self.tasks = [TrackingTask(path, gains), SelfMotionDamping(gains)]
+        self.tasks = [TrackingTask(path, gains, self.task_space.dimension(arm.dim)),
+                      SelfMotionDamping(gains)]
+        if posture is not None and gains.kq > 0:
+            self.tasks.append(PostureTask(posture, gains))
         if avoid and obstacles:
             centroids = [np.mean(np.asarray(v, float), axis=0) * scale for v, _ in obstacles]
             motion = [(c, np.asarray(u, float) * scale)
                       for c, (_, u) in zip(centroids, obstacles, strict=True)]
             self.tasks.append(AvoidanceChannels(arm.n, motion, j_min, band, gains))
-        self.pairs = max(self.n * self.k, 1)
+        self.pairs = max(self.bodies * self.k, 1)
         kin_f, law_f = functions or (kinematics_function(arm),
-                                     control_law(arm, self.tasks, self.pairs))
+                                     control_law(arm, self.tasks, self.pairs, self.task_space))
         self.kinematics = KinematicsEvaluator(arm, kin_f)
         self.law = law_f
         self._law = Buffered(law_f)
@@ -600,13 +711,14 @@ class ConfigurationController:
         args[4][:] = self.state
         if clearance is not None:
             args[5][:] = clearance.values.ravel()
-            args[6][:] = clearance.link_points.reshape(-1, 2).T  # column-major (pairs x 2)
-            args[7][:] = clearance.directions.reshape(-1, 2).T
+            args[6][:] = clearance.link_points.reshape(-1, self.dim).T  # column-major
+            args[7][:] = clearance.directions.reshape(-1, self.dim).T
             args[8][:] = clearance.located.ravel()
         res = dict(zip(self._outputs, self._law(), strict=True))
         self.state = res["state_next"].copy()
         parts = {name.removeprefix("torque_"): res[name].copy() for name in self._outputs
                  if name.startswith("torque_")}
-        forces = res["avoidance_forces"].copy()[: self.n * self.k].reshape(self.n, self.k)
+        forces = res["avoidance_forces"].copy()[: self.bodies * self.k].reshape(self.bodies,
+                                                                                self.k)
         return ControlOutput(res["tau"].copy(), parts, clearance, res["desired"].copy(),
                              round(float(res["active"][0])), forces, kin)

@@ -206,12 +206,14 @@ class ControlSpec:
     null_damping: float = 20.0  # 1/s: self-motion damping B = null_damping * m * l^2
     avoidance_gain: float = 2.0  # Kp_c(0) = avoidance_gain * M * w^2 * R / 10 (N at J = 0)
     avoidance_damping: float = 1.0  # Kv_c(0) = avoidance_damping * 2 M w (N s/m)
+    posture: float = 20.0  # rad/s, spatial arms: the null-space posture hold (0: off)
 
 
 @dataclass(frozen=True)
 class SimulationSpec:
     duration: float
     substeps: int = 2  # RK4 substeps per control period
+    check_stride: int = 10  # spatial arms: the mesh check measures every k-th sample (and more)
 
 
 @dataclass(frozen=True)
@@ -607,8 +609,8 @@ def from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Problem:
     control = _control(_Reader(top.get("control", {}), "control", source))
     sim_r = _Reader(top.get("simulation", {}), "simulation", source)
     total = trajectory.approach + trajectory.duration
-    sim = SimulationSpec(duration=sim_r.number("duration", total, low=0.0, strict=True),
-                         substeps=_dataclass_table(sim_r, SimulationSpec, duration=0.0).substeps)
+    sim = _dataclass_table(sim_r, SimulationSpec,
+                           duration=sim_r.number("duration", total, low=0.0, strict=True))
     top.done()
     problem = Problem(name=name, description=description, length_unit=unit, robot=robot,
                       trajectory=trajectory, obstacles=obstacles, avoidance=avoidance,

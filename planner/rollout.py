@@ -18,7 +18,7 @@ import functools
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -26,15 +26,24 @@ from numpy.typing import NDArray
 
 from planner._casadi import Buffered
 from planner._io import atomic_write
-from planner.control import ConfigurationController, Gains, LinePath
+from planner.control import ConfigurationController, Gains, LinePath, TaskSpace
 from planner.errors import InputError
 from planner.geometry import planar_clearance
+from planner.plant import plant_step
 from planner.problem import Problem, build_arm
 from planner.robots import PlanarArm
 
 __all__ = ["Summary", "Trajectory", "build_arm", "build_controller", "rollout", "write_csv"]
 
 FloatArray = NDArray[np.float64]
+
+
+@functools.lru_cache(maxsize=16)
+def plant_function(problem: Problem):
+    """The problem's plant step (:func:`planner.plant.plant_step`), built once per problem."""
+    arm = build_arm(problem)
+    comp = problem.spatial and problem.robot.gravity_compensation
+    return plant_step(arm, gravity_compensation=comp)
 
 
 @functools.lru_cache(maxsize=16)
@@ -63,20 +72,33 @@ def _functions(problem: Problem, engine: str):
 
 def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = None,
                      functions=None) -> ConfigurationController:
-    """The configuration controller of a problem (gains resolved for its arm)."""
+    """The configuration controller of a problem (gains resolved for its arm).
+
+    A spatial arm's gains scale with the mass its joints move (``arm.masses``, the URDF's
+    links) and its reach; it also gets the posture hold (``control.posture``) at q0, and with
+    ``trajectory.orientation = "hold"`` the 6-D task that keeps q0's hand orientation.
+    """
     s = problem.scale
     tr = problem.trajectory
-    x0 = arm.end_effector(np.asarray(problem.robot.q0))
+    q0 = np.asarray(problem.robot.q0, dtype=float)
+    x0 = arm.end_effector(q0)
     path = LinePath(np.asarray(tr.start) * s, np.asarray(tr.end) * s, tr.duration, tr.profile,
                     tr.approach, x0)
-    gains = Gains.for_arm(float(np.sum(problem.robot.masses)), arm.reach, problem.control,
+    spatial = problem.spatial
+    masses = arm.masses if spatial else problem.robot.masses
+    gains = Gains.for_arm(float(np.sum(masses)), arm.reach,
+                          problem.control if spatial else replace(problem.control, posture=0.0),
                           arm.n)
+    task = TaskSpace()
+    if spatial and tr.orientation == "hold":
+        task = TaskSpace(arm.end_effector_rotation(q0), arm.reach / arm.n)
     av = problem.avoidance
     return ConfigurationController(
         arm, path, gains,
         obstacles=[(np.asarray(o.vertices), np.asarray(o.velocity)) for o in problem.obstacles],
         metric=av.metric, j_min=av.j_min, band=av.band,
         avoid=av.enabled if avoid is None else avoid, scale=s, functions=functions,
+        task_space=task, posture=q0 if spatial else None,
     )
 
 
@@ -95,6 +117,19 @@ class Summary:
     setup: float  # s of wall before the first sample (arm, controller, engine Functions)
     status: str
     engine: str  # the engine that ran ("auto" resolved)
+    settle: float = 0.2  # s: tracking errors count from here
+    # Spatial arms (the mesh check, planner.verdict): inf / 0 / None for a planar arm.
+    min_self_clearance: float = math.inf  # length_unit, between the arm's own bodies
+    min_joint_margin: float = math.inf  # rad to the nearest joint limit (< 0: left it)
+    left_limits: bool = False
+    saturated: int = 0  # samples with at least one torque clipped at its effort limit
+    contact_pair: tuple[str, str] | None = None  # (body, obstacle or body) of the first contact
+
+    @property
+    def failed(self) -> bool:
+        """A collision (with an obstacle or, spatial, itself) or a joint outside its limits:
+        what ``--fail-on-collision`` exits 3 on."""
+        return self.collided or self.left_limits
 
 
 @dataclass(frozen=True)
@@ -109,6 +144,13 @@ class Trajectory:
     ``wall_time`` is the whole :func:`rollout` call (s), ``setup_time`` the part of it before
     the first sample (building arm, controller and the engine's Functions: cached per problem
     and process, so mostly a first run's cost), ``engine`` the engine that ran.
+
+    Spatial arms: ``x``, ``x_d`` have three columns; ``clearance`` is measured on the URDF's
+    collision meshes (:mod:`planner.verdict`, coal, certified; never the controller's convex
+    sets), ``self_clearance`` between the arm's own bodies, ``joint_margin`` the distance
+    (rad) of the nearest joint to its nearest limit, ``saturated`` how many joints' torque
+    the plant clipped at the URDF's effort limit (``tau`` is the command);
+    ``clearance_pairs`` / ``self_pairs`` name the pair attaining each sample's minimum.
     """
 
     problem: Problem
@@ -127,10 +169,19 @@ class Trajectory:
     setup_time: float = 0.0
     engine: str = "plain"
     link_vertices: FloatArray = field(default_factory=lambda: np.zeros(0), repr=False)
+    self_clearance: FloatArray = field(default_factory=lambda: np.zeros(0))
+    joint_margin: FloatArray = field(default_factory=lambda: np.zeros(0))
+    saturated: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    clearance_pairs: tuple[tuple[str, str], ...] = field(default=(), repr=False)
+    self_pairs: tuple[tuple[str, str], ...] = field(default=(), repr=False)
 
     @property
     def n(self) -> int:
         return self.q.shape[1]
+
+    @property
+    def spatial(self) -> bool:
+        return self.problem.spatial
 
     @property
     def ok(self) -> bool:
@@ -143,14 +194,45 @@ class Trajectory:
 
     @property
     def collided(self) -> bool:
-        """True when some link touched an obstacle (geometric clearance <= 0)."""
-        return bool(np.any(self.clearance <= 0.0))
+        """True when some link touched an obstacle (geometric clearance <= 0), or, spatial,
+        two of the arm's bodies touched."""
+        own = self.self_clearance
+        return bool(np.any(self.clearance <= 0.0) or (own.size and np.any(own <= 0.0)))
 
-    def summary(self, settle: float = 0.2) -> Summary:
+    @property
+    def left_limits(self) -> bool:
+        """True when a joint left its URDF position range (spatial arms)."""
+        return bool(self.joint_margin.size and np.any(self.joint_margin < 0.0))
+
+    def summary(self, settle: float | None = None) -> Summary:
+        """The run's numbers; tracking errors count from ``settle`` s (default 0.2 s, a
+        spatial arm's the end of the approach move if that is later)."""
+        if settle is None:
+            settle = 0.2
+            if self.spatial:
+                settle = max(settle, self.problem.trajectory.approach)
         err = self.error
         late = err[self.t >= settle] if np.any(self.t >= settle) else err
-        hits = np.flatnonzero(self.clearance <= 0.0)
+        own = self.self_clearance if self.self_clearance.size else np.full(self.t.shape,
+                                                                          math.inf)
+        touching = (self.clearance <= 0.0) | (own <= 0.0)
+        hits = np.flatnonzero(touching)
+        pair = None
+        if hits.size and self.spatial:
+            k = int(hits[0])
+            pair = (self.clearance_pairs[k] if self.clearance[k] <= 0.0 and self.clearance_pairs
+                    else self.self_pairs[k] if self.self_pairs else None)
+        spatial = {}
+        if self.spatial:
+            spatial = dict(
+                min_self_clearance=float(np.min(own)) if own.size else math.inf,
+                min_joint_margin=float(np.min(self.joint_margin)) if self.joint_margin.size
+                else math.inf,
+                left_limits=self.left_limits,
+                saturated=int(np.count_nonzero(self.saturated)),
+                contact_pair=pair)
         return Summary(
+            settle=settle, **spatial,
             min_j=float(np.min(self.J)) if self.J.size else math.inf,
             min_clearance=float(np.min(self.clearance)) if self.clearance.size else math.inf,
             collided=self.collided,
@@ -163,11 +245,18 @@ class Trajectory:
 
     def columns(self) -> list[str]:
         n = self.n
-        return (["t"] + [f"q{i + 1}" for i in range(n)] + [f"dq{i + 1}" for i in range(n)]
-                + [f"tau{i + 1}" for i in range(n)]
-                + ["x", "y", "x_d", "y_d", "J", "clearance", "active"])
+        head = (["t"] + [f"q{i + 1}" for i in range(n)] + [f"dq{i + 1}" for i in range(n)]
+                + [f"tau{i + 1}" for i in range(n)])
+        if self.spatial:
+            return head + ["x", "y", "z", "x_d", "y_d", "z_d", "J", "clearance",
+                           "self_clearance", "joint_margin", "saturated", "active"]
+        return head + ["x", "y", "x_d", "y_d", "J", "clearance", "active"]
 
     def rows(self) -> FloatArray:
+        if self.spatial:
+            return np.column_stack([self.t, self.q, self.dq, self.tau, self.x, self.x_d,
+                                    self.J, self.clearance, self.self_clearance,
+                                    self.joint_margin, self.saturated, self.active])
         return np.column_stack([self.t, self.q, self.dq, self.tau, self.x, self.x_d, self.J,
                                 self.clearance, self.active])
 
@@ -192,10 +281,11 @@ def write_csv(traj: Trajectory, path: str | Path) -> Path:
 
 
 class _Plant:
-    """x_{k+1} = step(x_k, tau_k, dt), the arm's CasADi RK4 step on preallocated buffers."""
+    """x_{k+1} = plant_step(x_k, tau_k, dt) (:mod:`planner.plant`: the arm's RK4 step on the
+    applied torque), on preallocated buffers."""
 
-    def __init__(self, arm: PlanarArm, dt: float) -> None:
-        self._f = Buffered(arm.functions.step)
+    def __init__(self, arm: PlanarArm, dt: float, function=None) -> None:
+        self._f = Buffered(function if function is not None else plant_step(arm))
         self._f.args[2][...] = dt
         self.n = arm.n
 
@@ -247,14 +337,15 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
     dt = 1.0 / problem.control.rate_hz
     total = round(problem.simulation.duration / dt)
     n = arm.n
-    plant = _Plant(arm, dt)
+    bodies, dim = len(arm.bodies), arm.dim
+    plant = _Plant(arm, dt, plant_function(problem))
     fused = None
     if fused_functions is not None:
         from planner.step import FusedStep
 
         fused = FusedStep(arm, controller, functions=fused_functions)
     x = np.concatenate([problem.robot.q0, problem.robot.dq0]).astype(float)
-    rec = _Recorder(total + 1, n, arm.vertices_per_link)
+    rec = _Recorder(total + 1, n, arm.vertices_per_link, bodies, dim)
     status, message = "completed", ""
     ran = "plain" if fused is None else engine if engine != "auto" else "fused"
     rec.setup(ran, time.perf_counter() - start_wall)
@@ -269,7 +360,7 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                 count, outs = fused.run_block(x, k, dt, controller.state)
                 count = min(count, total + 1 - k)
                 if count:
-                    x, k = _record_block(rec, outs, x, count, k, dt, s, n, controller)
+                    x, k = _record_block(rec, outs, x, count, k, dt, s, bodies, controller)
                     if progress is not None:
                         progress(k, total + 1)
                     if k > total:
@@ -287,7 +378,7 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
             if out is not None and np.all(out[6] <= 1.0):
                 x_next, state_next, tau, desired, active, values, _, ee, verts = out
                 controller.state = state_next.copy()
-                j_min, vertices = float(values.min()), verts.reshape(n, -1, 2)
+                j_min, vertices = float(values.min()), verts.reshape(bodies, -1, dim)
             else:  # the plain path; also redoes a fused sample whose certificate failed
                 step = controller.step(t, x[:n], x[n:], dt)
                 tau, desired, active, ee = step.torque, step.desired, step.active, \
@@ -311,13 +402,15 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
     return rec.trajectory(problem, status, message, start_wall)
 
 
-def _record_block(rec, outs, x, count, k, dt, s, n, controller):
+def _record_block(rec, outs, x, count, k, dt, s, bodies, controller):
     """Record ``count`` accepted samples of a horizon call; returns (state, next sample)."""
     x_next, state_next, tau, desired, active, values, _, ee, verts = outs
     states = np.vstack([x[None], x_next[: count - 1]])
+    dim = rec.dim
     rec.add_block(np.arange(k, k + count) * dt, states, tau[:count], ee[:count] / s,
                   desired[:count] / s, values[:count].min(axis=1), active[:count],
-                  verts.reshape(-1, n, verts.shape[0] // (n * x_next.shape[0]), 2)[:count] / s)
+                  verts.reshape(-1, bodies, verts.shape[0] // (bodies * x_next.shape[0]),
+                                dim)[:count] / s)
     controller.state = state_next[count - 1].copy()
     return x_next[count - 1].copy(), k + count
 
@@ -325,17 +418,18 @@ def _record_block(rec, outs, x, count, k, dt, s, n, controller):
 class _Recorder:
     """Preallocated rows of a rollout."""
 
-    def __init__(self, rows: int, n: int, v: int) -> None:
-        self.count, self.n = 0, n
+    def __init__(self, rows: int, n: int, v: int, bodies: int | None = None, dim: int = 2
+                 ) -> None:
+        self.count, self.n, self.dim = 0, n, dim
         self.engine, self.setup_time = "plain", 0.0
         self.t = np.zeros(rows)
         self.x = np.zeros((rows, 2 * n))
         self.tau = np.zeros((rows, n))
-        self.ee = np.zeros((rows, 2))
-        self.xd = np.zeros((rows, 2))
+        self.ee = np.zeros((rows, dim))
+        self.xd = np.zeros((rows, dim))
         self.j = np.zeros(rows)
         self.active = np.zeros(rows, dtype=np.int64)
-        self.vertices = np.zeros((rows, n, v, 2))
+        self.vertices = np.zeros((rows, n if bodies is None else bodies, v, dim))
 
     def add(self, t, x, tau, ee, xd, j, active, vertices) -> None:
         k = self.count
@@ -362,14 +456,41 @@ class _Recorder:
         k, n = self.count, self.n
         t = self.t[:k].copy()
         verts = self.vertices[:k].copy()
-        clearance = geometric_clearance(problem, t, verts)
+        q, tau = self.x[:k, :n].copy(), self.tau[:k].copy()
+        extra: dict = {}
+        if problem.spatial:
+            extra = _spatial_record(problem, t, q, tau)
+            clearance = extra.pop("clearance")
+        else:
+            clearance = geometric_clearance(problem, t, verts)
         return Trajectory(
-            problem=problem, t=t, q=self.x[:k, :n].copy(), dq=self.x[:k, n:].copy(),
-            tau=self.tau[:k].copy(), x=self.ee[:k].copy(), x_d=self.xd[:k].copy(),
+            problem=problem, t=t, q=q, dq=self.x[:k, n:].copy(),
+            tau=tau, x=self.ee[:k].copy(), x_d=self.xd[:k].copy(),
             J=self.j[:k].copy(), clearance=clearance, active=self.active[:k].copy(),
             status=status, message=message, wall_time=time.perf_counter() - start_wall,
-            setup_time=self.setup_time, engine=self.engine, link_vertices=verts,
+            setup_time=self.setup_time, engine=self.engine, link_vertices=verts, **extra,
         )
+
+
+def _spatial_record(problem: Problem, t: FloatArray, q: FloatArray, tau: FloatArray) -> dict:
+    """The verdict columns of a spatial rollout (:mod:`planner.verdict`): mesh clearances in
+    the problem's unit, joint-limit margins, saturation counts."""
+    from planner.plant import saturated_joints
+    from planner.verdict import spatial_verdict
+
+    arm = build_arm(problem)
+    s = problem.scale
+    obstacles = [(np.asarray(o.vertices)[None] + t[:, None, None] * np.asarray(o.velocity)) * s
+                 for o in problem.obstacles]
+    verdict = spatial_verdict(problem.robot, arm, q, obstacles,
+                              [o.name for o in problem.obstacles],
+                              self_collision=True, stride=problem.simulation.check_stride)
+    return dict(clearance=verdict.clearance / s, self_clearance=verdict.self_clearance / s,
+                joint_margin=verdict.joint_margin,
+                saturated=saturated_joints(arm, q, tau,
+                                           gravity_compensation=problem.robot.
+                                           gravity_compensation),
+                clearance_pairs=verdict.pair, self_pairs=verdict.self_pair)
 
 
 def geometric_clearance(problem: Problem, t: FloatArray, link_vertices: FloatArray
