@@ -147,8 +147,8 @@ def planar_point_jacobian(joints, link: int, x):
 @dataclass(frozen=True)
 class LinePath:
     """X_d(t) (m, 2D or 3D): an optional approach from ``origin`` to ``start`` (quintic, rest
-    to rest)
-    over ``approach`` s, then ``start`` to ``end`` over ``duration`` s, then held at ``end``.
+    to rest) over ``approach`` s, then ``start`` to ``end`` over ``duration`` s, then held at
+    ``end``.
 
     ``profile`` "linear" moves at constant velocity (the paper's X_d(t) = [282, 50 t]);
     "quintic" starts and stops at rest. One implementation, as CasADi expressions

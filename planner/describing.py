@@ -658,6 +658,7 @@ def solve_padded(
     hp: NDArray[np.float64], fp: NDArray[np.float64],
     sizes: tuple[tuple[int, ...], tuple[int, ...]], *, form: str = "paper",
     backend: str = DEFAULT_BACKEND, workspace: DescribingWorkspace | None = None,
+    pairs: tuple[tuple[int, int], ...] | None = None,
 ) -> DescribingMatrix:
     """The all-pairs solve behind :func:`describing_matrix`, for data already checked.
 
@@ -666,21 +667,26 @@ def solve_padded(
     and ``backend`` are valid; nothing is validated again. The LP data, the unpacking of the
     dual and the optimality certificate are CasADi Functions (:class:`_Batch`), so the Python
     work per call is the loop of daqp solves.
+
+    ``pairs``: only these (link, obstacle) index pairs instead of all n x K (a spatial arm's
+    self pairs: the bodies as both the "links" and the "obstacles"); the result's arrays are
+    then (P, 1, ...), row q the pair ``pairs[q]``.
     """
     if backend == "daqp" and workspace is not None:
         batch = _batch(hp.shape[0], fp.shape[0], hp.shape[1], fp.shape[1], hp.shape[2], form,
-                       sizes)
+                       sizes, pairs)
         fast = batch.warm(hp, fp, workspace)
         if fast is not None:
             return fast
-    return _solve_general(hp, fp, sizes, form, backend, workspace)
+    return _solve_general(hp, fp, sizes, form, backend, workspace, pairs)
 
 
-def _solve_general(hp, fp, sizes, form, backend, workspace) -> DescribingMatrix:
+def _solve_general(hp, fp, sizes, form, backend, workspace, pairs=None) -> DescribingMatrix:
     """:func:`solve_padded` past the warm fast path: each pair's LP by its back-end."""
     n, s, p = hp.shape
     nk, k, _ = fp.shape
-    batch = _batch(n, nk, s, k, p, form, sizes)
+    batch = _batch(n, nk, s, k, p, form, sizes, pairs)
+    plist = batch.plist
     batch.set_points(hp, fp)
     if backend == "daqp":
         batch.solve_daqp(workspace)
@@ -692,7 +698,7 @@ def _solve_general(hp, fp, sizes, form, backend, workspace) -> DescribingMatrix:
         # The dual back-ends' weights carry their regularisation (see _REG): re-solve eq. 17-18
         # exactly on their support. Right answers then pass; wrong ones still fail.
         for pair in np.flatnonzero(bad):
-            i, j = divmod(int(pair), nk)
+            i, j = plist[int(pair)]
             batch.polish(int(pair), hp[i], fp[j])
         score = batch.certify()
         bad = ~(np.isfinite(score) & (score <= 1.0)) | ~np.isfinite(batch.values)
@@ -701,7 +707,7 @@ def _solve_general(hp, fp, sizes, form, backend, workspace) -> DescribingMatrix:
         # by a plane through the origin by a thin margin, J near its jump to 2), solve the
         # pair again, exactly, on the primal.
         for pair in np.flatnonzero(bad):
-            i, j = divmod(int(pair), nk)
+            i, j = plist[int(pair)]
             batch.store(pair, BACKENDS[_FALLBACK](hp[i, : sizes[0][i]], fp[j, : sizes[1][j]],
                                                   form, (i, j)), sizes[0][i], sizes[1][j])
         score = batch.certify()
@@ -710,7 +716,7 @@ def _solve_general(hp, fp, sizes, form, backend, workspace) -> DescribingMatrix:
         pair = int(np.flatnonzero(bad)[0])
         status = batch.failed.get(pair, "answer fails the optimality check (primal residual or "
                                   "duality gap above 1e-7)")
-        raise SolverError(backend, status, divmod(pair, nk))
+        raise SolverError(backend, status, plist[pair])
     return batch.result(backend)
 
 
@@ -723,18 +729,20 @@ class _Batch:
     points and the gradient. Arrays are laid out pair-major (pair = i * K + j).
     """
 
-    def __init__(self, n, nk, s, k, p, form, sizes) -> None:
+    def __init__(self, n, nk, s, k, p, form, sizes, pairs=None) -> None:
         self.n, self.nk, self.s, self.k, self.p, self.form = n, nk, s, k, p, form
-        self.pairs, self.m = n * nk, s + k
+        self.plist = _pair_list(n, nk, pairs)
+        self.explicit = pairs is not None
+        self.pairs, self.m = len(self.plist), s + k
         self.ns = p + 2 if form == "paper" else p
-        data, unpack, finish = _batch_functions(n, nk, s, k, p, form, sizes)
+        data, unpack, finish = _batch_functions(n, nk, s, k, p, form, sizes, pairs=pairs)
         self.data, self.unpack, self.finish = Buffered(data), Buffered(unpack), Buffered(finish)
-        self._sizes_key = (n, nk, s, k, p, form, sizes)
+        self._sizes_key = (n, nk, s, k, p, form, sizes, pairs)
         self._vertex: Buffered | None = None  # built on the first warm call
         self._warm: Buffered | None = None
         self.hess = _REG * np.eye(p + 2)
         self.g = np.r_[np.zeros(p), -1.0, -1.0]
-        self.key = (n, nk, s, k, p, form)
+        self.key = (n, nk, s, k, p, form) + ((self.plist,) if self.explicit else ())
         self.sizes = sizes
         # Pair-major views of the buffers (a (dim, pairs) CasADi matrix is a C-ordered
         # (pairs, dim) array; with one pair the buffer is flat, hence the reshapes).
@@ -794,7 +802,7 @@ class _Batch:
     def solve_each(self, backend, hp, fp) -> None:
         solve = BACKENDS[backend]
         for pair in range(self.pairs):
-            i, j = divmod(pair, self.nk)
+            i, j = self.plist[pair]
             try:
                 self.store(pair, solve(hp[i], fp[j], self.form, (i, j)), self.s, self.k)
             except SolverError as exc:
@@ -856,7 +864,7 @@ class _Batch:
         """The DescribingMatrix of (values, finish's outputs); ``copy=False`` when they are
         already private (views of one fresh copy) rather than the Functions' buffers."""
         beta, mu, located, link, obstacle, gradient, slack = out
-        n, nk = self.n, self.nk
+        n, nk = (self.pairs, 1) if self.explicit else (self.n, self.nk)
 
         def own(a, *shape):
             a = a.reshape(n, nk, *shape)
@@ -871,14 +879,14 @@ class _Batch:
 _THREAD = threading.local()
 
 
-def _batch(n, nk, s, k, p, form, sizes) -> _Batch:
+def _batch(n, nk, s, k, p, form, sizes, pairs=None) -> _Batch:
     """The :class:`_Batch` of a shape, one per thread: its buffers are written and read
     around each Function call, so two threads sharing one would mix their scenes (measured:
     wrong J and failed certificates with 4 threads). The Functions themselves are shared."""
     cache = getattr(_THREAD, "batches", None)
     if cache is None:
         cache = _THREAD.batches = {}
-    key = (n, nk, s, k, p, form, sizes)
+    key = (n, nk, s, k, p, form, sizes, pairs)
     batch = cache.get(key)
     if batch is None:
         if len(cache) >= 32:  # a bound, as the lru_cache it replaces had
@@ -937,12 +945,23 @@ def _conditioning_sx(h: ca.SX, f: ca.SX, form: str):
     return centre, ca.if_else(scale > 0, scale, 1.0)
 
 
+def _pair_list(n, nk, pairs):
+    """The (link, obstacle) index pairs of a batch: ``pairs`` when given, else all n x K in
+    link-major order (pair i * K + j)."""
+    if pairs is not None:
+        return tuple(pairs)
+    return tuple((i, j) for i in range(n) for j in range(nk))
+
+
 @functools.lru_cache(maxsize=32)
-def _batch_functions(n, nk, s, k, p, form, sizes, trivial: bool = True):
+def _batch_functions(n, nk, s, k, p, form, sizes, trivial: bool = True, pairs=None):
     """(data, unpack, finish) Functions of :class:`_Batch`. ``trivial=False`` leaves the
     one-weight primal vertices out of the certificate: the warm path's multipliers are exact
-    and need no stand-in (a sixth of the instructions of the paper form's warm Function)."""
-    m, pairs = s + k, n * nk
+    and need no stand-in (a sixth of the instructions of the paper form's warm Function).
+    ``pairs``: an explicit tuple of (link, obstacle) index pairs (e.g. a spatial arm's self
+    pairs, the second body as the "obstacle"), default all n x K."""
+    plist = _pair_list(n, nk, pairs)
+    m, pairs = s + k, len(plist)
     ns = p + 2 if form == "paper" else p
     # Points enter as (p, count) matrices so that a C-ordered (count, p) array fills them.
     ht, ft = ca.SX.sym("h", p, n * s), ca.SX.sym("f", p, nk * k)
@@ -950,11 +969,10 @@ def _batch_functions(n, nk, s, k, p, form, sizes, trivial: bool = True):
     hc = (ht - ca.repmat(centre, 1, n * s)) / scale
     fc = (ft - ca.repmat(centre, 1, nk * k)) / scale
     blocks = []
-    for i in range(n):
+    for i, j in plist:
         link = ca.vertcat(hc[:, i * s : (i + 1) * s], ca.DM.ones(1, s), ca.DM.zeros(1, s))
-        for j in range(nk):
-            obs = ca.vertcat(-fc[:, j * k : (j + 1) * k], ca.DM.zeros(1, k), ca.DM.ones(1, k))
-            blocks.append(ca.horzcat(link, obs))
+        obs = ca.vertcat(-fc[:, j * k : (j + 1) * k], ca.DM.zeros(1, k), ca.DM.ones(1, k))
+        blocks.append(ca.horzcat(link, obs))
     a_t = ca.horzcat(*blocks)  # (p + 2, pairs * m): row r of pair P is column P * m + r
     lower, upper = dual_bounds(form, p)
     upper_s = ca.DM(upper)
@@ -981,15 +999,13 @@ def _batch_functions(n, nk, s, k, p, form, sizes, trivial: bool = True):
     fc2 = (ft - ca.repmat(cen, 1, nk * k)) / scl
     lo, up = dual_bounds(form, p)
     viol = []
-    for i in range(n):
-        for j in range(nk):
-            q = i * nk + j
-            zq = zt[:, q]
-            rows = ca.vertcat(hc2[:, i * s : (i + 1) * s].T @ zq[:p] + zq[p],
-                              -fc2[:, j * k : (j + 1) * k].T @ zq[:p] + zq[p + 1])
-            upq = ca.vertcat(scl * ca.DM.ones(p, 1), ca.DM.ones(2, 1)) if form == "paper" \
-                else ca.DM(up)
-            viol.append(ca.fmax(ca.mmax(rows), ca.mmax(ca.vertcat(zq - upq, ca.DM(lo) - zq))))
+    for q, (i, j) in enumerate(plist):
+        zq = zt[:, q]
+        rows = ca.vertcat(hc2[:, i * s : (i + 1) * s].T @ zq[:p] + zq[p],
+                          -fc2[:, j * k : (j + 1) * k].T @ zq[:p] + zq[p + 1])
+        upq = ca.vertcat(scl * ca.DM.ones(p, 1), ca.DM.ones(2, 1)) if form == "paper" \
+            else ca.DM(up)
+        viol.append(ca.fmax(ca.mmax(rows), ca.mmax(ca.vertcat(zq - upq, ca.DM(lo) - zq))))
     unpack = ca.Function(
         "describing_unpack", [ht, ft, zt, lamt, sc],
         [values, beta, mu, slack, znorm, w, ca.vertcat(*viol)],
@@ -1004,53 +1020,51 @@ def _batch_functions(n, nk, s, k, p, form, sizes, trivial: bool = True):
     vscale = scale_f if form == "l1" else 1.0
     outs = {name: [] for name in ("score", "beta", "mu", "located", "link", "obstacle", "grad",
                                   "slack")}
-    for i in range(n):
-        for j in range(nk):
-            q = i * nk + j
-            h, f = ht[:, i * s : (i + 1) * s], ft[:, j * k : (j + 1) * k]
-            bq, mq, sq = b_in[:, q], m_in[:, q], sl_in[:, q]
-            resid = ca.mmax(ca.fabs(h @ bq - f @ mq + sq[:p])) / scale_f
-            sb, sm = ca.sum1(bq), ca.sum1(mq)
-            if form == "paper":
-                err = ca.fmax(resid, ca.fmax(ca.fabs(sb + sq[p] - 1), ca.fabs(sm + sq[p + 1] - 1)))
-                err = ca.fmax(err, ca.fmax(-ca.mmin(sq), 0.0))
-                objective = ca.sum1(sq)
-            else:
-                err = ca.fmax(resid, ca.fmax(ca.fabs(sb - 1), ca.fabs(sm - 1)))
-                objective = ca.sum1(ca.fabs(sq))
-            gap = ca.fabs(objective - v_in[q]) / ca.fmax(vscale, ca.fabs(v_in[q]))
-            # Fixed tolerances. They used to grow with the regularisation, 10 _REG |z'| (and
-            # |z'|^2 for the gap): with |z'| ~ 400 that let J = 0.0002 through for a true 2 (a
-            # point and a tiny set 1300 units from the origin, where the regularised optimum is
-            # not the LP's). _polish takes the regularisation out of right answers instead.
-            score = ca.fmax(ca.fmax(err / _FEAS_TOL, gap / _GAP_TOL), viol_in[q] / _FEAS_TOL)
-            si, kj = sizes[0][i], sizes[1][j]
-            bf, mf, slack_out = _fold(bq, si, s), _fold(mq, kj, k), sq
-            if form == "paper" and trivial:
-                # A dual-feasible z bounds J from below by its objective, and any primal
-                # feasible point from above. The primal vertices with at most one weight in
-                # all are cheap to list (s + k + 1 of them; pairs of weights would be s k):
-                # beta = mu = 0 (objective 2); beta = e_s if h_s <= 0 (1 - sum h_s: the base
-                # link's vertex at the origin gives 1); mu = e_k if f_k >= 0. Where the dual
-                # value reaches the best of them, that point is certified optimal and is the
-                # answer: no multipliers needed (they carry the regularisation, see _REG).
-                best = _trivial_vertex(h, f, si, kj)
-                hit = ca.logic_and(v_in[q] >= best[0] - _GAP_TOL, viol_in[q] <= _FEAS_TOL)
-                score = ca.if_else(hit, viol_in[q] / _FEAS_TOL, score)
-                bf, mf = ca.if_else(hit, best[1], bf), ca.if_else(hit, best[2], mf)
-                slack_out = ca.if_else(hit, best[3], sq)
-                bq, mq, sb, sm = bf, mf, ca.sum1(bf), ca.sum1(mf)
-            outs["score"].append(score)
-            outs["slack"].append(slack_out)
-            located = ca.logic_and(sb > _POINT_TOL, sm > _POINT_TOL)
-            outs["beta"].append(bf)
-            outs["mu"].append(mf)
-            outs["located"].append(located)
-            outs["link"].append(ca.if_else(located, (h @ bq) / ca.fmax(sb, _POINT_TOL),
+    for q, (i, j) in enumerate(plist):
+        h, f = ht[:, i * s : (i + 1) * s], ft[:, j * k : (j + 1) * k]
+        bq, mq, sq = b_in[:, q], m_in[:, q], sl_in[:, q]
+        resid = ca.mmax(ca.fabs(h @ bq - f @ mq + sq[:p])) / scale_f
+        sb, sm = ca.sum1(bq), ca.sum1(mq)
+        if form == "paper":
+            err = ca.fmax(resid, ca.fmax(ca.fabs(sb + sq[p] - 1), ca.fabs(sm + sq[p + 1] - 1)))
+            err = ca.fmax(err, ca.fmax(-ca.mmin(sq), 0.0))
+            objective = ca.sum1(sq)
+        else:
+            err = ca.fmax(resid, ca.fmax(ca.fabs(sb - 1), ca.fabs(sm - 1)))
+            objective = ca.sum1(ca.fabs(sq))
+        gap = ca.fabs(objective - v_in[q]) / ca.fmax(vscale, ca.fabs(v_in[q]))
+        # Fixed tolerances. They used to grow with the regularisation, 10 _REG |z'| (and
+        # |z'|^2 for the gap): with |z'| ~ 400 that let J = 0.0002 through for a true 2 (a
+        # point and a tiny set 1300 units from the origin, where the regularised optimum is
+        # not the LP's). _polish takes the regularisation out of right answers instead.
+        score = ca.fmax(ca.fmax(err / _FEAS_TOL, gap / _GAP_TOL), viol_in[q] / _FEAS_TOL)
+        si, kj = sizes[0][i], sizes[1][j]
+        bf, mf, slack_out = _fold(bq, si, s), _fold(mq, kj, k), sq
+        if form == "paper" and trivial:
+            # A dual-feasible z bounds J from below by its objective, and any primal
+            # feasible point from above. The primal vertices with at most one weight in
+            # all are cheap to list (s + k + 1 of them; pairs of weights would be s k):
+            # beta = mu = 0 (objective 2); beta = e_s if h_s <= 0 (1 - sum h_s: the base
+            # link's vertex at the origin gives 1); mu = e_k if f_k >= 0. Where the dual
+            # value reaches the best of them, that point is certified optimal and is the
+            # answer: no multipliers needed (they carry the regularisation, see _REG).
+            best = _trivial_vertex(h, f, si, kj)
+            hit = ca.logic_and(v_in[q] >= best[0] - _GAP_TOL, viol_in[q] <= _FEAS_TOL)
+            score = ca.if_else(hit, viol_in[q] / _FEAS_TOL, score)
+            bf, mf = ca.if_else(hit, best[1], bf), ca.if_else(hit, best[2], mf)
+            slack_out = ca.if_else(hit, best[3], sq)
+            bq, mq, sb, sm = bf, mf, ca.sum1(bf), ca.sum1(mf)
+        outs["score"].append(score)
+        outs["slack"].append(slack_out)
+        located = ca.logic_and(sb > _POINT_TOL, sm > _POINT_TOL)
+        outs["beta"].append(bf)
+        outs["mu"].append(mf)
+        outs["located"].append(located)
+        outs["link"].append(ca.if_else(located, (h @ bq) / ca.fmax(sb, _POINT_TOL),
+                                       ca.DM.zeros(p, 1)))
+        outs["obstacle"].append(ca.if_else(located, (f @ mq) / ca.fmax(sm, _POINT_TOL),
                                            ca.DM.zeros(p, 1)))
-            outs["obstacle"].append(ca.if_else(located, (f @ mq) / ca.fmax(sm, _POINT_TOL),
-                                               ca.DM.zeros(p, 1)))
-            outs["grad"].append(-sb * w_in[:, q])
+        outs["grad"].append(-sb * w_in[:, q])
     finish = ca.Function(
         "describing_certify", [ht, ft, v_in, b_in, m_in, sl_in, zn_in, w_in, viol_in],
         [ca.vertcat(*outs["score"]), ca.horzcat(*outs["beta"]), ca.horzcat(*outs["mu"]),
@@ -1064,14 +1078,14 @@ def _batch_functions(n, nk, s, k, p, form, sizes, trivial: bool = True):
 
 
 @functools.lru_cache(maxsize=32)
-def _vertex_function(n, nk, s, k, p, form, sizes) -> ca.Function:
+def _vertex_function(n, nk, s, k, p, form, sizes, pairs=None) -> ca.Function:
     """``(h, f, basis) -> (ok, z, lam, scale)``: :func:`_vertex_sx` for every pair at once.
 
     ``basis`` is (p + 2 + m, (p + 2) pairs): pair q's basis in columns q (p + 2) onwards, so
     that a C-ordered (pairs, p + 2, p + 2 + m) array fills it.
     """
-    data, _, _ = _batch_functions(n, nk, s, k, p, form, sizes)
-    nz, m, pairs = p + 2, s + k, n * nk
+    data, _, _ = _batch_functions(n, nk, s, k, p, form, sizes, pairs=pairs)
+    nz, m, pairs = p + 2, s + k, len(_pair_list(n, nk, pairs))
     ht, ft = ca.SX.sym("h", p, n * s), ca.SX.sym("f", p, nk * k)
     basis = ca.SX.sym("basis", nz + m, nz * pairs)
     a_t, bu, bl, scale = data(ht, ft)
@@ -1088,11 +1102,13 @@ def _vertex_function(n, nk, s, k, p, form, sizes) -> ca.Function:
 
 
 @functools.lru_cache(maxsize=32)
-def _warm_function(n, nk, s, k, p, form, sizes) -> ca.Function:
+def _warm_function(n, nk, s, k, p, form, sizes, pairs=None) -> ca.Function:
     """``(h, f, basis) -> (ok, values, score, <finish outputs but score>)``: the basis
     re-solve, unpacking and certificate of every pair in one Function (the warm fast path)."""
-    _, unpack, finish = _batch_functions(n, nk, s, k, p, form, sizes, trivial=False)
-    vertex = _vertex_function(n, nk, s, k, p, form, sizes)
+    _, unpack, finish = _batch_functions(n, nk, s, k, p, form, sizes, trivial=False,
+                                         pairs=pairs)
+    vertex = _vertex_function(n, nk, s, k, p, form, sizes, pairs)
+    plist = _pair_list(n, nk, pairs)
     ht, ft = ca.SX.sym("h", p, n * s), ca.SX.sym("f", p, nk * k)
     basis = ca.SX.sym("basis", *vertex.size_in(2))
     ok, z, lam, scale = vertex(ht, ft, basis)
@@ -1101,7 +1117,7 @@ def _warm_function(n, nk, s, k, p, form, sizes) -> ca.Function:
     # One flag for the whole call: finite data, every basis optimal, every answer certified.
     # Counted, not max-reduced: CasADi's mmax skips NaN. Non-finite points fail here, so the
     # caller may try this before validating them.
-    pairs = n * nk
+    pairs = len(plist)
     accepted = ca.logic_and(
         ca.logic_and(ca.sum1(ok > 0.5) == pairs, ca.sum1(certified[0] <= 1.0) == pairs),
         all_finite(ht, ft, unpacked[0]))
