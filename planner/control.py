@@ -330,7 +330,7 @@ class TaskSpace:
         je = f.jacobian(q)
         if self.orientation is None:
             return je, ca.SX(0, 1)
-        from planner.robots import orientation_error
+        from planner.robots.base import orientation_error  # a kinematic helper, no model
 
         e, lmat = orientation_error(f.end_effector_rotation(q), ca.DM(self.orientation))
         return ca.vertcat(je, self.length * lmat @ f.angular_jacobian(q)), self.length * e
@@ -586,13 +586,30 @@ def _slug(name: str) -> str:
 
 @dataclass(frozen=True)
 class Clearance:
-    """Clearance of every link-obstacle pair (n, K) with critical points and directions."""
+    """Clearance of every body-obstacle pair (B, K) with critical points and directions.
+
+    Bodies are the arm's collision bodies with obstacle pairs (a planar arm: its links; a
+    spatial arm: those its joints move, :attr:`ClearanceEvaluator.bodies`). ``own``: the
+    spatial arm's self pairs the same way, shape (S, 1), the pair's second body standing for
+    the obstacle (``obstacle_points`` on it); None without self pairs.
+    """
 
     values: FloatArray  # in the metric's unit (J dimensionless, or a length in length_unit)
-    link_points: FloatArray  # (n, K, 2) m
-    obstacle_points: FloatArray  # (n, K, 2) m
+    link_points: FloatArray  # (B, K, p) m
+    obstacle_points: FloatArray  # (B, K, p) m
     located: NDArray[np.bool_]
-    directions: FloatArray  # (n, K, 2) unit vectors along which the link point raises J; 0: none
+    directions: FloatArray  # (B, K, p) unit vectors along which the link point raises J; 0: none
+    own: Clearance | None = None
+
+    def flat(self) -> tuple[FloatArray, ...]:
+        """(values (P,), link points (P, p), other points (P, p), located (P,), directions
+        (P, p)): the obstacle pairs body-major, then the self pairs, as the law takes them."""
+        parts = [self] + ([self.own] if self.own is not None else [])
+        dim = self.link_points.shape[-1]
+        return tuple(np.concatenate([np.reshape(getattr(c, name), (-1, dim) if d else (-1,))
+                                     for c in parts])
+                     for name, d in (("values", 0), ("link_points", 1), ("obstacle_points", 1),
+                                     ("located", 0), ("directions", 1)))
 
 
 @dataclass(frozen=True)
@@ -609,32 +626,59 @@ class ControlOutput:
 
 
 class ClearanceEvaluator:
-    """Clearance of every link-obstacle pair from link vertices (m) at time t, per metric.
+    """Clearance of every body-obstacle pair from body vertices (m) at time t, per metric,
+    and of a spatial arm's self pairs.
 
-    ``obstacles``: per obstacle (vertices (k, 2), velocity (2,)) in the problem's length unit;
+    ``obstacles``: per obstacle (vertices (k, p), velocity (p,)) in the problem's length unit;
     J is evaluated in that unit (``scale`` metres per unit), as the paper's J depends on it.
+    ``bodies``: the indices of the bodies paired with every obstacle (default all ``links``);
+    ``self_pairs``: body index pairs (a, b) measured against each other, b as the "obstacle"
+    (the same LP: J between two vertex sets).
     """
 
     def __init__(self, obstacles: Sequence[tuple[FloatArray, FloatArray]], metric: str,
-                 scale: float, links: int, vertices_per_link: int) -> None:
+                 scale: float, links: int, vertices_per_link: int, *,
+                 bodies: Sequence[int] | None = None,
+                 self_pairs: Sequence[tuple[int, int]] = ()) -> None:
         if metric not in ("describing", "l1", "distance"):
             raise InputError(f"metric: must be describing, l1 or distance, got {metric!r}")
         self.metric, self.scale = metric, scale
+        self.bodies = tuple(range(links)) if bodies is None else tuple(bodies)
+        self.self_pairs = tuple((int(a), int(b)) for a, b in self_pairs)
+        self.v = vertices_per_link
         verts = [np.asarray(v, dtype=float) for v, _ in obstacles]
+        self.form = "paper" if metric == "describing" else "l1"
+        self.workspace = (DescribingWorkspace(self.form)
+                          if metric != "distance" and verts else None)
+        self.self_workspace = (DescribingWorkspace(self.form)
+                               if metric != "distance" and self.self_pairs else None)
+        self.own_sizes = ((vertices_per_link,) * links, (vertices_per_link,) * links)
+        if not verts:
+            self.base, self.velocity, self.sizes = None, None, ((), ())
+            return
         k_max = max(v.shape[0] for v in verts)
         self.base = np.stack([np.vstack([v, np.repeat(v[-1:], k_max - v.shape[0], axis=0)])
                               for v in verts])
         self.velocity = np.array([np.asarray(u, dtype=float) for _, u in obstacles])
-        self.sizes = ((vertices_per_link,) * links, tuple(v.shape[0] for v in verts))
-        self.form = "paper" if metric == "describing" else "l1"
-        self.workspace = DescribingWorkspace(self.form) if metric != "distance" else None
+        self.sizes = ((vertices_per_link,) * len(self.bodies), tuple(v.shape[0] for v in verts))
+
+    @property
+    def pairs(self) -> int:
+        """Body-obstacle pairs then self pairs: the law's pair count."""
+        k = 0 if self.base is None else self.base.shape[0]
+        return len(self.bodies) * k + len(self.self_pairs)
 
     def obstacles_at(self, t: float) -> FloatArray:
-        """Padded obstacle vertices (K, k_max, 2) at time t, in the problem's unit."""
+        """Padded obstacle vertices (K, k_max, p) at time t, in the problem's unit."""
         return self.base + t * self.velocity[:, None, :]
 
     def __call__(self, vertices: FloatArray, t: float) -> Clearance:
-        links = vertices / self.scale
+        own = self._own(vertices) if self.self_pairs else None
+        if self.base is None:
+            b, dim = len(self.bodies), vertices.shape[-1]
+            return Clearance(np.zeros((b, 0)), np.zeros((b, 0, dim)), np.zeros((b, 0, dim)),
+                             np.zeros((b, 0), dtype=bool), np.zeros((b, 0, dim)), own)
+        links = vertices[list(self.bodies)] / self.scale
         obstacles = self.obstacles_at(t)
         if self.metric == "distance":
             from planner.distance import distance_matrix
@@ -650,7 +694,28 @@ class ClearanceEvaluator:
         norm = np.linalg.norm(gradient, axis=-1, keepdims=True)
         directions = np.where(norm > 0, gradient / np.where(norm > 0, norm, 1.0), 0.0)
         return Clearance(m.values, m.link_points * self.scale, m.obstacle_points * self.scale,
-                         located, directions)
+                         located, directions, own)
+
+    def _own(self, vertices: FloatArray) -> Clearance:
+        """The self pairs: J (or D) between body a and body b, b standing for the obstacle."""
+        bodies = vertices / self.scale
+        if self.metric == "distance":
+            from planner.distance import distance_matrix
+
+            parts = [distance_matrix([bodies[a]], [bodies[b]]) for a, b in self.self_pairs]
+            values = np.array([m.values[0, 0] for m in parts])[:, None]
+            link = np.stack([m.link_points[0] for m in parts])
+            other = np.stack([m.obstacle_points[0] for m in parts])
+            located = np.ones(values.shape, dtype=bool)
+            gradient = link - other
+        else:
+            m = solve_padded(bodies, bodies, self.own_sizes, form=self.form,
+                             workspace=self.self_workspace, pairs=self.self_pairs)
+            values, link, other, located, gradient = (m.values, m.link_points,
+                                                      m.obstacle_points, m.located, m.gradient)
+        norm = np.linalg.norm(gradient, axis=-1, keepdims=True)
+        directions = np.where(norm > 0, gradient / np.where(norm > 0, norm, 1.0), 0.0)
+        return Clearance(values, link * self.scale, other * self.scale, located, directions)
 
 
 class ConfigurationController:
@@ -667,6 +732,14 @@ class ConfigurationController:
         scale: metres per problem length unit.
         functions: optional replacements for the (kinematics, law) Functions, e.g. compiled
             ones (:mod:`planner.compiled`); they must have the same signatures.
+        task_space: the tracked coordinates (default the end-effector position).
+        posture: the reference pose q_ref (rad) of :class:`PostureTask` (default none).
+        self_collision: also pair the arm's bodies with each other
+            (``arm.self_collision_pairs``).
+
+    Pairs: every body a joint moves (``arm.body_joints`` >= 0: a body fixed to the base has
+    Jc = 0 and no channel could move it) against every obstacle, body-major, then the self
+    pairs.
     """
 
     def __init__(self, arm, path: LinePath, gains: Gains, *,
@@ -675,14 +748,19 @@ class ConfigurationController:
                  avoid: bool = True, scale: float = 1.0,
                  functions: tuple[ca.Function, ca.Function] | None = None,
                  task_space: TaskSpace | None = None,
-                 posture: FloatArray | None = None) -> None:
+                 posture: FloatArray | None = None, self_collision: bool = False) -> None:
         self.n, self.k = arm.n, len(obstacles)
-        self.bodies = len(arm.bodies)
+        self.body_joints = tuple(arm.body_joints)
+        self.paired = tuple(b for b, j in enumerate(self.body_joints) if j >= 0)
+        self.bodies = len(self.paired)
+        self.self_pairs = tuple(arm.self_collision_pairs) if self_collision else ()
         self.dim = arm.dim
         self.scale = scale
         self.task_space = task_space or TaskSpace()
-        self.clearance = (ClearanceEvaluator(obstacles, metric, scale, self.bodies,
-                                             arm.vertices_per_link) if obstacles else None)
+        self.clearance = (ClearanceEvaluator(obstacles, metric, scale, len(self.body_joints),
+                                             arm.vertices_per_link, bodies=self.paired,
+                                             self_pairs=self.self_pairs)
+                          if obstacles or self.self_pairs else None)
         self.tasks = [TrackingTask(path, gains, self.task_space.dimension(arm.dim)),
                       SelfMotionDamping(gains)]
         if posture is not None and gains.kq > 0:
@@ -692,7 +770,7 @@ class ConfigurationController:
             motion = [(c, np.asarray(u, float) * scale)
                       for c, (_, u) in zip(centroids, obstacles, strict=True)]
             self.tasks.append(AvoidanceChannels(arm.n, motion, j_min, band, gains))
-        self.pairs = max(self.bodies * self.k, 1)
+        self.pairs = max(self.clearance.pairs if self.clearance is not None else 0, 1)
         kin_f, law_f = functions or (kinematics_function(arm),
                                      control_law(arm, self.tasks, self.pairs, self.task_space))
         self.kinematics = KinematicsEvaluator(arm, kin_f)
@@ -710,10 +788,11 @@ class ConfigurationController:
         args[0][:], args[1][:], args[2][...], args[3][...] = q, qd, t, dt
         args[4][:] = self.state
         if clearance is not None:
-            args[5][:] = clearance.values.ravel()
-            args[6][:] = clearance.link_points.reshape(-1, self.dim).T  # column-major
-            args[7][:] = clearance.directions.reshape(-1, self.dim).T
-            args[8][:] = clearance.located.ravel()
+            values, points, _others, located, directions = clearance.flat()
+            args[5][:] = values
+            args[6][:] = points.T  # column-major (pairs x p)
+            args[7][:] = directions.T
+            args[8][:] = located
         res = dict(zip(self._outputs, self._law(), strict=True))
         self.state = res["state_next"].copy()
         parts = {name.removeprefix("torque_"): res[name].copy() for name in self._outputs

@@ -31,10 +31,12 @@ class KinematicsOnly:
 
     def __init__(self, arm):
         self.n, self.vertices_per_link, self.reach = arm.n, arm.vertices_per_link, arm.reach
+        self.dim, self.bodies, self.body_joints = arm.dim, arm.bodies, arm.body_joints
+        self.self_collision_pairs = arm.self_collision_pairs
         f = arm.functions
-        self.functions = type("F", (), {"joint_positions": f.joint_positions,
-                                        "jacobian": f.jacobian,
-                                        "link_vertices": f.link_vertices})()
+        self.functions = type("F", (), {name: getattr(f, name) for name in (
+            "joint_positions", "joint_axes", "jacobian", "link_vertices", "angular_jacobian",
+            "end_effector_rotation", "link_point_jacobians")})()
 
 
 def test_controller_never_reads_the_dynamic_model():
