@@ -64,7 +64,10 @@ __all__ = [
     "Gains",
     "LawSymbols",
     "LinePath",
+    "PairSpec",
+    "PostureTask",
     "SelfMotionDamping",
+    "TaskSpace",
     "TrackingTask",
     "adaptive_update",
     "control_law",
@@ -358,6 +361,7 @@ class LawSymbols:
     located: ca.SX  # (nK, 1) 1 where the pair's critical points exist
     axes: ca.SX | None = None  # (a, n) joint axes in the world
     task_error: ca.SX | None = None  # (m - p, 1) m
+    others: ca.SX | None = None  # (nK, p) m: the other side's critical points (obstacle, body)
 
     @property
     def end_effector(self) -> ca.SX:
@@ -469,65 +473,127 @@ class PostureTask:
         return TaskTerm(force - ranged, ca.vertcat(*nxt))
 
 
-class AvoidanceChannels:
-    """One avoidance channel per link-obstacle pair, active while J_ij < J_min (eq. 26-30).
+@dataclass(frozen=True)
+class PairSpec:
+    """One clearance pair of the law: collision body ``body`` (moved by joints 0..``joint``)
+    against obstacle ``obstacle`` (``centroid`` at t = 0, m, and ``velocity``, m/s) or, a
+    spatial arm's self pair, against body ``other`` (moved by joints 0..``other_joint``).
 
-    States per pair: (f, Kp, Kv) of its adaptive law and the last direction used (2).
-    ``obstacles``: per obstacle (centroid at t = 0 [m], velocity [m/s]).
+    The pair's critical points are x_a on ``body`` and x_b on the other side; along the unit
+    "away" direction n its row is a^T = Jc_a(x_a)^T n for an obstacle and
+    (Jc_a(x_a) - Jc_b(x_b))^T n for a self pair (the other body's point moves too: the same
+    LP, the second body standing for the obstacle, and a torque a^T F pushes both apart).
+    """
+
+    body: int
+    joint: int
+    obstacle: int = -1
+    centroid: tuple[float, ...] = ()
+    velocity: tuple[float, ...] = ()
+    other: int = -1
+    other_joint: int = -1
+
+    @property
+    def own(self) -> bool:
+        return self.other >= 0
+
+
+def point_jacobian_of(s: LawSymbols, joint: int, x):
+    """Jc (p, n) of the world point x moved by joints 0..joint (eq. 32-35, any arm)."""
+    if s.joints.shape[1] == 2:
+        return planar_point_jacobian(s.joints, joint, x)
+    from planner.robots.base import point_jacobian  # a kinematic formula, no model
+
+    return point_jacobian(s.joints.T, s.axes, joint, x)
+
+
+def pair_row(s: LawSymbols, spec: PairSpec, p: int, n_dir):
+    """(a^T (n, 1), speed away along n (m/s)) of pair ``p`` (see :class:`PairSpec`)."""
+    jc = point_jacobian_of(s, spec.joint, s.points[p, :].T)
+    if spec.own:
+        jc = jc - point_jacobian_of(s, spec.other_joint, s.others[p, :].T)
+        row = jc.T @ n_dir
+        return row, ca.dot(row, s.qd)
+    row = jc.T @ n_dir
+    return row, ca.dot(n_dir, jc @ s.qd - ca.DM(spec.velocity))
+
+
+def law_pairs(arm, paired: Sequence[int], obstacles: Sequence[tuple[FloatArray, FloatArray]],
+              self_pairs: Sequence[tuple[int, int]], scale: float) -> list[PairSpec]:
+    """The :class:`PairSpec` of every pair in the law's order: each body of ``paired``
+    against each obstacle (vertices (k, p) and velocity in the problem's unit), then the self
+    pairs."""
+    joints = arm.body_joints
+    out = []
+    for b in paired:
+        for j, (v, u) in enumerate(obstacles):
+            centroid = np.mean(np.asarray(v, float), axis=0) * scale
+            out.append(PairSpec(b, joints[b], j, tuple(centroid),
+                                tuple(np.asarray(u, float) * scale)))
+    out += [PairSpec(a, joints[a], other=b, other_joint=joints[b]) for a, b in self_pairs]
+    return out
+
+
+class AvoidanceChannels:
+    """One avoidance channel per pair, active while J_ij < J_min (eq. 26-30).
+
+    States per pair: (f, Kp, Kv) of its adaptive law and the last direction used (p).
+    ``pairs``: the :class:`PairSpec` of each pair, in the law's order.
     """
 
     name = "avoidance"
 
-    def __init__(self, n: int, obstacles: Sequence[tuple[FloatArray, FloatArray]],
-                 j_min: float, band: float, gains: Gains) -> None:
+    def __init__(self, pairs: Sequence[PairSpec], j_min: float, band: float, gains: Gains,
+                 dim: int = 2) -> None:
         if not j_min > 0:
             raise InputError(f"j_min: must be positive, got {j_min}")
         if not 0 < band <= 1:
             raise InputError(f"band: must be in (0, 1], got {band}")
-        self.n, self.obstacles = n, list(obstacles)
+        self.specs, self.dim = list(pairs), dim
         self.j_min, self.band, self.gains = j_min, band, gains
 
     @property
     def pairs(self) -> int:
-        return self.n * len(self.obstacles)
+        return len(self.specs)
 
     def initial_state(self) -> FloatArray:
         g = self.gains
-        return np.tile([0.0, g.kp_c, g.kv_c, 0.0, 0.0], self.pairs)
+        return np.tile([0.0, g.kp_c, g.kv_c] + [0.0] * self.dim, self.pairs)
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
-        g = self.gains
-        nk = len(self.obstacles)
+        g, dim = self.gains, self.dim
+        width = 3 + dim
         leak = ca.exp(-s.dt / g.leak)
-        torque = ca.SX.zeros(self.n, 1)
+        torque = ca.SX.zeros(s.q.shape[0], 1)
         nxt, forces, active = [], [], []
-        for i in range(self.n):
-            for j, (centroid, velocity) in enumerate(self.obstacles):
-                p = i * nk + j
-                st = [state[5 * p + k] for k in range(5)]
-                value = s.values[p]
-                x_c = s.points[p, :].T
-                d, mem = s.directions[p, :].T, ca.vertcat(st[3], st[4])
-                away = x_c - (ca.DM(centroid) + s.t * ca.DM(velocity))
-                away = away / ca.fmax(ca.norm_2(away), 1e-12)
-                has_d, has_mem = ca.norm_2(d) > 0, ca.norm_2(mem) > 0
-                n_dir = ca.if_else(has_d, d, ca.if_else(has_mem, mem, away))
-                w = smoothstep_weight(value, self.j_min, self.band)
-                on = ca.logic_and(w > 0, s.located[p] > 0)
-                jc = planar_point_jacobian(s.joints, i, x_c)
-                e = (self.j_min - value) / self.j_min * g.length
-                de = -ca.dot(n_dir, jc @ s.qd - ca.DM(velocity))  # eq. 29
-                law, adapted = adaptive_update(
-                    st[:3] + [0.0], e, de, 0.0, w, s.dt, kp0=g.kp_c, kv0=g.kv_c, kj0=0.0,
-                    kj_max=0.0, wp=g.wp, d1=g.d1_c, a1=0.0, b1=0.0, g1=0.0)
-                force = ca.if_else(on, ca.fmax(0.0, w * law), 0.0)
-                torque += jc.T @ (n_dir * force)
-                decayed = (st[0] * leak, g.kp_c + (st[1] - g.kp_c) * leak,
-                           g.kv_c + (st[2] - g.kv_c) * leak)
-                nxt += [ca.if_else(on, a, b) for a, b in zip(adapted[:3], decayed, strict=True)]
-                nxt += [ca.if_else(has_d, d, mem)[k] for k in range(2)]
-                forces.append(force)
-                active.append(ca.if_else(on, 1.0, 0.0))
+        for p, spec in enumerate(self.specs):
+            st = [state[width * p + k] for k in range(width)]
+            value = s.values[p]
+            x_c = s.points[p, :].T
+            d, mem = s.directions[p, :].T, ca.vertcat(*st[3:])
+            if spec.own:
+                away = x_c - s.others[p, :].T
+            else:
+                away = x_c - (ca.DM(spec.centroid) + s.t * ca.DM(spec.velocity))
+            away = away / ca.fmax(ca.norm_2(away), 1e-12)
+            has_d, has_mem = ca.norm_2(d) > 0, ca.norm_2(mem) > 0
+            n_dir = ca.if_else(has_d, d, ca.if_else(has_mem, mem, away))
+            w = smoothstep_weight(value, self.j_min, self.band)
+            on = ca.logic_and(w > 0, s.located[p] > 0)
+            row, speed = pair_row(s, spec, p, n_dir)
+            e = (self.j_min - value) / self.j_min * g.length
+            de = -speed  # eq. 29
+            law, adapted = adaptive_update(
+                st[:3] + [0.0], e, de, 0.0, w, s.dt, kp0=g.kp_c, kv0=g.kv_c, kj0=0.0,
+                kj_max=0.0, wp=g.wp, d1=g.d1_c, a1=0.0, b1=0.0, g1=0.0)
+            force = ca.if_else(on, ca.fmax(0.0, w * law), 0.0)
+            torque += row * force
+            decayed = (st[0] * leak, g.kp_c + (st[1] - g.kp_c) * leak,
+                       g.kv_c + (st[2] - g.kv_c) * leak)
+            nxt += [ca.if_else(on, a, b) for a, b in zip(adapted[:3], decayed, strict=True)]
+            nxt += [ca.if_else(has_d, d, mem)[k] for k in range(dim)]
+            forces.append(force)
+            active.append(ca.if_else(on, 1.0, 0.0))
         return TaskTerm(torque, ca.vertcat(*nxt),
                         {"avoidance_forces": ca.vertcat(*forces),
                          "active": ca.sum1(ca.vertcat(*active))})
@@ -536,7 +602,8 @@ class AvoidanceChannels:
 # --------------------------------------------------------------------------- the law
 
 
-LAW_INPUTS = ["q", "qd", "t", "dt", "state", "values", "points", "directions", "located"]
+LAW_INPUTS = ["q", "qd", "t", "dt", "state", "values", "points", "directions", "located",
+              "others"]
 
 
 def control_law(arm, tasks: Sequence, pairs: int, task_space: TaskSpace | None = None
@@ -545,7 +612,8 @@ def control_law(arm, tasks: Sequence, pairs: int, task_space: TaskSpace | None =
 
     Inputs: q (n), qd (n), t, dt, state (all tasks' states, concatenated), and the clearance of
     ``pairs`` pairs: values (pairs), points (pairs x p), directions (pairs x p), located
-    (pairs); p = 2 or 3, the arm's dimension. Outputs: tau (n), state_next, desired (p),
+    (pairs), others (pairs x p, the other side's critical points); p = 2 or 3, the arm's
+    dimension. Outputs: tau (n), state_next, desired (p),
     active (1), avoidance_forces (pairs), and one torque output per task
     (``torque_<name>``). ``task_space`` gives the tracked coordinates (default: the
     end-effector position).
@@ -557,10 +625,11 @@ def control_law(arm, tasks: Sequence, pairs: int, task_space: TaskSpace | None =
     state = ca.SX.sym("state", sum(sizes))
     pts, dirs = ca.SX.sym("points", pairs, dim), ca.SX.sym("directions", pairs, dim)
     values, located = ca.SX.sym("values", pairs), ca.SX.sym("located", pairs)
+    others = ca.SX.sym("others", pairs, dim)
     f = arm.functions
     jacobian, task_error = (task_space or TaskSpace()).terms(arm, q)
     sym = LawSymbols(q, qd, t, dt, f.joint_positions(q).T, jacobian, values, pts, dirs,
-                     located, f.joint_axes(q), task_error)
+                     located, f.joint_axes(q), task_error, others)
     terms, offset = [], 0
     for task, size in zip(tasks, sizes, strict=True):
         terms.append(task.term(sym, state[offset : offset + size]))
@@ -573,8 +642,8 @@ def control_law(arm, tasks: Sequence, pairs: int, task_space: TaskSpace | None =
     names_out = ["tau", "state_next", *extra, *(f"torque_{_slug(t.name)}" for t in tasks)]
     outs = [tau, ca.vertcat(*(term.next_state for term in terms)), *extra.values(),
             *(term.torque for term in terms)]
-    return ca.Function("control_law", [q, qd, t, dt, state, values, pts, dirs, located], outs,
-                       LAW_INPUTS, names_out, {"cse": True})
+    return ca.Function("control_law", [q, qd, t, dt, state, values, pts, dirs, located,
+                                        others], outs, LAW_INPUTS, names_out, {"cse": True})
 
 
 def _slug(name: str) -> str:
@@ -765,11 +834,9 @@ class ConfigurationController:
                       SelfMotionDamping(gains)]
         if posture is not None and gains.kq > 0:
             self.tasks.append(PostureTask(posture, gains))
-        if avoid and obstacles:
-            centroids = [np.mean(np.asarray(v, float), axis=0) * scale for v, _ in obstacles]
-            motion = [(c, np.asarray(u, float) * scale)
-                      for c, (_, u) in zip(centroids, obstacles, strict=True)]
-            self.tasks.append(AvoidanceChannels(arm.n, motion, j_min, band, gains))
+        self.specs = law_pairs(arm, self.paired, obstacles, self.self_pairs, scale)
+        if avoid and self.specs:
+            self.tasks.append(AvoidanceChannels(self.specs, j_min, band, gains, arm.dim))
         self.pairs = max(self.clearance.pairs if self.clearance is not None else 0, 1)
         kin_f, law_f = functions or (kinematics_function(arm),
                                      control_law(arm, self.tasks, self.pairs, self.task_space))
@@ -788,11 +855,12 @@ class ConfigurationController:
         args[0][:], args[1][:], args[2][...], args[3][...] = q, qd, t, dt
         args[4][:] = self.state
         if clearance is not None:
-            values, points, _others, located, directions = clearance.flat()
+            values, points, others, located, directions = clearance.flat()
             args[5][:] = values
             args[6][:] = points.T  # column-major (pairs x p)
             args[7][:] = directions.T
             args[8][:] = located
+            args[9][:] = others.T
         res = dict(zip(self._outputs, self._law(), strict=True))
         self.state = res["state_next"].copy()
         parts = {name.removeprefix("torque_"): res[name].copy() for name in self._outputs

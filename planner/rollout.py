@@ -66,7 +66,8 @@ def _functions(problem: Problem, engine: str):
     names = ("lp_data", "closed_loop", "warm_loop", "horizon")[: 4 if block else 3]
     fused = load_library(key, names) if key is not None and fusable else None
     if fused is None:  # built (and, compiled, cached on disk for the next process)
-        fused = FusedStep(arm, ctl, compiled=compiled, block=block, library_key=key).functions
+        fused = FusedStep(arm, ctl, compiled=compiled, block=block, library_key=key,
+                          plant_function=plant_function(problem)).functions
     return law, tuple(fused)
 
 
@@ -99,6 +100,7 @@ def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = N
         metric=av.metric, j_min=av.j_min, band=av.band,
         avoid=av.enabled if avoid is None else avoid, scale=s, functions=functions,
         task_space=task, posture=q0 if spatial else None,
+        self_collision=spatial and av.self_collision,
     )
 
 
@@ -384,7 +386,7 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                 tau, desired, active, ee = step.torque, step.desired, step.active, \
                     step.kinematics.end_effector
                 vertices = step.kinematics.vertices
-                j_min = float(np.min(step.clearance.values)) if step.clearance is not None \
+                j_min = float(np.min(step.clearance.flat()[0])) if step.clearance is not None \
                     else math.inf
                 x_next = plant(x, tau) if k < total else x
             if not np.all(np.isfinite(tau)):

@@ -41,6 +41,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
@@ -48,109 +49,219 @@ import numpy as np
 
 from planner._casadi import Buffered, all_finite
 from planner.control import ConfigurationController
-from planner.describing import _REG, DescribingWorkspace, _batch_functions, _vertex_function
+from planner.describing import (
+    _REG,
+    DescribingWorkspace,
+    _batch_functions,
+    _pair_list,
+    _vertex_function,
+)
 from planner.errors import InputError, PlannerError
 
 __all__ = ["FusedController", "FusedStep", "cache_dir", "compile_functions", "library_key",
            "load_library"]
 
 
+@dataclass
+class _Group:
+    """One batch of LP pairs of the fused step (:func:`planner.describing._batch_functions`):
+    the body-obstacle pairs (``kind`` "obstacles": the paired bodies against every obstacle)
+    or a spatial arm's self pairs (``kind`` "self": all bodies against all bodies, only
+    ``pairs``). ``workspace`` is the controller's own (its bases and daqp states)."""
+
+    kind: str
+    n: int
+    nk: int
+    s: int
+    k: int
+    sizes: tuple
+    pairs: tuple | None
+    bodies: tuple[int, ...]
+    workspace: DescribingWorkspace
+    key: tuple
+
+    @property
+    def count(self) -> int:
+        return len(_pair_list(self.n, self.nk, self.pairs))
+
+    @property
+    def m(self) -> int:
+        return self.s + self.k
+
+
+def _groups(arm, controller: ConfigurationController, p: int) -> list[_Group]:
+    """The LP batches of a controller's pairs, in the law's pair order."""
+    clr = controller.clearance
+    v = arm.vertices_per_link
+    out = []
+    if clr.base is not None:
+        nk, kmax = clr.base.shape[0], clr.base.shape[1]
+        n = len(clr.bodies)
+        out.append(_Group("obstacles", n, nk, v, kmax, clr.sizes, None, clr.bodies,
+                          clr.workspace, (n, nk, v, kmax, p, clr.form)))
+    if clr.self_pairs:
+        b = len(arm.bodies)
+        out.append(_Group("self", b, b, v, v, clr.own_sizes, clr.self_pairs, tuple(range(b)),
+                          clr.self_workspace,
+                          (b, b, v, v, p, clr.form, _pair_list(b, b, clr.self_pairs))))
+    return out
+
+
 class FusedStep:
     """``lp_data`` and ``closed_loop`` (see the module docstring) for one problem's loop.
 
     Args:
-        arm: the plant's :class:`planner.robots.PlanarArm` (SI).
+        arm: the plant's arm (:class:`planner.robots.PlanarArm` or
+            :class:`~planner.robots.SpatialArm`, SI).
         controller: the :class:`ConfigurationController` whose law and states are used.
         compiled: code-generate both Functions to C, compile them with the system's C
             compiler and load the shared library (raises :class:`PlannerError` without one).
+        plant_function: the plant's ``(x, tau, dt) -> x_next`` (default
+            :func:`planner.plant.plant_step` of the arm: its torques saturated at the effort
+            limits), as the plain path integrates it.
+
+    The pairs come in groups (body-obstacle pairs, then a spatial arm's self pairs), each an
+    LP batch with its own bases; ``workspace`` is the first group's.
     """
 
     def __init__(self, arm, controller: ConfigurationController, *, compiled: bool = False,
                  block: int = 0, plant: bool = True, library_key: str | None = None,
-                 functions: tuple[ca.Function, ...] | None = None) -> None:
+                 functions: tuple[ca.Function, ...] | None = None,
+                 plant_function: ca.Function | None = None) -> None:
         clr = controller.clearance
         if clr is None or clr.metric == "distance":
             raise PlannerError("the fused step needs obstacles and an LP metric (describing "
                                "or l1); the distance metric runs on the plain path")
-        n, v = arm.n, arm.vertices_per_link
-        nk, kmax = clr.base.shape[0], clr.base.shape[1]
-        self.pairs, self.m, self.p, self.n = n * nk, v + kmax, 2, n
+        self.p = arm.dim
+        self.groups = _groups(arm, controller, self.p)
+        self.n = arm.n
+        self.pairs = sum(g.count for g in self.groups)
+        self.m = self.groups[0].m
         if block and not plant:
             raise PlannerError("block: a horizon of samples needs the plant (plant=True)")
         self.plant, self._library_key = plant, library_key
+        self._plant_function = plant_function
         self.functions = functions or self._build(arm, controller, compiled, block)
         self.lp_data, self.closed_loop, self.warm_loop = self.functions[:3]
         self._data, self._loop = Buffered(self.lp_data), Buffered(self.closed_loop)
         self._warm = Buffered(self.warm_loop)
         self.block = self.functions[3].size_in(1)[1] if len(self.functions) > 3 else 0
         self._horizon = Buffered(self.functions[3]) if self.block else None
-        self.workspace = DescribingWorkspace(clr.form)
-        self._hess = _REG * np.eye(4)
-        self._g = np.array([0.0, 0.0, -1.0, -1.0])
-        self._z = self._loop.args[4].reshape(self.pairs, 4)
-        self._lam = self._loop.args[5].reshape(self.pairs, 4 + self.m)
-        self._key = ("fused", self.pairs, self.m)
+        self.workspace = self.groups[0].workspace
+        nz = self.p + 2
+        self._hess = _REG * np.eye(nz)
+        self._g = np.r_[np.zeros(self.p), -1.0, -1.0]
+        # Per group: views of closed_loop's z and lam inputs (after x, t, dt, state).
+        self._z = [self._loop.args[4 + 3 * i].reshape(g.count, nz)
+                   for i, g in enumerate(self.groups)]
+        self._lam = [self._loop.args[5 + 3 * i].reshape(g.count, nz + g.m)
+                     for i, g in enumerate(self.groups)]
+        self._outs = len(self.closed_loop.name_out())
 
     def _build(self, arm, controller, compiled: bool, block: int) -> tuple[ca.Function, ...]:
-        clr = controller.clearance
-        n, v = arm.n, arm.vertices_per_link
-        nk, kmax = clr.base.shape[0], clr.base.shape[1]
-        data, unpack, finish = _batch_functions(n, nk, v, kmax, 2, clr.form, clr.sizes)
-        scale = controller.scale
+        from planner.plant import plant_step
 
+        clr = controller.clearance
+        n, v, p = arm.n, arm.vertices_per_link, self.p
+        scale = controller.scale
         x, t, dt = ca.SX.sym("x", 2 * n), ca.SX.sym("t"), ca.SX.sym("dt")
         q, qd = x[:n], x[n:]
-        ht = arm.functions.link_vertices(q) / scale  # (2, n v) in the problem's unit
-        base = ca.DM(clr.base.reshape(-1, 2).T)
-        vel = ca.DM(np.repeat(clr.velocity, kmax, axis=0).T)
-        ft = base + t * vel
-        a_t, bu, bl, lp_scale = data(ht, ft)
-        lp_data = ca.Function("lp_data", [x, t], [a_t, bu, bl, lp_scale], ["x", "t"],
-                              ["A", "bu", "bl", "scale"], {"cse": True})
+        vt = arm.functions.link_vertices(q) / scale  # (p, B v) in the problem's unit
+
+        def columns(bodies):
+            return ca.horzcat(*[vt[:, b * v : (b + 1) * v] for b in bodies])
+
+        ft_obs = None
+        if clr.base is not None:
+            kmax = clr.base.shape[1]
+            base = ca.DM(clr.base.reshape(-1, p).T)
+            vel = ca.DM(np.repeat(clr.velocity, kmax, axis=0).T)
+            ft_obs = base + t * vel
+        data_in, fns = [], []
+        for g in self.groups:
+            ht = columns(g.bodies)
+            ft = ft_obs if g.kind == "obstacles" else columns(range(len(arm.bodies)))
+            data_in.append((ht, ft))
+            fns.append(_batch_functions(g.n, g.nk, g.s, g.k, p, clr.form, g.sizes,
+                                        pairs=g.pairs))
+        lp_outs = []
+        for (ht, ft), (data, _, _) in zip(data_in, fns, strict=True):
+            lp_outs.extend(data(ht, ft))
+        names = [f"{nm}{i}" for i in range(len(self.groups)) for nm in ("A", "bu", "bl", "scale")]
+        lp_data = ca.Function("lp_data", [x, t], lp_outs, ["x", "t"], names, {"cse": True})
 
         state = ca.SX.sym("state", controller.state.size)
+        step = self._plant_function or plant_step(arm)
 
-        def sample_outputs(z, lam, sc, finish) -> list:
-            """The sample from the LPs' (z, lam): certificate, law, plant step, records."""
-            values, beta, mu, slack, znorm, w, viol = unpack(ht, ft, z, lam, sc)
-            score, _, _, located, link, _, grad, _ = finish(ht, ft, values, beta, mu, slack,
-                                                            znorm, w, viol)
+        def sample_outputs(solutions, finishes) -> list:
+            """The sample from each group's (z, lam, scale): certificate, law, plant step."""
+            values, scores, located, links, others, grads = [], [], [], [], [], []
+            for (ht, ft), (_, unpack, _), finish, (z, lam, sc) in zip(
+                    data_in, fns, finishes, solutions, strict=True):
+                val, beta, mu, slack, znorm, w, viol = unpack(ht, ft, z, lam, sc)
+                score, _, _, loc, link, other, grad, _ = finish(ht, ft, val, beta, mu, slack,
+                                                                znorm, w, viol)
+                values.append(val)
+                scores.append(score)
+                located.append(loc)
+                links.append(link)
+                others.append(other)
+                grads.append(grad)
+            values, score = ca.vertcat(*values), ca.vertcat(*scores)
+            located, link, grad = ca.vertcat(*located), ca.horzcat(*links), ca.horzcat(*grads)
+            other = ca.horzcat(*others)
             norm = ca.sqrt(ca.sum1(grad**2))
-            directions = grad / ca.repmat(ca.fmax(norm, 1e-300), 2, 1) * ca.repmat(norm > 0, 2,
+            directions = grad / ca.repmat(ca.fmax(norm, 1e-300), p, 1) * ca.repmat(norm > 0, p,
                                                                                    1)
             law = controller.law(q=q, qd=qd, t=t, dt=dt, state=state, values=values,
                                  points=(link * scale).T, directions=directions.T,
-                                 located=located)
+                                 located=located, others=(other * scale).T)
             # Without the plant (a controller for a real robot) x_next is x itself.
-            x_next = arm.functions.step(x, law["tau"], dt) if self.plant else x
+            x_next = step(x, law["tau"], dt) if self.plant else x
             return [x_next, law["state_next"], law["tau"], law["desired"], law["active"],
                     values, score, arm.functions.joint_positions(q)[:, -1],
                     arm.functions.link_vertices(q)]
 
-        z = ca.SX.sym("z", 4, self.pairs)
-        lam = ca.SX.sym("lam", 4 + self.m, self.pairs)
-        sc = ca.SX.sym("scale")
+        nz = p + 2
+        cold_in, cold_names, solutions = [], [], []
+        for i, g in enumerate(self.groups):
+            z = ca.SX.sym(f"z{i}", nz, g.count)
+            lam = ca.SX.sym(f"lam{i}", nz + g.m, g.count)
+            sc = ca.SX.sym(f"scale{i}")
+            cold_in += [z, lam, sc]
+            cold_names += [f"z{i}", f"lam{i}", f"scale{i}"]
+            solutions.append((z, lam, sc))
+        out_names = ["x_next", "state_next", "tau", "desired", "active", "values", "score", "ee",
+                     "vertices"]
         closed_loop = ca.Function(
-            "closed_loop", [x, t, dt, state, z, lam, sc], sample_outputs(z, lam, sc, finish),
-            ["x", "t", "dt", "state", "z", "lam", "scale"],
-            ["x_next", "state_next", "tau", "desired", "active", "values", "score", "ee",
-             "vertices"], {"cse": True})
+            "closed_loop", [x, t, dt, state, *cold_in],
+            sample_outputs(solutions, [finish for _, _, finish in fns]),
+            ["x", "t", "dt", "state", *cold_names], out_names, {"cse": True})
 
         # The warm sample: every pair's LP re-solved on its last basis inside the Function;
         # its multipliers are exact, so the certificate needs no one-weight stand-ins.
-        vertex = _vertex_function(n, nk, v, kmax, 2, clr.form, clr.sizes)
-        basis = ca.SX.sym("basis", *vertex.size_in(2))
-        ok, zb, lamb, scb = vertex(ht, ft, basis)
-        _, _, finish_warm = _batch_functions(n, nk, v, kmax, 2, clr.form, clr.sizes,
-                                             trivial=False)
-        outs = sample_outputs(zb, lamb, scb, finish_warm)
+        bases, warm_solutions, warm_finishes, oks, extra, extra_names = [], [], [], [], [], []
+        for i, ((ht, ft), g) in enumerate(zip(data_in, self.groups, strict=True)):
+            vertex = _vertex_function(g.n, g.nk, g.s, g.k, p, clr.form, g.sizes, g.pairs)
+            basis = ca.SX.sym(f"basis{i}", *vertex.size_in(2))
+            ok, zb, lamb, scb = vertex(ht, ft, basis)
+            bases.append(basis)
+            warm_solutions.append((zb, lamb, scb))
+            warm_finishes.append(_batch_functions(g.n, g.nk, g.s, g.k, p, clr.form, g.sizes,
+                                                  trivial=False, pairs=g.pairs)[2])
+            oks.append(ok)
+            extra += [ok, zb, lamb]
+            extra_names += [f"ok{i}", f"z{i}", f"lam{i}"]
+        outs = sample_outputs(warm_solutions, warm_finishes)
+        ok_all = ca.vertcat(*oks)
         # Counted, not max-reduced: CasADi's mmax skips NaN (see planner._casadi.all_finite).
-        accepted = ca.logic_and(ca.sum1(ok > 0.5) == self.pairs,
+        accepted = ca.logic_and(ca.sum1(ok_all > 0.5) == self.pairs,
                                 ca.sum1(outs[6] <= 1.0) == self.pairs)
+        basis_names = [f"basis{i}" for i in range(len(self.groups))]
         warm_loop = ca.Function(
-            "warm_loop", [x, t, dt, state, basis], [*outs, accepted, ok, zb, lamb],
-            ["x", "t", "dt", "state", "basis"],
-            [*closed_loop.name_out(), "accepted", "ok", "z", "lam"], {"cse": True})
+            "warm_loop", [x, t, dt, state, *bases], [*outs, accepted, *extra],
+            ["x", "t", "dt", "state", *basis_names], [*out_names, "accepted", *extra_names],
+            {"cse": True})
         functions = [lp_data, closed_loop, warm_loop]
         if block:
             # A block of samples with no Python in between: warm_loop accumulated over
@@ -158,9 +269,9 @@ class FusedStep:
             # requiring a finite state and torque so that the first bad sample shows.
             finite = all_finite(outs[0], outs[2])
             sample = ca.Function(
-                "warm_sample", [x, t, dt, state, basis],
+                "warm_sample", [x, t, dt, state, *bases],
                 [*outs[:9], ca.logic_and(accepted, finite)],
-                ["x", "t", "dt", "state", "basis"], [*closed_loop.name_out(), "accepted"],
+                ["x", "t", "dt", "state", *basis_names], [*out_names, "accepted"],
                 {"cse": True})
             acc = sample.mapaccum("horizon_samples", block, [0, 3], [0, 1])
             ins = [ca.MX.sym(nm, *sample.size_in(i)) for i, nm in enumerate(sample.name_in())]
@@ -171,6 +282,11 @@ class FusedStep:
             functions = compile_functions(functions, self._library_key)
         return tuple(functions)
 
+    def _fresh(self) -> bool:
+        """Every group's workspace holds bases of this step's shape."""
+        return all(g.workspace._key == g.key and g.workspace.basis is not None
+                   for g in self.groups)
+
     def __call__(self, x: np.ndarray, t: float, dt: float, state: np.ndarray):
         """One sample. Returns the output arrays of ``closed_loop`` (views; copy to keep).
 
@@ -178,23 +294,31 @@ class FusedStep:
         ``warm_loop``; otherwise the stale pairs are solved by daqp, which renews their bases,
         and the sample is evaluated by ``lp_data`` and ``closed_loop``.
         """
-        ws = self.workspace
-        if ws._key == self._key:
+        nz = self.p + 2
+        if self._fresh():
             args = self._warm.args
             args[0][:], args[1][...], args[2][...], args[3][:] = x, t, dt, state
-            args[4].reshape(-1)[:] = ws.basis.reshape(-1)
+            for i, g in enumerate(self.groups):
+                args[4 + i].reshape(-1)[:] = g.workspace.basis.reshape(-1)
             out = self._warm()
-            if out[9][()] > 0.5:
-                ws.stats["vertex"] += self.pairs
-                return out[:9]
-            ok, z, lam = out[10:]
-            todo = np.flatnonzero(np.ravel(ok) < 0.5)
-            self._z[:] = z.reshape(self.pairs, 4)
-            self._lam[:] = lam.reshape(self.pairs, 4 + self.m)
-            ws.stats["vertex"] += self.pairs - len(todo)
+            k = self._outs
+            if out[k][()] > 0.5:
+                for g in self.groups:
+                    g.workspace.stats["vertex"] += g.count
+                return out[:k]
+            todo = []
+            for i, g in enumerate(self.groups):
+                ok, z, lam = out[k + 1 + 3 * i : k + 4 + 3 * i]
+                stale = np.flatnonzero(np.ravel(ok) < 0.5)
+                self._z[i][:] = z.reshape(g.count, nz)
+                self._lam[i][:] = lam.reshape(g.count, nz + g.m)
+                g.workspace.stats["vertex"] += g.count - len(stale)
+                todo.append(stale)
         else:
-            ws.reset(self._key, self.pairs, 4, self.m)
-            todo = range(self.pairs)
+            todo = []
+            for g in self.groups:
+                g.workspace.reset(g.key, g.count, nz, g.m)
+                todo.append(range(g.count))
         return self.solve(x, t, dt, state, todo)
 
     def run_block(self, x: np.ndarray, k0: int, dt: float, state: np.ndarray
@@ -206,40 +330,47 @@ class FusedStep:
         outputs of all ``block`` samples, one row per sample (rows from c on are invalid:
         the caller redoes sample k0 + c with :meth:`__call__`, which renews the bases).
         """
-        ws = self.workspace
-        if self._horizon is None or ws._key != self._key:
+        if self._horizon is None or not self._fresh():
             return 0, []
-        if np.count_nonzero(ws.basis) < ws.basis.shape[0] * ws.basis.shape[1]:
-            return 0, []  # a pair without a basis would end the block at once: not worth it
+        for g in self.groups:  # a pair without a basis would end the block at once
+            if np.count_nonzero(g.workspace.basis) < (g.workspace.basis.shape[0]
+                                                       * g.workspace.basis.shape[1]):
+                return 0, []
         args = self._horizon.args
         args[0][:], args[2][...], args[3][:] = x, dt, state
         args[1].reshape(-1)[:] = np.arange(k0, k0 + self.block) * dt  # k dt, as the loop
-        args[4].reshape(-1)[:] = ws.basis.reshape(-1)
+        for i, g in enumerate(self.groups):
+            args[4 + i].reshape(-1)[:] = g.workspace.basis.reshape(-1)
         out = self._horizon()
-        bad = np.flatnonzero(out[9] < 0.5)
+        k = self._outs
+        bad = np.flatnonzero(out[k] < 0.5)
         count = int(bad[0]) if bad.size else self.block
-        ws.stats["vertex"] += count * self.pairs
-        return count, out[:9]
+        for g in self.groups:
+            g.workspace.stats["vertex"] += count * g.count
+        return count, out[:k]
 
     def solve(self, x: np.ndarray, t: float, dt: float, state: np.ndarray, todo) -> list:
-        """The sample with the pairs ``todo`` solved by daqp (the rest keep ``_z``, ``_lam``)."""
+        """The sample with each group's pairs ``todo[i]`` solved by daqp (the rest keep their
+        ``_z``, ``_lam``)."""
         self._data.args[0][:] = x
         self._data.args[1][...] = t
-        a, bu, bl, lp_scale = self._data()
-        m = self.m
-        for pair in todo:
-            sol, _, flag, info = self.workspace.solve(pair, self._hess, self._g,
-                                                      a[pair * m : (pair + 1) * m], bu, bl,
-                                                      self._key)
-            if flag < 1:  # NaN fails the certificate: the rollout redoes the sample exactly
-                self._z[pair] = np.nan
-                self._lam[pair] = np.nan
-                continue
-            self._z[pair] = sol
-            self._lam[pair] = info["lam"]
+        lp = self._data()
         args = self._loop.args
+        for i, g in enumerate(self.groups):
+            a, bu, bl, lp_scale = lp[4 * i : 4 * i + 4]
+            m = g.m
+            for pair in todo[i]:
+                sol, _, flag, info = g.workspace.solve(pair, self._hess, self._g,
+                                                       a[pair * m : (pair + 1) * m], bu, bl,
+                                                       g.key)
+                if flag < 1:  # NaN fails the certificate: the rollout redoes the sample exactly
+                    self._z[i][pair] = np.nan
+                    self._lam[i][pair] = np.nan
+                    continue
+                self._z[i][pair] = sol
+                self._lam[i][pair] = info["lam"]
+            args[6 + 3 * i][...] = lp_scale
         args[0][:], args[1][...], args[2][...], args[3][:] = x, t, dt, state
-        args[6][...] = lp_scale
         return self._loop()
 
 

@@ -101,8 +101,13 @@ def test_fused_step_certifies_its_lps_and_matches_the_controller(plain):
     assert np.all(score <= 1.0)  # certified (a failure would send the rollout to ctl.step)
     assert np.allclose(values, ref.clearance.values.ravel(), atol=1e-9)
     assert np.allclose(out[2], ref.torque, atol=1e-9)
-    again = step(x, plain.t[k], 1e-3, state)  # now on the bases the first call left
-    assert step.workspace.stats["vertex"] == step.pairs
+    # The fused step shares the controller's workspace (a redo on the plain path must see
+    # the same bases), so the plain step above left its bases there too.
+    assert step.workspace is ctl.clearance.workspace
+    before = dict(step.workspace.stats)
+    again = step(x, plain.t[k], 1e-3, state)  # now on the bases the first calls left
+    assert step.workspace.stats["vertex"] == before["vertex"] + step.pairs
+    assert step.workspace.stats["daqp"] == before["daqp"]
     np.testing.assert_allclose(again[2], out[2], rtol=0, atol=1e-9)
 
 
