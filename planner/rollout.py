@@ -51,7 +51,7 @@ def _functions(problem: Problem, engine: str):
     """The CasADi Functions of a problem's loop, built once per problem and engine (they hold
     no state): (kinematics, law) for the controller and, unless the engine is "plain" or the
     problem cannot be fused, (lp_data, closed_loop) for the fused step."""
-    from planner.step import FusedStep, library_key, load_library
+    from planner.step import FusedStep, function_names, library_key, load_library
 
     arm = build_arm(problem)
     ctl = build_controller(problem, arm, functions=None)
@@ -63,7 +63,7 @@ def _functions(problem: Problem, engine: str):
     compiled, block = engine in ("compiled", "horizon"), HORIZON_BLOCK if engine == "horizon" \
         else 0
     key = library_key(repr(problem), f"block={block}") if compiled else None
-    names = ("lp_data", "closed_loop", "warm_loop", "horizon")[: 4 if block else 3]
+    names = function_names(arm, block)
     fused = load_library(key, names) if key is not None and fusable else None
     if fused is None:  # built (and, compiled, cached on disk for the next process)
         fused = FusedStep(arm, ctl, compiled=compiled, block=block, library_key=key,
@@ -347,7 +347,9 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
 
         fused = FusedStep(arm, controller, functions=fused_functions)
     x = np.concatenate([problem.robot.q0, problem.robot.dq0]).astype(float)
-    rec = _Recorder(total + 1, n, arm.vertices_per_link, bodies, dim)
+    # A spatial rollout is judged on q (planner.verdict): its vertex sets are not recorded.
+    keep = 0 if problem.spatial else arm.vertices_per_link
+    rec = _Recorder(total + 1, n, keep, bodies, dim)
     status, message = "completed", ""
     ran = "plain" if fused is None else engine if engine != "auto" else "fused"
     rec.setup(ran, time.perf_counter() - start_wall)
@@ -385,7 +387,7 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                 step = controller.step(t, x[:n], x[n:], dt)
                 tau, desired, active, ee = step.torque, step.desired, step.active, \
                     step.kinematics.end_effector
-                vertices = step.kinematics.vertices
+                vertices = step.kinematics.vertices[:, :keep]
                 j_min = float(np.min(step.clearance.flat()[0])) if step.clearance is not None \
                     else math.inf
                 x_next = plant(x, tau) if k < total else x
@@ -411,8 +413,8 @@ def _record_block(rec, outs, x, count, k, dt, s, bodies, controller):
     dim = rec.dim
     rec.add_block(np.arange(k, k + count) * dt, states, tau[:count], ee[:count] / s,
                   desired[:count] / s, values[:count].min(axis=1), active[:count],
-                  verts.reshape(-1, bodies, verts.shape[0] // (bodies * x_next.shape[0]),
-                                dim)[:count] / s)
+                  verts.reshape(x_next.shape[0], bodies, rec.vertices.shape[2], dim)[:count]
+                  / s)
     controller.state = state_next[count - 1].copy()
     return x_next[count - 1].copy(), k + count
 

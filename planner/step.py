@@ -107,6 +107,43 @@ def _groups(arm, controller: ConfigurationController, p: int) -> list[_Group]:
     return out
 
 
+def function_names(arm, block: int) -> tuple[str, ...]:
+    """The names of a fused step's Functions (the compiled library holds them)."""
+    if rigid_mode(arm):
+        return ("warm_loop", "horizon")[: 2 if block else 1]
+    return ("lp_data", "closed_loop", "warm_loop", "horizon")[: 4 if block else 3]
+
+
+def rigid_mode(arm) -> bool:
+    """The fused step re-solves a spatial arm's LPs on rigid vertex sets (planner.rigid_lp)."""
+    return arm.dim == 3 and hasattr(arm, "joint_frames")
+
+
+def _rigid_batch(arm, controller: ConfigurationController, group: _Group):
+    """The :class:`planner.rigid_lp.RigidBatch` of a group: bodies in their joints' frames,
+    obstacles at t = 0; conditioned by a fixed centre and scale of the scene (problem units:
+    the obstacles' and the arm's reach around its first joint)."""
+    from planner.rigid_lp import RigidBatch
+
+    clr, scale = controller.clearance, controller.scale
+    local, joints = arm.body_local_vertices, arm.body_joints
+    shoulder = np.asarray(arm.joint_positions(np.zeros(arm.n))[0]) / scale
+    points = [shoulder]
+    if clr.base is not None:
+        points.append(clr.base.reshape(-1, arm.dim))
+    points = np.vstack(points)
+    centre = points.mean(axis=0) if clr.form == "l1" else np.zeros(arm.dim)
+    sigma = float(np.abs(points - centre).max()) + arm.reach / scale
+    links = tuple((joints[b], local[b]) for b in group.bodies)
+    if group.kind == "obstacles":
+        others = tuple(("obstacle", clr.base[j], clr.velocity[j])
+                       for j in range(clr.base.shape[0]))
+    else:
+        others = tuple(("body", joints[b], local[b]) for b in range(len(joints)))
+    return RigidBatch(links, others, _pair_list(group.n, group.nk, group.pairs), clr.form,
+                      scale, centre, sigma)
+
+
 class FusedStep:
     """``lp_data`` and ``closed_loop`` (see the module docstring) for one problem's loop.
 
@@ -141,6 +178,12 @@ class FusedStep:
             raise PlannerError("block: a horizon of samples needs the plant (plant=True)")
         self.plant, self._library_key = plant, library_key
         self._plant_function = plant_function
+        # A spatial arm's bodies are rigid vertex sets: its warm sample is planner.rigid_lp's
+        # (a stale pair goes to the plain path, which renews the basis).
+        self.rigid = rigid_mode(arm)
+        if self.rigid:
+            self._init_rigid(arm, controller, compiled, block, functions)
+            return
         self.functions = functions or self._build(arm, controller, compiled, block)
         self.lp_data, self.closed_loop, self.warm_loop = self.functions[:3]
         self._data, self._loop = Buffered(self.lp_data), Buffered(self.closed_loop)
@@ -282,6 +325,111 @@ class FusedStep:
             functions = compile_functions(functions, self._library_key)
         return tuple(functions)
 
+    # ------------------------------------------------------------------ rigid sets (spatial)
+    def _init_rigid(self, arm, controller, compiled, block, functions) -> None:
+        from planner.rigid_lp import encode
+
+        self._encode = encode
+        nz = self.p + 2
+        self.batches = [_rigid_batch(arm, controller, g) for g in self.groups]
+        self.functions = functions or self._build_rigid(arm, controller, compiled, block)
+        self.warm_loop = self.functions[0]
+        self.lp_data = self.closed_loop = None
+        self._warm = Buffered(self.warm_loop)
+        self.block = self.functions[1].size_in(1)[1] if len(self.functions) > 1 else 0
+        self._horizon = Buffered(self.functions[1]) if self.block else None
+        self.workspace = self.groups[0].workspace
+        self._outs = 9
+        self._codes = [np.zeros((g.count, nz, b.width)) for g, b in zip(self.groups,
+                                                                        self.batches,
+                                                                        strict=True)]
+        self._encoded: list[np.ndarray | None] = [None] * len(self.groups)
+
+    def _build_rigid(self, arm, controller, compiled: bool, block: int
+                     ) -> tuple[ca.Function, ...]:
+        from planner.plant import plant_step
+        from planner.rigid_lp import _rigid_outputs
+
+        n, p, scale = arm.n, self.p, controller.scale
+        x, t, dt = ca.MX.sym("x", 2 * n), ca.MX.sym("t"), ca.MX.sym("dt")
+        state = ca.MX.sym("state", controller.state.size)
+        q, qd = x[:n], x[n:]
+        frames = arm.joint_frames()(q)
+        codes = [ca.MX.sym(f"code{i}", b.width, (p + 2) * g.count)
+                 for i, (g, b) in enumerate(zip(self.groups, self.batches, strict=True))]
+        parts = [_rigid_outputs(b, frames, t, c) for b, c in zip(self.batches, codes,
+                                                                 strict=True)]
+        ok, values, located = (ca.vertcat(*[o[k] for o in parts]) for k in (0, 1, 5))
+        link, other, grad = (ca.horzcat(*[o[k] for o in parts]) for k in (2, 3, 4))
+        norm = ca.sqrt(ca.sum1(grad**2))
+        directions = grad / ca.repmat(ca.fmax(norm, 1e-300), p, 1) * ca.repmat(norm > 0, p, 1)
+        law = controller.law(q=q, qd=qd, t=t, dt=dt, state=state, values=values,
+                             points=(link * scale).T, directions=directions.T,
+                             located=located, others=(other * scale).T)
+        step = self._plant_function or plant_step(arm)
+        x_next = step(x, law["tau"], dt) if self.plant else x
+        score = ca.if_else(ok > 0.5, 0.0, 2.0)  # > 1: not certified, the plain path redoes it
+        accepted = ca.logic_and(ca.sum1(ok > 0.5) == self.pairs,
+                                all_finite(x_next, law["tau"]))
+        outs = [x_next, law["state_next"], law["tau"], law["desired"], law["active"], values,
+                score, arm.functions.end_effector(q), ca.DM.zeros(p, 0)]
+        out_names = ["x_next", "state_next", "tau", "desired", "active", "values", "score", "ee",
+                     "vertices"]
+        names = ["x", "t", "dt", "state", *[f"code{i}" for i in range(len(codes))]]
+        warm = ca.Function("warm_loop", [x, t, dt, state, *codes], [*outs, accepted], names,
+                           [*out_names, "accepted"])
+        functions = [warm]
+        if block:
+            acc = warm.mapaccum("horizon_samples", block, [0, 3], [0, 1])
+            ins = [ca.MX.sym(nm, *warm.size_in(i)) for i, nm in enumerate(warm.name_in())]
+            ins[1] = ca.MX.sym("t", 1, block)
+            functions.append(ca.Function("horizon", ins, acc(*ins), warm.name_in(),
+                                         warm.name_out()))
+        if compiled:
+            functions = compile_functions(functions, self._library_key)
+        return tuple(functions)
+
+    def _sync_codes(self) -> bool:
+        """Re-encode a group's slots where its workspace's bases changed; False where a group
+        has no bases of this shape yet (then the plain path makes them)."""
+        for i, g in enumerate(self.groups):
+            ws = g.workspace
+            if ws._key != g.key or ws.basis is None:
+                return False
+            last = self._encoded[i]
+            if last is None or not np.array_equal(last, ws.basis):
+                self._encode(self.batches[i], ws.basis, self._codes[i])
+                self._encoded[i] = ws.basis.copy()
+        return True
+
+    def _rigid_call(self, x, t, dt, state):
+        args = self._warm.args
+        args[0][:], args[1][...], args[2][...], args[3][:] = x, t, dt, state
+        if not self._sync_codes():
+            return None
+        for i, code in enumerate(self._codes):
+            args[4 + i].reshape(-1)[:] = code.reshape(-1)
+        out = self._warm()
+        if out[9][()] > 0.5:
+            for g in self.groups:
+                g.workspace.stats["vertex"] += g.count
+        return out[:9]
+
+    def _rigid_block(self, x, k0, dt, state):
+        if self._horizon is None or not self._sync_codes():
+            return 0, []
+        args = self._horizon.args
+        args[0][:], args[2][...], args[3][:] = x, dt, state
+        args[1].reshape(-1)[:] = np.arange(k0, k0 + self.block) * dt  # k dt, as the loop
+        for i, code in enumerate(self._codes):
+            args[4 + i].reshape(-1)[:] = code.reshape(-1)
+        out = self._horizon()
+        bad = np.flatnonzero(out[9] < 0.5)
+        count = int(bad[0]) if bad.size else self.block
+        for g in self.groups:
+            g.workspace.stats["vertex"] += count * g.count
+        return count, out[:9]
+
     def _fresh(self) -> bool:
         """Every group's workspace holds bases of this step's shape."""
         return all(g.workspace._key == g.key and g.workspace.basis is not None
@@ -294,6 +442,12 @@ class FusedStep:
         ``warm_loop``; otherwise the stale pairs are solved by daqp, which renews their bases,
         and the sample is evaluated by ``lp_data`` and ``closed_loop``.
         """
+        if self.rigid:
+            out = self._rigid_call(x, t, dt, state)
+            if out is None:  # no bases yet: a failing score sends the sample to the plain path
+                return [x, state, np.zeros(self.n), None, None, None,
+                        np.full(self.pairs, 2.0), None, None]
+            return out
         nz = self.p + 2
         if self._fresh():
             args = self._warm.args
@@ -330,6 +484,8 @@ class FusedStep:
         outputs of all ``block`` samples, one row per sample (rows from c on are invalid:
         the caller redoes sample k0 + c with :meth:`__call__`, which renews the bases).
         """
+        if self.rigid:
+            return self._rigid_block(x, k0, dt, state)
         if self._horizon is None or not self._fresh():
             return 0, []
         for g in self.groups:  # a pair without a basis would end the block at once

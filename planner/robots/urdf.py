@@ -170,6 +170,7 @@ class SpatialArm:
             and frozenset((names[i], names[j])) not in disabled
         )
         self._functions = self._build()
+        self._frames: ca.Function | None = None
         self._check_mass_matrix()
 
     # ----------------------------------------------------------------- properties
@@ -273,6 +274,28 @@ class SpatialArm:
         return (f"SpatialArm({self._urdf!r}, tip={self._tip!r}, n={self._n}, "
                 f"bodies={len(self._bodies)}, gravity={self._gravity}, "
                 f"vertices_per_link={self._v})")
+
+    @property
+    def body_local_vertices(self) -> FloatArray:
+        """(B, v, 3): each body's vertex set (m) in the frame of its moving joint
+        (:attr:`body_joints`; the world for -1), padded as :meth:`link_vertices` pads it:
+        ``link_vertices(q)[b] = R_j(q) body_local_vertices[b] + o_j(q)`` with (R_j, o_j) the
+        joint frame of :meth:`joint_frames`."""
+        out = []
+        for body in self._bodies:
+            local = body.placement.apply(body.hull.vertices)
+            out.append(np.vstack([local, np.repeat(local[-1:], self._v - len(local), axis=0)]))
+        return np.stack(out)
+
+    def joint_frames(self) -> ca.Function:
+        """``(q) -> F`` (3, 4n): joint j's frame (its child link's) as the block
+        [R_j | o_j] in columns 4j .. 4j + 3 (world from joint frame, m). Built on first use."""
+        if self._frames is None:
+            q = ca.SX.sym("q", self._n)
+            kin = forward_kinematics(self._chain, q)
+            blocks = [ca.horzcat(kin.rotations[j], kin.origins[j]) for j in range(self._n)]
+            self._frames = _function("joint_frames", [q], [ca.horzcat(*blocks)], ["q"], ["F"])
+        return self._frames
 
     def model_buffer(self) -> ModelBuffer:
         """A new low-overhead evaluator of :attr:`ArmFunctions.model` (see :class:`ModelBuffer`)."""
