@@ -443,6 +443,165 @@ def bench_scaling(quick: bool) -> list[Row]:
     return _scaling_rows(2, sizes_2d, quick) + _scaling_rows(3, sizes_3d, quick)
 
 
+# --------------------------------------------------------------------------- item: batch
+
+
+def bench_batch(quick: bool) -> list[Row]:
+    """J (and D) of the Fig. 4 arm against 3 boxes at K random configurations in one
+    :func:`planner.clearance.clearance` call, as K grows, against one call per configuration."""
+    from planner.clearance import clearance
+    from planner.describing import describing_matrix
+
+    problem = _fig4_three_boxes()
+    rng = np.random.default_rng(4)
+    sizes = [1, 10, 100] if quick else [1, 10, 100, 1000, 10000]
+    qs = rng.uniform(-np.pi, np.pi, (max(sizes), problem.robot.n))
+    pairs = problem.robot.n * len(problem.obstacles)
+    clearance(problem, qs[:64], distance=False)  # build the Functions outside the timing
+    rows: list[Row] = []
+    one = None
+    for size in sizes:
+        reps = max(1, min(50, 2000 // size)) if not quick else 2
+        t = _interleaved({size: (functools.partial(clearance, problem, qs[:size],
+                                                   distance=False), 1)}, rounds=reps,
+                         warmup=1 if size >= 1000 else 3)[size]
+        note = [f"{size * pairs} pair-queries a call"]
+        if size == max(sizes):
+            total = float(np.median(t)) / 1e9
+            note.append(_target(total, "<", 0.5, "s", "target for K = 10000")
+                        if size == 10000 else "quick mode: K = 10000 not run")
+            note.append(f"{size * pairs / total:.3g} pair-queries/s, "
+                        + _target(size * pairs / total, ">=", 1e5, "/s"))
+        row = _row("batch", f"clearance(), J only, K = {size} configurations x {pairs} pairs "
+                   "(per pair-query)", t, per=size * pairs, ref=one, note="; ".join(note))
+        if one is None:
+            one = row
+        rows.append(row)
+    # The same answers as one describing_matrix call per configuration (checked, not timed).
+    from planner.rollout import build_arm
+
+    arm = build_arm(problem)
+    obstacles = [o.vertices_at(0.0) for o in problem.obstacles]
+    sample = qs[: min(200, max(sizes))]
+    batch = clearance(problem, sample, distance=False)
+    diff = max(float(np.abs(describing_matrix([v / problem.scale for v in arm.link_vertices(q)],
+                                              obstacles).values - batch.values[c]).max())
+               for c, q in enumerate(sample))
+    rows[-1] = dataclasses.replace(rows[-1], note=rows[-1].note + f"; max |J - one call per "
+                                   f"configuration| = {diff:.1e} over {len(sample)}")
+    size = 1000 if not quick else 100
+    t = _interleaved({"jd": (functools.partial(clearance, problem, qs[:size]), 1)},
+                     rounds=3 if not quick else 1, warmup=1)["jd"]
+    rows.append(_row("batch", f"clearance(), J and D, K = {size} (per pair-query)", t,
+                     per=size * pairs, ref=one, note="D from one distance_matrix call over "
+                     "all K n links: the slower half"))
+    return rows
+
+
+# --------------------------------------------------------------------------- item: hulls
+
+
+def _ellipsoid_points(rng: np.random.Generator, count: int, centre: np.ndarray,
+                      axes: np.ndarray) -> np.ndarray:
+    """``count`` random points on an ellipsoid: every one is a vertex of their hull."""
+    d = rng.standard_normal((count, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return centre + d * axes
+
+
+def _box3(lo: Sequence[float], hi: Sequence[float]) -> np.ndarray:
+    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                     for z in (lo[2], hi[2])], dtype=float)
+
+
+def _coal_hulls(hulls: Sequence[np.ndarray], boxes: Sequence[np.ndarray]) -> Callable[[], object]:
+    """coal's GJK distance of every (hull, box) pair: the hulls as coal Convex (qhull via
+    coal's BVH model), the boxes as coal Box."""
+    import coal
+
+    request, result = coal.DistanceRequest(), coal.DistanceResult()
+    shapes = []
+    for points in hulls:
+        model = coal.BVHModelOBBRSS()
+        model.beginModel(0, points.shape[0])
+        model.addVertices(points)
+        model.endModel()
+        model.buildConvexHull(True, "Qt")
+        shapes.append((model.convex, coal.Transform3s()))
+    targets = []
+    for b in boxes:
+        lo, hi = b.min(axis=0), b.max(axis=0)
+        targets.append((coal.Box(*(hi - lo)), coal.Transform3s(np.eye(3), (lo + hi) / 2)))
+
+    def call() -> list[float]:
+        out = []
+        for shape, tf in shapes:
+            for box, tf_box in targets:
+                result.clear()
+                out.append(coal.distance(shape, tf, box, tf_box, request, result))
+        return out
+
+    return call
+
+
+def bench_hulls(quick: bool) -> list[Row]:
+    """J and D of 3D convex hulls (32-256 vertices) against boxes, cold, and coal's GJK on
+    the same pairs (``[bench]`` extra): 4 hulls x 3 boxes in one call."""
+    from planner.describing import describing_matrix
+    from planner.distance import distance_matrix
+
+    rng = np.random.default_rng(5)
+    sizes = [32, 256] if quick else [32, 64, 128, 256]
+    boxes = [_box3((150, -20, 0), (190, 20, 60)), _box3((-60, 140, 10), (-20, 180, 90)),
+             _box3((40, 40, 160), (90, 90, 200))]
+    coal_ok = importlib.util.find_spec("coal") is not None
+    rows: list[Row] = []
+    medians: dict[str, list[float]] = {"J": [], "D": []}
+    for size in sizes:
+        scenes = []
+        for _ in range(8 if not quick else 2):  # 4 hulls a scene, random sizes and places
+            scenes.append([_ellipsoid_points(rng, size, rng.uniform(-40, 60, 3),
+                                             rng.uniform(15, 45, 3)) for _ in range(4)])
+        contenders = {
+            "J": (_cycle([functools.partial(describing_matrix, h, boxes) for h in scenes]), 3),
+            "D": (_cycle([functools.partial(distance_matrix, h, boxes) for h in scenes]), 3),
+        }
+        note = ""
+        if coal_ok:
+            try:
+                contenders["coal"] = (_cycle([_coal_hulls(h, boxes) for h in scenes]), 3)
+            except Exception as exc:  # an optional comparison must not sink the bench
+                note = f"coal comparison skipped: {type(exc).__name__}: {exc}"
+        else:
+            note = "coal not installed (pip install -e '.[bench]'): GJK comparison skipped"
+        t = _interleaved(contenders, rounds=3 if quick else 20)
+        pairs = 4 * len(boxes)
+        ref = None
+        if "coal" in t:
+            ref = _row("hulls", f"coal GJK distance, {size}-vertex hull vs box (per pair)",
+                       t["coal"], per=pairs)
+        for name, label in (("J", "J (paper form), describing_matrix, cold"),
+                            ("D", "D, distance_matrix, cold")):
+            if ref is not None:
+                ratio = float(np.median(t[name])) / float(np.median(t["coal"]))
+                text = _target(ratio, "<=", 3, "x", "target vs coal")
+            else:
+                text = note
+            row = _row("hulls", f"{label}, {size}-vertex hulls x boxes, 3D (per pair)",
+                       t[name], per=pairs, ref=ref, note=text)
+            medians[name].append(row.median)
+            rows.append(row)
+        if ref is not None:
+            rows.append(ref)
+    for name in ("J", "D"):
+        slope = _slope(sizes, medians[name])
+        rows.append(Row("hulls", f"growth exponent of {name} with the hull's vertex count "
+                        f"({sizes[0]}-{sizes[-1]})", slope, slope, slope, "", None, None,
+                        "least squares of log time against log vertices; "
+                        + _target(slope, "<=", 0.5, "")))
+    return rows
+
+
 # --------------------------------------------------------------------------- item: model
 
 
@@ -881,6 +1040,8 @@ def bench_rollout(quick: bool) -> list[Row]:
 ITEMS: dict[str, Callable[[bool], list[Row]]] = {
     "j": bench_j,
     "scaling": bench_scaling,
+    "batch": bench_batch,
+    "hulls": bench_hulls,
     "model": bench_model,
     "step": bench_step,
     "step-scaling": bench_step_scaling,

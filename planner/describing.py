@@ -49,12 +49,14 @@ __all__ = [
     "BACKENDS",
     "DEFAULT_BACKEND",
     "FORMS",
+    "DescribingBatch",
     "DescribingMatrix",
     "DescribingResult",
     "DescribingWorkspace",
     "casadi_primal_data",
     "describing_function",
     "describing_matrix",
+    "describing_stack",
     "dual_bounds",
     "dual_constraints",
     "primal_lp",
@@ -608,6 +610,9 @@ def describing_matrix(
         form, backend: as in :func:`describing_function`.
         workspace: reuse solver workspaces across calls (warm starts); daqp back-end only.
 
+    A (C, n, s, p) array of ``links`` (n links of s vertices at C poses) returns the
+    :class:`DescribingBatch` of :func:`describing_stack` instead.
+
     Raises:
         InputError: no links or obstacles, bad points, mixed p, bad form or back-end.
         SolverError: a pair's LP failed or failed the certificate; names (link i, obstacle j).
@@ -620,6 +625,10 @@ def describing_matrix(
         raise InputError("obstacles: need at least one obstacle vertex set")
     if workspace is not None and (name != "daqp" or workspace.form != form):
         raise InputError("workspace: a workspace serves the 'daqp' back-end and its own form")
+    if isinstance(links, np.ndarray) and links.ndim == 4:
+        if workspace is not None:
+            raise InputError("workspace: a stack of poses is solved cold; pass no workspace")
+        return describing_stack(links, obstacles, form=form, backend=name)
     hp, p = _stacked(links, None)
     fp, _ = _stacked(obstacles, p)
     if hp is not None and fp is not None:  # the common case: one array each, checked at once
@@ -639,6 +648,178 @@ def describing_matrix(
     sizes = (tuple(h.shape[0] for h in hs), tuple(f.shape[0] for f in fs))
     hp, fp = _pad(hs, max(sizes[0])), _pad(fs, max(sizes[1]))
     return solve_padded(hp, fp, sizes, form=form, backend=name, workspace=workspace)
+
+
+@dataclass(frozen=True)
+class DescribingBatch:
+    """J_ij of every link against every obstacle at C poses (eq. 24 at each), one cold call.
+
+    Every array is :class:`DescribingMatrix`'s with a leading pose axis: ``values`` (C, n, K),
+    ``beta`` (C, n, K, s), ``mu`` (C, n, K, k_max), ``slack`` (C, n, K, p + 2 or p),
+    ``link_points`` / ``obstacle_points`` / ``gradient`` (C, n, K, p), ``located`` (C, n, K).
+    Pose c's answers equal those of ``describing_matrix(links[c], obstacles)`` (the same
+    solves, certified the same way; tested to 1e-9).
+    """
+
+    values: NDArray[np.float64]
+    beta: NDArray[np.float64]
+    mu: NDArray[np.float64]
+    slack: NDArray[np.float64]
+    link_points: NDArray[np.float64]
+    obstacle_points: NDArray[np.float64]
+    located: NDArray[np.bool_]
+    gradient: NDArray[np.float64]
+    sizes: tuple[tuple[int, ...], tuple[int, ...]]
+    form: str
+    backend: str
+
+    @property
+    def value(self) -> NDArray[np.float64]:
+        """(C,) the minimum over all pairs at each pose (eq. 24)."""
+        return self.values.reshape(self.values.shape[0], -1).min(axis=1)
+
+    @property
+    def argmin(self) -> NDArray[np.int64]:
+        """(C, 2) the minimising (link, obstacle) pair at each pose; the first on ties."""
+        flat = self.values.reshape(self.values.shape[0], -1).argmin(axis=1)
+        return np.stack(np.unravel_index(flat, self.values.shape[1:]), axis=1)
+
+    def pose(self, c: int) -> DescribingMatrix:
+        """Pose c's answers as the :class:`DescribingMatrix` of a single call."""
+        return DescribingMatrix(
+            self.values[c], self.beta[c], self.mu[c], self.slack[c], self.link_points[c],
+            self.obstacle_points[c], self.located[c], self.gradient[c], self.sizes, self.form,
+            self.backend)
+
+
+_CHUNK = 64  # poses per call of the mapped cold Function (one Function per pair shape)
+
+
+@functools.lru_cache(maxsize=16)
+def _cold_map(n, nk, s, k, p, form, sizes, chunk: int, moving: bool) -> Buffered:
+    """:func:`_cold_function` of ``chunk`` poses at once (pose-major, each pose's pairs in
+    :func:`describing_matrix`'s order); the obstacles are shared unless ``moving``. One
+    buffer per shape: callers hold ``_MAP_LOCK`` while they use it."""
+    if moving:
+        pairs = tuple((c * n + i, c * nk + j) for c in range(chunk) for i in range(n)
+                      for j in range(nk))
+        all_sizes = (sizes[0] * chunk, sizes[1] * chunk)
+    else:
+        pairs = tuple((c * n + i, j) for c in range(chunk) for i in range(n)
+                      for j in range(nk))
+        all_sizes = (sizes[0] * chunk, sizes[1])
+    return Buffered(_cold_function(chunk * n, nk * (chunk if moving else 1), s, k, p, form,
+                                   all_sizes, pairs))
+
+
+_MAP_LOCK = threading.Lock()
+
+
+def describing_stack(
+    links: Any, obstacles: Any, *, form: Form = "paper", backend: str | None = None,
+) -> DescribingBatch:
+    """J_ij (eq. 24) of n links at C poses against K obstacles, in one call.
+
+    The batch behind clearance maps and sampling-based planners: every pose is solved cold
+    (nothing is carried from pose to pose or from call to call), ``_CHUNK`` poses at a time
+    in one CasADi Function call (:func:`_cold_function` mapped over the poses: one native
+    daqp solve, an exact re-solve on its basis and the certificate per pair), so the time
+    per pair falls as C grows. A pose whose answers are not all exact and certified is
+    solved again on its own by :func:`describing_matrix`'s general path.
+
+    Args:
+        links: (C, n, s, p) link vertices, p = 2 or 3 (every link with s vertices; repeat a
+            vertex to pad).
+        obstacles: K point sets (k_j, p), the same at every pose, or a (C, K, k, p) array of
+            obstacles that move with the pose.
+        form, backend: as in :func:`describing_function`; other back-ends than ``"daqp"``
+            solve pose by pose.
+
+    Raises:
+        InputError: bad shapes or non-finite points (naming the argument), bad form or
+            back-end.
+        SolverError: as :func:`describing_matrix`.
+    """
+    _check_form(form)
+    name = _check_backend(backend)
+    try:
+        hp = np.asarray(links, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError("links: not an array of numbers") from None
+    if hp.ndim != 4 or hp.shape[0] == 0 or hp.shape[1] == 0 or hp.shape[2] == 0 \
+            or hp.shape[3] not in (2, 3):
+        raise InputError(f"links: expected a (poses, links, vertices, p) array with p = 2 or 3, "
+                         f"got shape {hp.shape}")
+    if not np.isfinite(hp).all():
+        c = int(np.flatnonzero(~np.isfinite(hp).reshape(hp.shape[0], -1).all(axis=1))[0])
+        raise InputError(f"links: non-finite coordinate at pose {c}")
+    poses, n, s, p = hp.shape
+    moving = isinstance(obstacles, np.ndarray) and obstacles.ndim == 4
+    if moving:
+        fp = np.asarray(obstacles, dtype=np.float64)
+        if fp.shape[0] != poses or fp.shape[1] == 0 or fp.shape[2] == 0 or fp.shape[3] != p:
+            raise InputError(f"obstacles: expected a ({poses}, K, k, {p}) array, got shape "
+                             f"{fp.shape}")
+        if not np.isfinite(fp).all():
+            raise InputError("obstacles: non-finite coordinate")
+        ksizes = (fp.shape[2],) * fp.shape[1]
+    else:
+        if len(obstacles) == 0:
+            raise InputError("obstacles: need at least one obstacle vertex set")
+        fs = [as_points(f"obstacles[{j}]", f, dim=p) for j, f in enumerate(obstacles)]
+        ksizes = tuple(f.shape[0] for f in fs)
+        fp = _pad(fs, max(ksizes))
+    sizes = ((s,) * n, ksizes)
+    nk, k = len(ksizes), max(ksizes)
+    one = (lambda c: fp[c]) if moving else (lambda c: fp)
+    if name != "daqp" or not _NATIVE or (s + k) * (p + 2) > _NATIVE_MAX_ENTRIES:
+        return _stack_results([solve_padded(hp[c], one(c), sizes, form=form, backend=name)
+                               for c in range(poses)], sizes, form, name)
+    pairs = n * nk
+    dims = _packed_dims(s, k, p, form)
+    packed = np.empty((poses, pairs, sum(dims)))
+    good = np.zeros((poses, pairs), dtype=bool)
+    chunk = min(_CHUNK, poses)
+    with _MAP_LOCK:
+        buf = _cold_map(n, nk, s, k, p, form, sizes, chunk, moving)
+        if not moving:
+            buf.args[1][:] = fp.reshape(-1, p)
+        for start in range(0, poses, chunk):
+            stop = min(start + chunk, poses)
+            block = hp[start:stop]
+            if stop - start < chunk:  # the last chunk: repeat its last pose
+                block = np.concatenate([block, np.repeat(block[-1:], chunk - (stop - start), 0)])
+            buf.args[0][:] = block.reshape(-1, p)
+            if moving:
+                f_block = fp[start:stop]
+                if stop - start < chunk:
+                    f_block = np.concatenate([f_block, np.repeat(f_block[-1:],
+                                                                 chunk - (stop - start), 0)])
+                buf.args[1][:] = f_block.reshape(-1, p)
+            out = buf()
+            good[start:stop] = np.ravel(out[0]).reshape(chunk, pairs)[: stop - start] > 0.5
+            packed[start:stop] = out[2].reshape(chunk, pairs, -1)[: stop - start]
+    accepted = good.all(axis=1)
+    parts, start = [], 0
+    for dim in dims:
+        parts.append(packed[:, :, start : start + dim].reshape(poses, n, nk, dim))
+        start += dim
+    values, beta, mu, located, link, obstacle, gradient, slack = parts
+    batch = DescribingBatch(values[..., 0], beta, mu, slack, link, obstacle,
+                            located[..., 0] > 0.5, gradient, sizes, form, name)
+    for c in np.flatnonzero(~accepted):  # solved again on their own, as a single call would
+        m = solve_padded(hp[c], one(c), sizes, form=form, backend=name)
+        for field_name in ("values", "beta", "mu", "slack", "link_points", "obstacle_points",
+                           "located", "gradient"):
+            getattr(batch, field_name)[c] = getattr(m, field_name)
+    return batch
+
+
+def _stack_results(ms: list[DescribingMatrix], sizes, form: str, backend: str
+                   ) -> DescribingBatch:
+    return DescribingBatch(*(np.stack([getattr(m, f) for m in ms]) for f in (
+        "values", "beta", "mu", "slack", "link_points", "obstacle_points", "located",
+        "gradient")), sizes, form, backend)
 
 
 def _stacked(sets, dim):
@@ -681,8 +862,14 @@ def _solve_general(hp, fp, sizes, form, backend, workspace) -> DescribingMatrix:
     n, s, p = hp.shape
     nk, k, _ = fp.shape
     batch = _batch(n, nk, s, k, p, form, sizes)
+    native = (backend == "daqp" and workspace is None and _NATIVE
+              and (s + k) * (p + 2) <= _NATIVE_MAX_ENTRIES)
+    if native:
+        fast = batch.cold(hp, fp)
+        if fast is not None:
+            return fast
     batch.set_points(hp, fp)
-    if backend == "daqp":
+    if backend == "daqp":  # Python's daqp.solve pair by pair (warm started with a workspace)
         batch.solve_daqp(workspace)
     else:
         batch.solve_each(backend, hp, fp)
@@ -732,6 +919,8 @@ class _Batch:
         self._sizes_key = (n, nk, s, k, p, form, sizes)
         self._vertex: Buffered | None = None  # built on the first warm call
         self._warm: Buffered | None = None
+        self._candidate: Buffered | None = None  # built on the first cold call
+        self._subsets: dict[tuple, Buffered] = {}  # daqp on the pairs left open, by sizes
         self.hess = _REG * np.eye(p + 2)
         self.g = np.r_[np.zeros(p), -1.0, -1.0]
         self.key = (n, nk, s, k, p, form)
@@ -825,6 +1014,55 @@ class _Batch:
         self._out = self.finish()
         return self._out[0]
 
+    def cold(self, hp, fp) -> DescribingMatrix | None:
+        """Every pair cold, in at most two Function calls, or None where any answer is not
+        exact and certified (the caller then takes the general path).
+
+        First the geometric candidates of all pairs (:func:`_pair_candidate`, no LP); then
+        the pairs they leave open, gathered, by daqp inside one Function
+        (:func:`_cold_function`: one native solve, an exact re-solve on its basis and the
+        certificate a pair). Non-finite points fail, so the caller may try this before
+        validating them."""
+        if self._candidate is None:
+            self._candidate = Buffered(_cold_function(*self._sizes_key, None, "candidate"))
+        args = self._candidate.args
+        args[0][:] = hp.reshape(-1, self.p)
+        args[1][:] = fp.reshape(-1, self.p)
+        good, packed = self._candidate()
+        todo = np.flatnonzero(np.ravel(good) < 0.5)
+        packed = packed.reshape(self.pairs, -1).copy()  # the result's own memory
+        if todo.size:
+            links, obstacles = np.divmod(todo, self.nk)
+            key = (tuple(self.sizes[0][i] for i in links),
+                   tuple(self.sizes[1][j] for j in obstacles))
+            solver = self._subsets.get(key)
+            if solver is None:
+                count = todo.size
+                solver = self._subsets[key] = Buffered(_cold_function(
+                    count, count, self.s, self.k, self.p, self.form, key,
+                    tuple((q, q) for q in range(count))))
+            solver.args[0][:] = hp[links].reshape(-1, self.p)
+            solver.args[1][:] = fp[obstacles].reshape(-1, self.p)
+            out = solver()
+            if np.count_nonzero(out[0]) < todo.size:
+                return None
+            packed[todo] = out[2].reshape(todo.size, -1)
+        return self._result_from_pairs(packed, "daqp")
+
+    def _result_from_pairs(self, packed, backend: str) -> DescribingMatrix:
+        """The DescribingMatrix of (pairs, fields) packed answers (see :func:`_packed_dims`)."""
+        n, nk = self.n, self.nk
+        cols, start = [], 0
+        for dim in _packed_dims(self.s, self.k, self.p, self.form):
+            cols.append(packed[:, start : start + dim])
+            start += dim
+        values, beta, mu, located, link, obstacle, gradient, slack = cols
+        return DescribingMatrix(
+            values.reshape(n, nk), beta.reshape(n, nk, self.s), mu.reshape(n, nk, self.k),
+            slack.reshape(n, nk, self.ns), link.reshape(n, nk, self.p),
+            obstacle.reshape(n, nk, self.p), located.reshape(n, nk) > 0.5,
+            gradient.reshape(n, nk, self.p), self.sizes, self.form, backend)
+
     def warm(self, hp, fp, workspace: DescribingWorkspace) -> DescribingMatrix | None:
         """All pairs from their last bases in one call, or None where any basis is stale
         or an answer fails its certificate (the caller then takes the general path)."""
@@ -840,6 +1078,10 @@ class _Batch:
         if not accepted[()] > 0.5:
             return None
         workspace.stats["vertex"] += self.pairs
+        return self._packed_result(packed, "daqp")
+
+    def _packed_result(self, packed, backend: str) -> DescribingMatrix:
+        """The DescribingMatrix of the warm Function's packed output (copied)."""
         flat = packed.copy()
         # values, then finish's outputs but the score, each (dim, pairs) column-major, i.e.
         # (pairs, dim) C-ordered; the folded beta and mu have the padded sizes.
@@ -847,10 +1089,16 @@ class _Batch:
         for dim in (1, self.s, self.k, 1, self.p, self.p, self.p, self.ns):
             parts.append(flat[start : start + dim * self.pairs])
             start += dim * self.pairs
-        return self._result(parts[0], parts[1:], "daqp", copy=False)
+        return self._result(parts[0], parts[1:], backend, copy=False)
 
     def result(self, backend: str) -> DescribingMatrix:
-        return self._result(self.inputs[0], self._out[1:], backend)
+        values = self.inputs[0]
+        if self.form == "paper":
+            # J lies in [0, 2] (eq. 19-20); a certified value clipped into it is no further
+            # from J. daqp's regularised answer of a degenerate pair (J = 2, contact) can
+            # stand ~1e-12 outside.
+            values = np.clip(values, 0.0, 2.0)
+        return self._result(values, self._out[1:], backend)
 
     def _result(self, values, out, backend: str, copy: bool = True) -> DescribingMatrix:
         """The DescribingMatrix of (values, finish's outputs); ``copy=False`` when they are
@@ -1109,6 +1357,259 @@ def _warm_function(n, nk, s, k, p, form, sizes) -> ca.Function:
     packed = ca.vertcat(*(ca.vec(e) for e in (unpacked[0], *certified[1:])))
     return ca.Function("describing_warm", [ht, ft, basis], [accepted, packed],
                        ["h", "f", "basis"], ["accepted", "packed"], {"cse": True})
+
+
+# CasADi's daqp plugin (the daqp built into the casadi wheel) solves every pair's dual inside
+# one Function: one native solve a pair and no Python between them (a Python call of
+# daqp.solve costs ~4.5 us, the plugin's whole solve ~2 us). Its daqp is older than the daqp
+# package's: with H = _REG I it stopped ~1e-7 outside the bounds (z = 1.00000012 for a bound
+# of 1, whatever primal_tol) until its proximal mode was on; with eps_prox = 1e-6 it returns
+# the package's vertex (equal to 1e-15 on the Fig. 1 pairs). Its answers are certified like
+# every other one; a pair that fails goes down the Python path (polish, exact fallback).
+_NATIVE_DAQP = {"primal_tol": 1e-10, "eps_prox": 1e-5}
+_NATIVE = True  # False: the cold path calls daqp.solve from Python, pair by pair (as before)
+# The native path's per-pair Functions grow with the dual's row block, (s + k) (p + 2) entries;
+# measured against daqp.solve from Python (same run, 4 links x 3 obstacles): 0.65x the time at
+# 24 entries (segments vs boxes), 0.86x at 48, 1.1x at 80 (3D boxes) and 1.6x for 256-vertex
+# hulls (whose certificate the scene-level Function does in fewer instructions).
+_NATIVE_MAX_ENTRIES = 48
+
+
+@functools.lru_cache(maxsize=16)
+def _native_solver(m: int, nz: int) -> ca.Function:
+    """CasADi's daqp conic for one pair's dual: nz = p + 2 variables, m rows."""
+    return ca.conic("describing_daqp", "daqp", {"h": ca.Sparsity.dense(nz, nz),
+                                                 "a": ca.Sparsity.dense(m, nz)},
+                    {"error_on_fail": False, "daqp": dict(_NATIVE_DAQP)})
+
+
+def _basis_from_active_sx(lam: ca.SX, nz: int) -> ca.SX:
+    """The signed one-hot basis (nz + m, nz) of an active-set solver's multipliers: column b
+    selects the (b + 1)-th constraint with a nonzero multiplier, signed like it (the layout
+    of :func:`_vertex_sx`). With fewer than nz nonzero multipliers (a degenerate optimum)
+    columns stay zero and the re-solve on it fails, as it must."""
+    rows = lam.shape[0]
+    active = [lam[i] != 0 for i in range(rows)]
+    count, cols = ca.SX(0.0), [[] for _ in range(nz)]
+    for i in range(rows):
+        signed = active[i] * ca.sign(lam[i])
+        for b in range(nz):
+            cols[b].append(signed * (count == b))
+        count = count + active[i]
+    return ca.horzcat(*[ca.vertcat(*c) for c in cols])
+
+
+@functools.lru_cache(maxsize=16)
+def _pair_data(s: int, k: int, p: int, form: str) -> ca.Function:
+    """``(h (p, s), f (p, k)) -> (A (m, p + 2), upper (p + 2))``: one pair's conditioned dual
+    rows and the upper bounds of z, conditioned on the pair alone."""
+    h, f = ca.SX.sym("h", p, s), ca.SX.sym("f", p, k)
+    centre, scale = _conditioning_sx(h, f, form)
+    hc, fc = (h - ca.repmat(centre, 1, s)) / scale, (f - ca.repmat(centre, 1, k)) / scale
+    rows = ca.vertcat(ca.horzcat(hc.T, ca.DM.ones(s, 1), ca.DM.zeros(s, 1)),
+                      ca.horzcat(-fc.T, ca.DM.zeros(k, 1), ca.DM.ones(k, 1)))
+    upper = dual_bounds(form, p)[1]
+    ub = ca.vertcat(scale * ca.DM.ones(p, 1), ca.DM.ones(2, 1)) if form == "paper" else \
+        ca.DM(np.where(upper >= _INF, np.inf, upper))
+    return ca.Function("describing_pair_data", [h, f], [rows, ub], ["h", "f"], ["A", "upper"],
+                       {"cse": True})
+
+
+def _packed_dims(s: int, k: int, p: int, form: str) -> tuple[int, ...]:
+    """Sizes of a pair's packed answer: value, beta, mu, located, link point, obstacle point,
+    gradient, slack (the fields of :class:`DescribingMatrix`, beta and mu padded)."""
+    return (1, s, k, 1, p, p, p, p + 2 if form == "paper" else p)
+
+
+@functools.lru_cache(maxsize=32)
+def _pair_post(s: int, k: int, p: int, form: str, si: int, kj: int) -> ca.Function:
+    """``(h, f, z, lam) -> (good, exact, packed, z, lam, basis)``: one pair after daqp.
+
+    The pair is re-solved exactly on daqp's own active set (:func:`_vertex_sx`), as the warm
+    path does on a kept basis; where that vertex is optimal it replaces daqp's answer, whose
+    multipliers carry the regularisation (see _REG). Degenerate optima (the paper form's
+    J = 2, a link through the origin) have too few active constraints for a basis: there
+    daqp's answer is certified through the one-weight primal vertices, and the value is
+    that vertex's objective (exactly 2, or 1 - sum h_s). ``exact`` is 1 in both cases; any
+    other answer (a degenerate optimum that daqp's regularised answer only approximates, to
+    ~1e-9) is left to ``daqp.solve`` from Python. ``good``: exact, certified and finite.
+    ``packed`` holds the answer's fields (:func:`_packed_dims`); si, kj are the true vertex
+    counts of the link and the obstacle (the rest repeat their last vertex).
+    """
+    sizes = ((si,), (kj,))
+    _, unpack, finish = _batch_functions(1, 1, s, k, p, form, sizes)
+    vertex = _vertex_function(1, 1, s, k, p, form, sizes)
+    nz, m = p + 2, s + k
+    h, f = ca.SX.sym("h", p, s), ca.SX.sym("f", p, k)
+    z_d, lam_d = ca.SX.sym("z", nz), ca.SX.sym("lam", nz + m)
+    basis = _basis_from_active_sx(lam_d, nz)
+    ok, z_v, lam_v, scale = vertex(h, f, basis)
+    z = ca.if_else(ok > 0.5, z_v, z_d)
+    lam = ca.if_else(ok > 0.5, lam_v, lam_d)
+    unpacked = unpack(h, f, z, lam, scale)
+    certified = finish(h, f, *unpacked)
+    value, exact = unpacked[0], ok > 0.5
+    if form == "paper":
+        best = _trivial_vertex(h, f, si, kj)[0]
+        hit = ca.logic_and(ok < 0.5, ca.logic_and(value >= best - _GAP_TOL,
+                                                  unpacked[6] <= _FEAS_TOL))
+        value = ca.if_else(hit, best, value)
+        exact = ca.logic_or(exact, hit)
+    good = ca.logic_and(ca.logic_and(exact, certified[0] <= 1.0), all_finite(h, f, value))
+    packed = ca.vertcat(value, *certified[1:])
+    return ca.Function("describing_pair_post", [h, f, z_d, lam_d],
+                       [good, exact, packed, z, lam, basis],
+                       ["h", "f", "z_daqp", "lam_daqp"],
+                       ["good", "exact", "packed", "z", "lam", "basis"], {"cse": True})
+
+
+def _first_max(values: list) -> list:
+    """One-hot (as a list of 0/1 expressions) of the first entry reaching the maximum."""
+    best = ca.mmax(ca.vertcat(*values))
+    taken, picks = ca.SX(0.0), []
+    for v in values:
+        pick = ca.logic_and(v >= best, taken == 0.0)
+        taken = taken + pick
+        picks.append(pick)
+    return picks
+
+
+@functools.lru_cache(maxsize=32)
+def _pair_candidate(s: int, k: int, p: int, form: str, si: int, kj: int) -> ca.Function:
+    """``(h, f) -> (good, packed)``: one pair's answer from geometry alone, where it is
+    certified optimal, without an LP solve.
+
+    A dual point z = (w, lam) made feasible by construction (lam from the sets' support
+    values along w) bounds J from below by lam_a + lam_b; a primal vertex of eq. 17-18 bounds
+    it from above by its objective. Where the two meet (to the certificate's 1e-7), that
+    vertex is the answer, exactly, with the same certificate as any other (primal and dual
+    feasibility, zero gap). The candidates are cheap and often right:
+
+    * paper form: the primal vertices with at most one weight (beta = mu = 0: J = 2; a link
+      vertex h_s <= 0 or an obstacle vertex f_k >= 0: the base link through the origin gives
+      1), against w = t (f_c - h_c), f_c and h_c the unit directions of the two centroids
+      (they bisect the two sets from the origin), t at the kinks of lam_a + lam_b, capped by
+      w <= 1. On the J bench's Fig. 4 poses this settles the pairs with J = 2 or 1.
+    * l1 form: the 2^p corners of the box |w| <= 1, the best one w*, and the vertex pair
+      (h_s, f_k) supporting it: Y = f_k - h_s. Right where the L1-closest points are two
+      vertices (the difference has no zero coordinate).
+
+    ``good`` = 0 elsewhere (the pair then goes to daqp); ``packed`` as :func:`_pair_post`.
+    """
+    h, f = ca.SX.sym("h", p, s), ca.SX.sym("f", p, k)
+    hr, fr = h[:, :si], f[:, :kj]
+    if form == "paper":
+        best, beta, mu, y = _trivial_vertex(h, f, si, kj)
+        ch, cf = ca.sum2(hr) / si, ca.sum2(fr) / kj
+        direction = cf / ca.norm_2(cf) - ch / ca.norm_2(ch)
+        a = ca.mmax(direction.T @ hr)
+        b = ca.mmin(direction.T @ fr)
+        cap = ca.mmin(ca.if_else(direction > 0, 1.0 / direction, ca.inf))
+        t_a = ca.fmin(ca.if_else(a < 0, -1.0 / a, ca.inf), cap)
+        t_b = ca.fmin(ca.if_else(b > 0, 1.0 / b, ca.inf), cap)
+
+        def dual_value(t):
+            ok = ca.logic_and(t < ca.inf, t >= 0)
+            return ca.if_else(ok, ca.fmin(1.0, -t * a) + ca.fmin(1.0, t * b), 0.0)
+
+        g_a, g_b = dual_value(t_a), dual_value(t_b)
+        t = ca.if_else(g_a >= g_b, t_a, t_b)
+        g = ca.fmax(g_a, g_b)
+        w = ca.if_else(t < ca.inf, t, 0.0) * direction
+        good = ca.logic_and(g >= best - _GAP_TOL, all_finite(h, f, w, g))
+        value, slack = best, y
+        link_point = obstacle_point = ca.DM.zeros(p, 1)
+        located = ca.SX(0.0)
+    else:
+        corners = [ca.DM([1.0 if (c >> i) & 1 else -1.0 for i in range(p)])
+                   for c in range(2**p)]
+        gs, tops, bottoms = [], [], []
+        for w_c in corners:
+            hw, fw = hr.T @ w_c, fr.T @ w_c
+            gs.append(ca.mmin(fw) - ca.mmax(hw))
+            tops.append(_first_max([hw[i] for i in range(si)]))
+            bottoms.append(_first_max([-fw[i] for i in range(kj)]))
+        pick = _first_max(gs)
+        w = sum((pc * w_c for pc, w_c in zip(pick, corners, strict=True)), ca.DM.zeros(p, 1))
+        g = sum((pc * g_c for pc, g_c in zip(pick, gs, strict=True)), ca.SX(0.0))
+        beta = ca.vertcat(*[sum(pc * tp[i] for pc, tp in zip(pick, tops, strict=True))
+                            for i in range(si)], ca.DM.zeros(s - si, 1))
+        mu = ca.vertcat(*[sum(pc * bt[i] for pc, bt in zip(pick, bottoms, strict=True))
+                          for i in range(kj)], ca.DM.zeros(k - kj, 1))
+        link_point, obstacle_point = h @ beta, f @ mu
+        slack = obstacle_point - link_point  # Y: eq. 17 holds exactly
+        value = ca.sum1(ca.fabs(slack))
+        _, scale = _conditioning_sx(h, f, form)
+        good = ca.logic_and(value - g <= _GAP_TOL * ca.fmax(scale, value),
+                            all_finite(h, f, value))
+        located = ca.SX(1.0)
+    gradient = -ca.sum1(beta) * w
+    packed = ca.vertcat(value, _fold(beta, si, s), _fold(mu, kj, k), located, link_point,
+                        obstacle_point, gradient, slack)
+    return ca.Function("describing_pair_candidate", [h, f], [good, packed], ["h", "f"],
+                       ["good", "packed"], {"cse": True})
+
+
+def _select(count: int, size: int, picks: Sequence[int]) -> ca.DM:
+    """The constant 0/1 matrix whose product with a (rows, count size) matrix of ``count``
+    blocks of ``size`` columns gives the blocks ``picks``, in that order."""
+    rows = [b * size + a for b in picks for a in range(size)]
+    cols = list(range(len(picks) * size))
+    return ca.DM(ca.Sparsity.triplet(count * size, len(cols), rows, cols), 1.0)
+
+
+@functools.lru_cache(maxsize=32)
+def _cold_function(links: int, obstacles: int, s: int, k: int, p: int, form: str,
+                   sizes: tuple[tuple[int, ...], tuple[int, ...]],
+                   pairs: tuple[tuple[int, int], ...] | None = None,
+                   stage: str = "daqp") -> ca.Function:
+    """``(h, f) -> (good, exact, packed, z, lam, basis)`` of many pairs, cold, in one call.
+
+    ``h`` (p, links s) and ``f`` (p, obstacles k) hold the padded vertex sets side by side;
+    ``pairs`` lists the (link, obstacle) pairs to solve (default: all, link-major), and
+    ``sizes`` the true vertex counts. Each pair: its conditioned dual (SX), one native daqp
+    solve (CasADi's daqp plugin, mapped over the pairs: no Python between them), then
+    :func:`_pair_post` (exact re-solve on daqp's basis, unpacking, certificate). Outputs
+    have one column per pair (``basis``: p + 2 columns per pair). ``stage="candidate"``:
+    :func:`_pair_candidate` instead, ``(h, f) -> (good, packed)``, no LP solved.
+    """
+    if pairs is None:
+        pairs = tuple((i, j) for i in range(links) for j in range(obstacles))
+    nz, m, count = p + 2, s + k, len(pairs)
+    ht, ft = ca.MX.sym("h", p, links * s), ca.MX.sym("f", p, obstacles * k)
+    groups: dict[tuple[int, int], list[int]] = {}
+    for q, (i, j) in enumerate(pairs):
+        groups.setdefault((sizes[0][i], sizes[1][j]), []).append(q)
+    lower = np.where(dual_bounds(form, p)[0] <= -_INF, -np.inf, dual_bounds(form, p)[0])
+    outs: list[list[ca.MX]] = []
+    for (si, kj), members in groups.items():
+        c = len(members)
+        h = ht @ _select(links, s, [pairs[q][0] for q in members])
+        f = ft @ _select(obstacles, k, [pairs[q][1] for q in members])
+        if stage == "candidate":
+            outs.append(_pair_candidate(s, k, p, form, si, kj).map(c, "serial")(h, f))
+            continue
+        a, ub = _pair_data(s, k, p, form).map(c, "serial")(h, f)
+        sol = _native_solver(m, nz).map(c, "serial")(
+            h=ca.DM(np.tile(_REG * np.eye(nz), (1, c))),
+            g=ca.DM(np.tile(np.r_[np.zeros(p), -1.0, -1.0][:, None], (1, c))),
+            a=a, lba=-np.inf, uba=0.0, lbx=ca.DM(np.tile(lower[:, None], (1, c))), ubx=ub)
+        post = _pair_post(s, k, p, form, si, kj).map(c, "serial")
+        outs.append(post(h, f, sol["x"], ca.vertcat(sol["lam_x"], sol["lam_a"])))
+    if len(groups) == 1:
+        result = outs[0]
+    else:  # back into the order of ``pairs``
+        result = []
+        for r in range(len(outs[0])):
+            width = nz if (r == 5 and stage != "candidate") else 1
+            total = 0
+            for (_, members), out in zip(groups.items(), outs, strict=True):
+                back = _select(count, width, members).T
+                total = total + out[r] @ back
+            result.append(total)
+    names = ["good", "packed"] if stage == "candidate" else \
+        ["good", "exact", "packed", "z", "lam", "basis"]
+    return ca.Function(f"describing_{stage}", [ht, ft], result, ["h", "f"], names)
 
 
 def _polish_sx(h, f, form: str, beta, mu, slack):

@@ -731,7 +731,9 @@ def fallback_spy(monkeypatch, perturb=None) -> list:
 
 
 def failing_daqp(monkeypatch, which: int, flag: int = -1) -> None:
-    """Make daqp.solve report ``flag`` on its ``which``-th call (1-based)."""
+    """Make daqp.solve report ``flag`` on its ``which``-th call (1-based); the cold path then
+    calls daqp.solve from Python (not CasADi's daqp plugin: see test_cold_native_*)."""
+    monkeypatch.setattr(describing, "_NATIVE", False)
     real, calls = daqp.solve, []
 
     def failing(*args, **kwargs):
@@ -810,6 +812,7 @@ def test_qpsolvers_failure_is_repaired_or_named(monkeypatch) -> None:
 @pytest.mark.parametrize("where", ["value", "beta"])
 def test_wrong_daqp_answer_is_caught_and_repaired(monkeypatch, form, where) -> None:
     expected = describing_matrix(LINKS, OBSTACLES, form=form, backend="reference").values
+    monkeypatch.setattr(describing, "_NATIVE", False)  # daqp.solve from Python
     real, calls = daqp.solve, []
 
     def wrong(*args, **kwargs):
@@ -833,6 +836,7 @@ def test_wrong_daqp_answer_is_caught_and_repaired(monkeypatch, form, where) -> N
 
 
 def test_wrong_answer_with_a_wrong_fallback_raises(monkeypatch) -> None:
+    monkeypatch.setattr(describing, "_NATIVE", False)  # daqp.solve from Python
     real = daqp.solve
 
     def wrong(*args, **kwargs):
