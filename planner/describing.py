@@ -697,9 +697,9 @@ _CHUNK = 64  # poses per call of the mapped cold Function (one Function per pair
 
 @functools.lru_cache(maxsize=16)
 def _cold_map(n, nk, s, k, p, form, sizes, chunk: int, moving: bool) -> Buffered:
-    """:func:`_cold_function` of ``chunk`` poses at once (pose-major, each pose's pairs in
-    :func:`describing_matrix`'s order); the obstacles are shared unless ``moving``. One
-    buffer per shape: callers hold ``_MAP_LOCK`` while they use it."""
+    """The geometric candidates (:func:`_cold_function`, ``stage="candidate"``) of ``chunk``
+    poses at once (pose-major, each pose's pairs in :func:`describing_matrix`'s order); the
+    obstacles are shared unless ``moving``. Callers hold ``_MAP_LOCK`` while they use it."""
     if moving:
         pairs = tuple((c * n + i, c * nk + j) for c in range(chunk) for i in range(n)
                       for j in range(nk))
@@ -709,7 +709,19 @@ def _cold_map(n, nk, s, k, p, form, sizes, chunk: int, moving: bool) -> Buffered
                       for j in range(nk))
         all_sizes = (sizes[0] * chunk, sizes[1])
     return Buffered(_cold_function(chunk * n, nk * (chunk if moving else 1), s, k, p, form,
-                                   all_sizes, pairs))
+                                   all_sizes, pairs, "candidate"))
+
+
+_BLOCK = 256  # pairs per call of the native daqp Function in a stack
+
+
+@functools.lru_cache(maxsize=16)
+def _block_solver(s: int, k: int, p: int, form: str, si: int, kj: int) -> Buffered:
+    """:func:`_cold_function` on ``_BLOCK`` independent pairs of one size class (pair q is
+    link q against obstacle q). Callers hold ``_MAP_LOCK``."""
+    return Buffered(_cold_function(_BLOCK, _BLOCK, s, k, p, form,
+                                   ((si,) * _BLOCK, (kj,) * _BLOCK),
+                                   tuple((q, q) for q in range(_BLOCK))))
 
 
 _MAP_LOCK = threading.Lock()
@@ -781,24 +793,35 @@ def describing_stack(
     good = np.zeros((poses, pairs), dtype=bool)
     chunk = min(_CHUNK, poses)
     with _MAP_LOCK:
+        # 1. every pair's geometric candidate (no LP), chunk poses a call
         buf = _cold_map(n, nk, s, k, p, form, sizes, chunk, moving)
         if not moving:
             buf.args[1][:] = fp.reshape(-1, p)
         for start in range(0, poses, chunk):
             stop = min(start + chunk, poses)
-            block = hp[start:stop]
-            if stop - start < chunk:  # the last chunk: repeat its last pose
-                block = np.concatenate([block, np.repeat(block[-1:], chunk - (stop - start), 0)])
-            buf.args[0][:] = block.reshape(-1, p)
+            buf.args[0][:] = _padded_block(hp, start, stop, chunk).reshape(-1, p)
             if moving:
-                f_block = fp[start:stop]
-                if stop - start < chunk:
-                    f_block = np.concatenate([f_block, np.repeat(f_block[-1:],
-                                                                 chunk - (stop - start), 0)])
-                buf.args[1][:] = f_block.reshape(-1, p)
+                buf.args[1][:] = _padded_block(fp, start, stop, chunk).reshape(-1, p)
             out = buf()
             good[start:stop] = np.ravel(out[0]).reshape(chunk, pairs)[: stop - start] > 0.5
-            packed[start:stop] = out[2].reshape(chunk, pairs, -1)[: stop - start]
+            packed[start:stop] = out[1].reshape(chunk, pairs, -1)[: stop - start]
+        # 2. the pairs left open: daqp, _BLOCK independent pairs a call, by size class
+        todo = np.flatnonzero(~good.ravel())
+        pose_of, rest = np.divmod(todo, pairs)
+        link_of, obstacle_of = np.divmod(rest, nk)
+        flat_good, flat_packed = good.reshape(-1), packed.reshape(poses * pairs, -1)
+        for kj in sorted(set(ksizes)):
+            members = np.flatnonzero(np.asarray(ksizes)[obstacle_of] == kj)
+            solver = _block_solver(s, k, p, form, s, kj)
+            for start in range(0, members.size, _BLOCK):
+                sel = members[start : start + _BLOCK]
+                hs = hp[pose_of[sel], link_of[sel]]
+                fsel = fp[pose_of[sel], obstacle_of[sel]] if moving else fp[obstacle_of[sel]]
+                solver.args[0][:] = _padded_block(hs, 0, sel.size, _BLOCK).reshape(-1, p)
+                solver.args[1][:] = _padded_block(fsel, 0, sel.size, _BLOCK).reshape(-1, p)
+                out = solver()
+                flat_good[todo[sel]] = np.ravel(out[0])[: sel.size] > 0.5
+                flat_packed[todo[sel]] = out[2].reshape(_BLOCK, -1)[: sel.size]
     accepted = good.all(axis=1)
     parts, start = [], 0
     for dim in dims:
@@ -813,6 +836,15 @@ def describing_stack(
                            "located", "gradient"):
             getattr(batch, field_name)[c] = getattr(m, field_name)
     return batch
+
+
+def _padded_block(a: NDArray[np.float64], start: int, stop: int, size: int
+                  ) -> NDArray[np.float64]:
+    """a[start:stop], its last row repeated up to ``size`` rows."""
+    block = a[start:stop]
+    if stop - start < size:
+        block = np.concatenate([block, np.repeat(block[-1:], size - (stop - start), axis=0)])
+    return block
 
 
 def _stack_results(ms: list[DescribingMatrix], sizes, form: str, backend: str
@@ -1430,7 +1462,8 @@ def _pair_post(s: int, k: int, p: int, form: str, si: int, kj: int) -> ca.Functi
     multipliers carry the regularisation (see _REG). Degenerate optima (the paper form's
     J = 2, a link through the origin) have too few active constraints for a basis: there
     daqp's answer is certified through the one-weight primal vertices, and the value is
-    that vertex's objective (exactly 2, or 1 - sum h_s). ``exact`` is 1 in both cases; any
+    that vertex's objective (exactly 2, or 1 - sum h_s); at contact (J = 0) daqp's value is
+    0 to rounding. ``exact`` is 1 in these cases; any
     other answer (a degenerate optimum that daqp's regularised answer only approximates, to
     ~1e-9) is left to ``daqp.solve`` from Python. ``good``: exact, certified and finite.
     ``packed`` holds the answer's fields (:func:`_packed_dims`); si, kj are the true vertex
@@ -1455,6 +1488,10 @@ def _pair_post(s: int, k: int, p: int, form: str, si: int, kj: int) -> ca.Functi
                                                   unpacked[6] <= _FEAS_TOL))
         value = ca.if_else(hit, best, value)
         exact = ca.logic_or(exact, hit)
+    # Contact (J = 0) is degenerate too, but there daqp's z is 0 to rounding and its
+    # multipliers solve eq. 17-18 on its active set: its value is exact to 1e-12.
+    unit = scale if form == "l1" else 1.0
+    exact = ca.logic_or(exact, ca.fabs(value) <= 1e-12 * unit)
     good = ca.logic_and(ca.logic_and(exact, certified[0] <= 1.0), all_finite(h, f, value))
     packed = ca.vertcat(value, *certified[1:])
     return ca.Function("describing_pair_post", [h, f, z_d, lam_d],

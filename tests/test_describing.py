@@ -869,3 +869,169 @@ def test_wrong_reference_answer_is_caught(monkeypatch) -> None:
         describing_function(RECT, tri_moved(2.5), backend="reference")
     assert (err.value.backend, err.value.pair) == ("reference", (0, 0))
     assert "optimality check" in err.value.status
+
+
+# --------------------------------------------------------------------------- 9. cold path, stacks
+
+
+@pytest.fixture
+def fresh_native():
+    """Forget every built native Function (before and after), so that a test may change
+    how they are built."""
+    def clear():
+        for fn in (describing._native_solver, describing._cold_function,
+                   describing._cold_map, describing._block_solver, describing._pair_post,
+                   describing._pair_candidate):
+            fn.cache_clear()
+        describing._THREAD.__dict__.pop("batches", None)
+
+    clear()
+    yield
+    clear()
+
+
+def cold_calls(monkeypatch) -> list:
+    """Record whether each cold call was settled by the native path (True) or not."""
+    real, calls = describing._Batch.cold, []
+
+    def spy(self, hp, fp):
+        out = real(self, hp, fp)
+        calls.append(out is not None)
+        return out
+
+    monkeypatch.setattr(describing._Batch, "cold", spy)
+    return calls
+
+
+@st.composite
+def small_scenes(draw: st.DrawFn, p: int):
+    """Segment links and obstacles of up to 4 vertices (the native path's sizes), near and far
+    from the origin, touching, separated or overlapping."""
+    pair = draw(st.one_of(intersecting_pairs(p), separated_pairs(p), far_pairs(p)))
+    a = pair.a[:2] if pair.a.shape[0] >= 2 else np.vstack([pair.a, pair.a])
+    b = pair.b[:4]
+    shift = draw(grid_arrays(p, -5.0, 5.0))
+    return [a, a + shift], [b, b - shift]
+
+
+@pytest.mark.parametrize("form", ["paper", "l1"])
+@pytest.mark.parametrize("p", [2, 3])
+@SLOW
+@given(data=st.data())
+def test_cold_calls_match_the_reference_to_1e9(form, p, data) -> None:
+    links, obstacles = data.draw(small_scenes(p), label="scene")
+    with pytest.MonkeyPatch.context() as mp:
+        calls = cold_calls(mp)
+        m = describing_matrix(links, obstacles, form=form)
+    ref = describing_matrix(links, obstacles, form=form, backend="reference")
+    size = max(1.0, float(np.abs(np.vstack(links + obstacles)).max())) if form == "l1" else 1.0
+    # Exact vertices on both sides (an exact re-solve or a certified one-weight vertex here,
+    # HiGHS at 1e-10 there): 1e-9, not the certificate's 1e-7.
+    np.testing.assert_allclose(m.values, ref.values, rtol=1e-9, atol=1e-9 * size)
+    for i, h in enumerate(links):
+        for j, f in enumerate(obstacles):
+            check_solution(h, f, form, m.pair(i, j))
+    assert calls, "the cold path was not tried"
+
+
+@pytest.mark.parametrize("form", ["paper", "l1"])
+@pytest.mark.parametrize(("h", "f"), [
+    ([[-4.0, -4.0], [-3.0, -5.0]], [[3.0, 3.0], [5.0, 4.0], [4.0, 4.0]]),  # J = 2: a face
+    ([[0.0, 0.0], [100.0, 0.0]], [[120.0, 60.0], [150.0, 60.0], [150.0, 80.0], [120.0, 80.0]]),
+    ([[10.0, 10.0], [20.0, 10.0]], [[15.0, 10.0], [16.0, 12.0], [14.0, 12.0]]),  # touching
+    ([[1000.0, 1000.0], [1000.5, 1000.2]], [[1000.6, 1000.0], [1000.9, 1000.3]]),  # far out
+    ([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]],
+     [[2.0, 0.0, 0.0], [3.0, 0.0, 0.0], [2.0, 1.0, 0.0], [2.0, 0.0, 1.0]]),  # 3D
+])
+def test_cold_answers_adversarial_pairs_as_the_reference(monkeypatch, form, h, f) -> None:
+    calls = cold_calls(monkeypatch)
+    got = describing_function(h, f, form=form)
+    ref = describing_function(h, f, form=form, backend="reference")
+    assert rel_close(got.value, ref.value, 1e-9), (got.value, ref.value)
+    check_solution(np.asarray(h, float), np.asarray(f, float), form, got)
+    # Tried first; where its answer is not exact and certified (a vertex touching an edge in
+    # the l1 form: a degenerate optimum) the pair was solved again, and is right either way.
+    assert len(calls) == 1
+
+
+@pytest.mark.parametrize("form", ["paper", "l1"])
+@pytest.mark.parametrize("p", [2, 3])
+@SLOW
+@given(data=st.data())
+def test_geometric_candidates_are_right_wherever_they_claim(form, p, data) -> None:
+    # The candidates (no LP) certify themselves; where they do, they must be the LP's answer.
+    pair = data.draw(st.one_of(pairs(p), far_pairs(p)), label="pair")
+    h, f = pair.a, pair.b
+    fn = describing._cold_function(1, 1, h.shape[0], f.shape[0], p, form,
+                                   ((h.shape[0],), (f.shape[0],)), None, "candidate")
+    good, packed = (np.asarray(v) for v in fn(h.T, f.T))
+    if good.ravel()[0] > 0.5:
+        ref = describing_function(h, f, form=form, backend="reference").value
+        scale = 1.0 if form == "paper" else pair.size
+        assert abs(float(packed.ravel()[0]) - ref) <= 1e-9 * max(scale, ref), (packed, ref)
+
+
+def test_a_wrong_native_answer_is_refused_and_solved_again(monkeypatch, fresh_native) -> None:
+    # daqp stopped after one iteration: its answers are wrong, the certificate must refuse
+    # them and the pairs be solved again (Python's daqp, then the exact fallback).
+    monkeypatch.setattr(describing, "_NATIVE_DAQP", {**describing._NATIVE_DAQP,
+                                                     "iter_limit": 1})
+    calls = cold_calls(monkeypatch)
+    links = [np.array([[0.0, 0.0], [50.0, 10.0]]), np.array([[50.0, 10.0], [80.0, 60.0]])]
+    boxes = [np.array([[60.0, 0.0], [90.0, 0.0], [90.0, 20.0], [60.0, 20.0]]),
+             np.array([[20.0, 40.0], [40.0, 40.0], [40.0, 70.0], [20.0, 70.0]])]
+    for form in ("paper", "l1"):
+        m = describing_matrix(links, boxes, form=form)
+        ref = describing_matrix(links, boxes, form=form, backend="reference")
+        np.testing.assert_allclose(m.values, ref.values, rtol=1e-7, atol=1e-7 * 100)
+    assert False in calls, "the wrong native answers were accepted"
+
+
+@pytest.mark.parametrize("form", ["paper", "l1"])
+@pytest.mark.parametrize("p", [2, 3])
+def test_a_stack_of_poses_equals_one_call_per_pose(form, p) -> None:
+    rng = np.random.default_rng(10 + p)
+    poses, n = 150, 3  # > describing._CHUNK: several chunks and a padded last one
+    base = rng.normal(size=(n, 2, p)) * 20.0
+    links = base[None] + rng.normal(size=(poses, 1, 1, p)) * 25.0
+    links[:, :, 1] += rng.normal(size=(poses, n, p)) * 5.0
+    obstacles = [rng.normal(size=(kj, p)) * 8.0 + rng.uniform(-30, 30, p) for kj in (1, 4, 3)]
+    batch = describing_matrix(links, obstacles, form=form)
+    assert isinstance(batch, describing.DescribingBatch)
+    assert batch.values.shape == (poses, n, 3)
+    for c in range(poses):
+        one = describing_matrix(list(links[c]), obstacles, form=form)
+        for name in ("values", "beta", "mu", "slack", "link_points", "obstacle_points",
+                     "gradient"):
+            np.testing.assert_allclose(getattr(batch, name)[c], getattr(one, name),
+                                       rtol=1e-9, atol=1e-9, err_msg=f"{name} at pose {c}")
+        np.testing.assert_array_equal(batch.located[c], one.located)
+        assert tuple(batch.argmin[c]) == one.argmin and batch.value[c] == one.value
+    assert batch.pose(3).pair(1, 2).value == batch.values[3, 1, 2]
+
+
+def test_a_stack_takes_obstacles_that_move_with_the_pose() -> None:
+    rng = np.random.default_rng(7)
+    links = rng.normal(size=(20, 2, 2, 2)) * 10.0
+    box = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 3.0], [0.0, 3.0]])
+    moving = box[None, None] + rng.normal(size=(20, 1, 1, 2)) * 10.0  # (20, 1, 4, 2)
+    batch = describing_matrix(links, moving)
+    for c in range(20):
+        one = describing_matrix(list(links[c]), [moving[c, 0]])
+        np.testing.assert_allclose(batch.values[c], one.values, rtol=1e-9, atol=1e-9)
+
+
+def test_a_bad_stack_raises_input_error_naming_the_argument() -> None:
+    good = np.zeros((3, 2, 2, 2))
+    with pytest.raises(InputError, match=r"^links: non-finite coordinate at pose 1"):
+        bad = good.copy()
+        bad[1, 0, 0, 0] = np.nan
+        describing_matrix(bad, [SQUARE])
+    with pytest.raises(InputError, match=r"^links: expected a \(poses, links, vertices, p\)"):
+        describing.describing_stack(np.zeros((3, 2, 2, 4)), [SQUARE])
+    with pytest.raises(InputError, match=r"^obstacles\[0\]: "):
+        describing_matrix(good, [[(0.0, np.inf)]])
+    with pytest.raises(InputError, match=r"^obstacles: expected a \(3, K, k, 2\) array"):
+        describing_matrix(good, np.zeros((2, 1, 4, 2)))
+    with pytest.raises(InputError, match=r"^workspace: "):
+        describing_matrix(good, [SQUARE], workspace=DescribingWorkspace())
