@@ -365,7 +365,9 @@ def bench_j(quick: bool) -> list[Row]:
         if name == "linprog":
             vs_warm = row.median / warm.median
             row = dataclasses.replace(row, note=f"{row.note}; "
-                                      + _target(row.ratio, ">=", 200, "x", "target vs cold")
+                                      + _target(row.ratio, ">=", 200, "x",
+                                                "first target vs cold") + "; "
+                                      + _target(row.ratio, ">=", 300, "x", "target vs cold")
                                       + f"; {vs_warm:.3g}x vs warm, "
                                       + _target(vs_warm, ">=", 300, "x", "target vs warm")
                                       + f"; max |J - J_linprog| = {agree:.1e}")
@@ -376,9 +378,11 @@ def bench_j(quick: bool) -> list[Row]:
         gjk = np.maximum(_coal_pairs(poses[0], obstacles)(), 0.0)  # < 0: penetration depth
         exact = np.array([polygon_distance(h, f) for h in poses[0] for f in obstacles])
         coal_row = _row("j", names["coal"], t["coal"], per=pairs, ref=cold)
-        rows.append(dataclasses.replace(coal_row, note=f"{coal_row.note}; warm J takes "
-                    f"{warm.median / coal_row.median:.3g}x this; Euclidean distance, a "
-                    f"different quantity; max |d - closed form| = "
+        vs_cold, vs_warm = cold.median / coal_row.median, warm.median / coal_row.median
+        rows.append(dataclasses.replace(coal_row, note=f"{coal_row.note}; cold J takes "
+                    f"{vs_cold:.3g}x this, " + _target(vs_cold, "<=", 3, "x", "target")
+                    + f"; warm J {vs_warm:.3g}x, " + _target(vs_warm, "<=", 1.5, "x", "target")
+                    + "; Euclidean distance, a different quantity; max |d - closed form| = "
                     f"{np.abs(gjk - exact).max():.1e} mm"))
     return rows
 

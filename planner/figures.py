@@ -17,7 +17,8 @@ from planner.plotting import plot_scene, plot_timeseries, save_figure
 from planner.problem import bundled_problems, load
 from planner.rollout import rollout
 
-__all__ = ["fig1_describing_function", "j_versus_distance", "make_figures", "scenario_figures"]
+__all__ = ["clearance_map", "fig1_describing_function", "j_versus_distance", "make_figures",
+           "scenario_figures"]
 
 RECTANGLE = np.array([(30, 20), (30, 50), (60, 50), (60, 20)], dtype=float)
 TRIANGLE = np.array([(10, 30), (20, 70), (30, 40)], dtype=float)
@@ -89,6 +90,37 @@ def j_versus_distance():
     return fig
 
 
+def clearance_map(steps: int = 100):
+    """J and D of the Fig. 4 arm over its first two joint angles (q3, q4 as at its start),
+    steps x steps configurations in one :func:`planner.clearance.clearance` call."""
+    from planner.clearance import clearance
+
+    problem = load("paper-fig4")
+    q1 = np.linspace(-np.pi, np.pi, steps)
+    q2 = np.linspace(-np.pi, np.pi, steps)
+    g1, g2 = np.meshgrid(q1, q2)
+    rest = np.broadcast_to(np.asarray(problem.robot.q0[2:]), (g1.size, 2))
+    q = np.column_stack([g1.ravel(), g2.ravel(), rest])
+    c = clearance(problem, q)
+    j, d = c.value.reshape(g1.shape), c.min_distance.reshape(g1.shape)
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 5), layout="constrained")
+    extent = (q1[0], q1[-1], q2[0], q2[-1])
+    im = a.imshow(np.maximum(j, 1e-3), origin="lower", extent=extent, cmap="magma",
+                  norm=LogNorm(1e-3, 2.0), aspect="auto")
+    fig.colorbar(im, ax=a, label="min over links of the paper's J")
+    im = b.imshow(d, origin="lower", extent=extent, cmap="viridis", aspect="auto")
+    fig.colorbar(im, ax=b, label="min over links of D [mm]")
+    for ax, what in ((a, "J (eq. 16-18, mm coordinates)"), (b, "Euclidean D (eq. 23)")):
+        ax.contour(g1, g2, d, levels=[1e-9], colors="w", linewidths=1.0)
+        ax.plot(problem.robot.q0[0], problem.robot.q0[1], "c*", ms=12, label="Fig. 4 start")
+        ax.set_xlabel("q1 [rad]")
+        ax.set_ylabel("q2 [rad]")
+        ax.set_title(f"Fig. 4 arm vs its block: {what}\n(q3, q4 at the start pose; white: "
+                     "contact)", fontsize=10)
+    a.legend(fontsize=8, loc="lower left")
+    return fig
+
+
 def scenario_figures(name: str, out: Path) -> list[Path]:
     """Scene (with and without avoidance) and time series of one bundled problem."""
     problem = load(name)
@@ -113,7 +145,8 @@ def make_figures(out: Path = Path("figures")) -> list[Path]:
     if not out.is_dir():
         raise InputError(f"--out: folder {str(out)!r} does not exist")
     paths = [save_figure(fig1_describing_function(), out / "fig1_describing_function.png"),
-             save_figure(j_versus_distance(), out / "j_versus_distance.png")]
+             save_figure(j_versus_distance(), out / "j_versus_distance.png"),
+             save_figure(clearance_map(), out / "clearance_map.png")]
     for name in bundled_problems():
         paths += scenario_figures(name, out)
     return paths
