@@ -952,7 +952,10 @@ class _Batch:
         self._vertex: Buffered | None = None  # built on the first warm call
         self._warm: Buffered | None = None
         self._candidate: Buffered | None = None  # built on the first cold call
-        self._subsets: dict[tuple, Buffered] = {}  # daqp on the pairs left open, by sizes
+        self._subsets: dict[Any, Buffered] = {}  # daqp on the pairs left open, by sizes
+        self._uniform = set(sizes[0]) == {s} and set(sizes[1]) == {k}
+        dims = _packed_dims(s, k, p, form)
+        self._fields = np.cumsum((0, *dims)).tolist()
         self.hess = _REG * np.eye(p + 2)
         self.g = np.r_[np.zeros(p), -1.0, -1.0]
         self.key = (n, nk, s, k, p, form)
@@ -1065,13 +1068,14 @@ class _Batch:
         packed = packed.reshape(self.pairs, -1).copy()  # the result's own memory
         if todo.size:
             links, obstacles = np.divmod(todo, self.nk)
-            key = (tuple(self.sizes[0][i] for i in links),
-                   tuple(self.sizes[1][j] for j in obstacles))
+            key = todo.size if self._uniform else (
+                tuple(self.sizes[0][i] for i in links), tuple(self.sizes[1][j] for j in obstacles))
             solver = self._subsets.get(key)
             if solver is None:
                 count = todo.size
+                sizes = ((self.s,) * count, (self.k,) * count) if self._uniform else key
                 solver = self._subsets[key] = Buffered(_cold_function(
-                    count, count, self.s, self.k, self.p, self.form, key,
+                    count, count, self.s, self.k, self.p, self.form, sizes,
                     tuple((q, q) for q in range(count))))
             solver.args[0][:] = hp[links].reshape(-1, self.p)
             solver.args[1][:] = fp[obstacles].reshape(-1, self.p)
@@ -1082,18 +1086,14 @@ class _Batch:
         return self._result_from_pairs(packed, "daqp")
 
     def _result_from_pairs(self, packed, backend: str) -> DescribingMatrix:
-        """The DescribingMatrix of (pairs, fields) packed answers (see :func:`_packed_dims`)."""
-        n, nk = self.n, self.nk
-        cols, start = [], 0
-        for dim in _packed_dims(self.s, self.k, self.p, self.form):
-            cols.append(packed[:, start : start + dim])
-            start += dim
-        values, beta, mu, located, link, obstacle, gradient, slack = cols
+        """The DescribingMatrix of (pairs, fields) packed answers (see :func:`_packed_dims`),
+        its arrays views of ``packed`` (which the caller hands over)."""
+        a = packed.reshape(self.n, self.nk, -1)
+        o = self._fields
         return DescribingMatrix(
-            values.reshape(n, nk), beta.reshape(n, nk, self.s), mu.reshape(n, nk, self.k),
-            slack.reshape(n, nk, self.ns), link.reshape(n, nk, self.p),
-            obstacle.reshape(n, nk, self.p), located.reshape(n, nk) > 0.5,
-            gradient.reshape(n, nk, self.p), self.sizes, self.form, backend)
+            a[..., 0], a[..., o[1] : o[2]], a[..., o[2] : o[3]], a[..., o[7] : o[8]],
+            a[..., o[4] : o[5]], a[..., o[5] : o[6]], a[..., o[3]] > 0.5, a[..., o[6] : o[7]],
+            self.sizes, self.form, backend)
 
     def warm(self, hp, fp, workspace: DescribingWorkspace) -> DescribingMatrix | None:
         """All pairs from their last bases in one call, or None where any basis is stale
@@ -1553,10 +1553,24 @@ def _pair_candidate(s: int, k: int, p: int, form: str, si: int, kj: int) -> ca.F
         t = ca.if_else(g_a >= g_b, t_a, t_b)
         g = ca.fmax(g_a, g_b)
         w = ca.if_else(t < ca.inf, t, 0.0) * direction
-        good = ca.logic_and(g >= best - _GAP_TOL, all_finite(h, f, w, g))
-        value, slack = best, y
-        link_point = obstacle_point = ca.DM.zeros(p, 1)
-        located = ca.SX(0.0)
+        # (certified, value, beta, mu, y, w) of each candidate; the first certified one wins
+        cands = [(ca.logic_and(g >= best - _GAP_TOL, all_finite(h, f, w, g)), best, beta, mu,
+                  y, w)]
+        if p == 2 and si <= 4:
+            cands += _ray_candidates(h, f, s, k, si, kj)
+        chosen = _first_true([c[0] for c in cands])
+        good = sum(chosen, ca.SX(0.0)) > 0.5
+        # selected with if_else, not products: 0 * NaN (a candidate that does not exist,
+        # e.g. a ray parallel to a zero-length edge) is NaN
+        value, beta, mu, slack, w = (
+            sum((ca.if_else(pc, c[r], 0.0) for pc, c in zip(chosen, cands, strict=True)),
+                ca.SX(0.0))
+            for r in range(1, 6))
+        sb, sm = ca.sum1(beta), ca.sum1(mu)
+        located = ca.logic_and(sb > _POINT_TOL, sm > _POINT_TOL)
+        link_point = ca.if_else(located, (h @ beta) / ca.fmax(sb, _POINT_TOL), ca.DM.zeros(p, 1))
+        obstacle_point = ca.if_else(located, (f @ mu) / ca.fmax(sm, _POINT_TOL),
+                                    ca.DM.zeros(p, 1))
     else:
         corners = [ca.DM([1.0 if (c >> i) & 1 else -1.0 for i in range(p)])
                    for c in range(2**p)]
@@ -1585,6 +1599,69 @@ def _pair_candidate(s: int, k: int, p: int, form: str, si: int, kj: int) -> ca.F
                         obstacle_point, gradient, slack)
     return ca.Function("describing_pair_candidate", [h, f], [good, packed], ["h", "f"],
                        ["good", "packed"], {"cse": True})
+
+
+def _first_true(flags: list) -> list:
+    """One-hot (0/1 expressions) of the first true flag; all 0 when none is."""
+    taken, picks = ca.SX(0.0), []
+    for flag in flags:
+        pick = ca.logic_and(flag, taken == 0.0)
+        taken = taken + pick
+        picks.append(pick)
+    return picks
+
+
+def _ray_candidates(h, f, s: int, k: int, si: int, kj: int) -> list:
+    """Paper form, planar: the primal vertex where a ray from the origin through an obstacle
+    vertex f_c meets a link edge (h_a, h_b) at P = lam f_c, with Y = 0 (eq. 17 without slack
+    in the coordinates): the nearer of the two points is scaled onto the other, J = 1 -
+    min(lam, 1 / lam). Of all edges and obstacle vertices the one with the smallest such J is
+    taken, with its dual w normal to the edge (scaled so that the nearer point's support
+    constraint is tight), which bounds J from below. Returns [(certified, value, beta, mu,
+    y, w)]. On the J bench's poses this settles the pairs whose optimum uses a link edge and
+    one obstacle vertex (a fifth of them, beyond the one-weight vertices)."""
+    rays = []  # (valid, score, t, lam, ia, ib, c)
+    for ia in range(si):
+        for ib in range(ia + 1, si):
+            a, d = h[:, ia], h[:, ib] - h[:, ia]
+            for c in range(kj):
+                fc = f[:, c]
+                det = d[1] * fc[0] - d[0] * fc[1]  # a + t d = lam fc, Cramer's rule
+                t = (a[0] * fc[1] - a[1] * fc[0]) / det
+                lam = (d[1] * a[0] - d[0] * a[1]) / det
+                valid = ca.logic_and(ca.logic_and(t >= 0.0, t <= 1.0), lam > 0.0)
+                rays.append((valid, ca.if_else(valid, ca.fmin(lam, 1.0 / lam), -1.0), t, lam,
+                             ia, ib, c))
+    if not rays:
+        return []
+    pick = _first_max([r[1] for r in rays])
+    t = sum((ca.if_else(pc, r[2], 0.0) for pc, r in zip(pick, rays, strict=True)), ca.SX(0.0))
+    lam = sum((ca.if_else(pc, r[3], 0.0) for pc, r in zip(pick, rays, strict=True)),
+              ca.SX(0.0))
+    valid = sum((pc * r[0] for pc, r in zip(pick, rays, strict=True)), ca.SX(0.0)) > 0.5
+    sel_a, sel_b, sel_c = ca.SX.zeros(s, 1), ca.SX.zeros(s, 1), ca.SX.zeros(k, 1)
+    for pc, r in zip(pick, rays, strict=True):
+        sel_a[r[4]] += pc
+        sel_b[r[5]] += pc
+        sel_c[r[6]] += pc
+    a, b, fc = h @ sel_a, h @ sel_b, f @ sel_c
+    d = b - a
+    normal = ca.vertcat(-d[1], d[0])
+    near = lam <= 1.0  # the link point is the nearer: mu_c = lam, y4 = 1 - lam
+    w = ca.if_else(near, 1.0 / (fc.T @ normal), -1.0 / (a.T @ normal)) * normal
+    value = 1.0 - ca.fmin(lam, 1.0 / lam)
+    cb, cm = ca.if_else(near, 1.0, 1.0 / lam), ca.if_else(near, lam, 1.0)
+    beta = cb * ((1.0 - t) * sel_a + t * sel_b)
+    mu = cm * sel_c
+    y = ca.vertcat(0.0, 0.0, 1.0 - cb, 1.0 - cm)
+    resid = ca.mmax(ca.fabs(cb * (a + t * d) - cm * fc))  # eq. 17 with Y = 0
+    size = ca.fmax(ca.mmax(ca.fabs(h)), ca.mmax(ca.fabs(f)))
+    g = ca.fmin(1.0, -ca.mmax(w.T @ h[:, :si])) + ca.fmin(1.0, ca.mmin(w.T @ f[:, :kj]))
+    # NaN (a ray parallel to the edge) fails every comparison
+    ok = ca.logic_and(valid, ca.logic_and(ca.mmax(w) <= 1.0 + _FEAS_TOL,
+                                          resid <= _FEAS_TOL * size))
+    ok = ca.logic_and(ok, g >= value - _GAP_TOL)
+    return [(ok, value, beta, mu, y, w)]
 
 
 def _select(count: int, size: int, picks: Sequence[int]) -> ca.DM:
