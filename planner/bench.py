@@ -555,7 +555,7 @@ def bench_hulls(quick: bool) -> list[Row]:
     from planner.distance import distance_matrix
 
     rng = np.random.default_rng(5)
-    sizes = [32, 256] if quick else [32, 64, 128, 256]
+    sizes = [16, 32] if quick else [32, 64, 128, 256]  # quick: small builds, for tests
     boxes = [_box3((150, -20, 0), (190, 20, 60)), _box3((-60, 140, 10), (-20, 180, 90)),
              _box3((40, 40, 160), (90, 90, 200))]
     coal_ok = importlib.util.find_spec("coal") is not None
@@ -563,7 +563,7 @@ def bench_hulls(quick: bool) -> list[Row]:
     medians: dict[str, list[float]] = {"J": [], "D": []}
     for size in sizes:
         scenes = []
-        for _ in range(8 if not quick else 2):  # 4 hulls a scene, random sizes and places
+        for _ in range(8 if not quick else 1):  # 4 hulls a scene, random sizes and places
             scenes.append([_ellipsoid_points(rng, size, rng.uniform(-40, 60, 3),
                                              rng.uniform(15, 45, 3)) for _ in range(4)])
         contenders = {
@@ -578,7 +578,7 @@ def bench_hulls(quick: bool) -> list[Row]:
                 note = f"coal comparison skipped: {type(exc).__name__}: {exc}"
         else:
             note = "coal not installed (pip install -e '.[bench]'): GJK comparison skipped"
-        t = _interleaved(contenders, rounds=3 if quick else 20)
+        t = _interleaved(contenders, rounds=2 if quick else 20)
         pairs = 4 * len(boxes)
         ref = None
         if "coal" in t:
