@@ -290,8 +290,8 @@ def bench_j(quick: bool) -> list[Row]:
     slow_poses = poses[::10]  # the slow contenders walk the same path in coarser steps
     lps = [[primal_lp(h, f, "paper") for h in links for f in obstacles] for links in slow_poses]
 
-    def ours(links, ws=None):
-        return lambda: describing_matrix(links, obstacles, workspace=ws)
+    def ours(links, ws=None, form="paper"):
+        return lambda: describing_matrix(links, obstacles, form=form, workspace=ws)
 
     def with_linprog(lp):
         return lambda: [linprog(c, A_eq=a, b_eq=b, bounds=(0, None), method="highs")
@@ -305,6 +305,7 @@ def bench_j(quick: bool) -> list[Row]:
 
     names = {"cold": "J, 12 pairs, one describing_matrix call, cold (per pair)",
              "warm": "J, same, reused DescribingWorkspace over moving poses (per pair)",
+             "cold_l1": "J, l1 form, same 12 pairs, one call, cold (per pair)",
              "linprog": "scipy linprog(highs) on the same 12 primal LPs (per pair)",
              "casadi": "describing_matrix(backend='casadi:highs') (per pair)",
              "conic": "casadi conic highs solver call only, data prebuilt (per pair)",
@@ -313,6 +314,7 @@ def bench_j(quick: bool) -> list[Row]:
     contenders = {
         "cold": (_cycle([ours(links) for links in poses]), fast),
         "warm": (_cycle([ours(links, workspace) for links in poses]), fast),
+        "cold_l1": (_cycle([ours(links, form="l1") for links in poses]), fast),
         "linprog": (_cycle([with_linprog(lp) for lp in lps]), slow),
         "casadi": (_cycle([with_casadi(links) for links in slow_poses]), slow),
     }
@@ -354,7 +356,9 @@ def bench_j(quick: bool) -> list[Row]:
         _target(float(np.median(t["warm"])) / 1e3 / pairs, "<=", 5, "us", "first target"),
         _target(float(np.median(t["warm"])) / 1e3 / pairs, "<=", 3, "us", "target"),
         f"{100 * reused:.1f}% of pair-solves on the last basis, the rest by daqp"]))
-    rows = [cold, warm]
+    cold_l1 = _row("j", names["cold_l1"], t["cold_l1"], per=pairs, ref=cold, note=_target(
+        float(np.median(t["cold_l1"])) / 1e3 / pairs, "<=", 3, "us", "target"))
+    rows = [cold, warm, cold_l1]
     for name in ("linprog", "casadi", "conic"):
         if name not in t:
             continue
@@ -370,6 +374,8 @@ def bench_j(quick: bool) -> list[Row]:
                                       + _target(row.ratio, ">=", 300, "x", "target vs cold")
                                       + f"; {vs_warm:.3g}x vs warm, "
                                       + _target(vs_warm, ">=", 300, "x", "target vs warm")
+                                      + f"; {row.median / cold_l1.median:.3g}x vs cold l1 "
+                                      "(the paper form's LPs; the l1 form's are as large)"
                                       + f"; max |J - J_linprog| = {agree:.1e}")
         rows.append(row)
     if "coal" in t:
@@ -379,8 +385,11 @@ def bench_j(quick: bool) -> list[Row]:
         exact = np.array([polygon_distance(h, f) for h in poses[0] for f in obstacles])
         coal_row = _row("j", names["coal"], t["coal"], per=pairs, ref=cold)
         vs_cold, vs_warm = cold.median / coal_row.median, warm.median / coal_row.median
+        vs_l1 = cold_l1.median / coal_row.median
         rows.append(dataclasses.replace(coal_row, note=f"{coal_row.note}; cold J takes "
                     f"{vs_cold:.3g}x this, " + _target(vs_cold, "<=", 3, "x", "target")
+                    + f" (ratio of minima {min(t['cold']) / min(t['coal']):.3g}x); l1 form "
+                    f"{vs_l1:.3g}x, " + _target(vs_l1, "<=", 3, "x", "target")
                     + f"; warm J {vs_warm:.3g}x, " + _target(vs_warm, "<=", 1.5, "x", "target")
                     + "; Euclidean distance, a different quantity; max |d - closed form| = "
                     f"{np.abs(gjk - exact).max():.1e} mm"))

@@ -601,8 +601,15 @@ def describing_matrix(
     """J_ij of every link against every obstacle in one call (eq. 24), critical points included.
 
     Vertex sets may differ in size; they are padded by repeating a vertex, which leaves every
-    J_ij unchanged. With the default back-end the conditioned dual data of all pairs are built
-    in one vectorised step, each pair is one daqp solve, and all answers are certified at once.
+    J_ij unchanged. With the default back-end and small sets ((s + k)(p + 2) <= 48 entries in
+    a pair's dual rows: segments and boxes) a cold call takes two CasADi Function calls: the
+    geometric candidates of every pair (:func:`_pair_candidate`: a dual point and a primal
+    vertex built from the geometry, the answer wherever they meet), then, for the pairs they
+    leave open, one native daqp solve each inside one Function (CasADi's daqp plugin) with an
+    exact re-solve on its basis and the certificate (:func:`_pair_post`). Otherwise, and for
+    any pair not settled there, the conditioned dual data of all pairs are built in one
+    vectorised step, each pair is one ``daqp.solve`` from Python, and all answers are
+    certified at once. Nothing is kept between cold calls but the built Functions.
 
     Args:
         links: n point sets, each (s_i, p).
