@@ -30,6 +30,7 @@ is the only fast one that is right on this LP (see ``docs/design-notes.md`` and 
 from __future__ import annotations
 
 import functools
+import os
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -702,21 +703,50 @@ class DescribingBatch:
 _CHUNK = 64  # poses per call of the mapped cold Function (one Function per pair shape)
 
 
+def _usable_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+# Threads a stack's Functions run on (CasADi's "thread" map: each thread its own memory and
+# its own share of the pairs; the answers do not depend on it, tested). Two at most: the
+# machines this is measured on have two cores.
+_THREADS = max(1, min(2, _usable_cores()))
+
+
+def _threaded(build: Callable[[int], ca.Function], total: int, shared: Sequence[int] = ()
+              ) -> Buffered:
+    """``build(part)`` for ``total / _THREADS`` items, mapped over the threads (inputs and
+    outputs side by side, as one Function of ``total`` items would have them); the inputs
+    ``shared`` are the same for every thread."""
+    threads = _THREADS if total % _THREADS == 0 else 1
+    part = build(total // threads)
+    if threads == 1:
+        return Buffered(part)
+    return Buffered(part.map(f"{part.name()}_threads", "thread", threads, list(shared), []))
+
+
 @functools.lru_cache(maxsize=16)
 def _cold_map(n, nk, s, k, p, form, sizes, chunk: int, moving: bool) -> Buffered:
     """The geometric candidates (:func:`_cold_function`, ``stage="candidate"``) of ``chunk``
     poses at once (pose-major, each pose's pairs in :func:`describing_matrix`'s order); the
     obstacles are shared unless ``moving``. Callers hold ``_MAP_LOCK`` while they use it."""
-    if moving:
-        pairs = tuple((c * n + i, c * nk + j) for c in range(chunk) for i in range(n)
-                      for j in range(nk))
-        all_sizes = (sizes[0] * chunk, sizes[1] * chunk)
-    else:
-        pairs = tuple((c * n + i, j) for c in range(chunk) for i in range(n)
-                      for j in range(nk))
-        all_sizes = (sizes[0] * chunk, sizes[1])
-    return Buffered(_cold_function(chunk * n, nk * (chunk if moving else 1), s, k, p, form,
-                                   all_sizes, pairs, "candidate"))
+
+    def build(poses: int) -> ca.Function:
+        if moving:
+            pairs = tuple((c * n + i, c * nk + j) for c in range(poses) for i in range(n)
+                          for j in range(nk))
+            all_sizes = (sizes[0] * poses, sizes[1] * poses)
+        else:
+            pairs = tuple((c * n + i, j) for c in range(poses) for i in range(n)
+                          for j in range(nk))
+            all_sizes = (sizes[0] * poses, sizes[1])
+        return _cold_function(poses * n, nk * (poses if moving else 1), s, k, p, form,
+                              all_sizes, pairs, "candidate")
+
+    return _threaded(build, chunk, () if moving else (1,))
 
 
 _BLOCK = 256  # pairs per call of the native daqp Function in a stack
@@ -726,9 +756,10 @@ _BLOCK = 256  # pairs per call of the native daqp Function in a stack
 def _block_solver(s: int, k: int, p: int, form: str, si: int, kj: int) -> Buffered:
     """:func:`_cold_function` on ``_BLOCK`` independent pairs of one size class (pair q is
     link q against obstacle q). Callers hold ``_MAP_LOCK``."""
-    return Buffered(_cold_function(_BLOCK, _BLOCK, s, k, p, form,
-                                   ((si,) * _BLOCK, (kj,) * _BLOCK),
-                                   tuple((q, q) for q in range(_BLOCK))))
+    return _threaded(lambda count: _cold_function(count, count, s, k, p, form,
+                                                  ((si,) * count, (kj,) * count),
+                                                  tuple((q, q) for q in range(count))),
+                     _BLOCK)
 
 
 _MAP_LOCK = threading.Lock()
