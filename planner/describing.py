@@ -1492,23 +1492,24 @@ def _packed_dims(s: int, k: int, p: int, form: str) -> tuple[int, ...]:
 
 
 @functools.lru_cache(maxsize=32)
-def _pair_post(s: int, k: int, p: int, form: str, si: int, kj: int) -> ca.Function:
+def _pair_post(s: int, k: int, p: int, form: str, si: int, kj: int,
+               trivial: bool = True) -> ca.Function:
     """``(h, f, z, lam) -> (good, exact, packed, z, lam, basis)``: one pair after daqp.
 
     The pair is re-solved exactly on daqp's own active set (:func:`_vertex_sx`), as the warm
     path does on a kept basis; where that vertex is optimal it replaces daqp's answer, whose
     multipliers carry the regularisation (see _REG). Degenerate optima (the paper form's
-    J = 2, a link through the origin) have too few active constraints for a basis: there
-    daqp's answer is certified through the one-weight primal vertices, and the value is
-    that vertex's objective (exactly 2, or 1 - sum h_s); at contact (J = 0) daqp's value is
-    0 to rounding. ``exact`` is 1 in these cases; any
+    J = 2, a link through the origin) have too few active constraints for a basis: with
+    ``trivial``, daqp's answer is certified there through the one-weight primal vertices,
+    and the value is that vertex's objective (exactly 2, or 1 - sum h_s); at contact (J = 0)
+    daqp's value is 0 to rounding. ``exact`` is 1 in these cases; any
     other answer (a degenerate optimum that daqp's regularised answer only approximates, to
     ~1e-9) is left to ``daqp.solve`` from Python. ``good``: exact, certified and finite.
     ``packed`` holds the answer's fields (:func:`_packed_dims`); si, kj are the true vertex
     counts of the link and the obstacle (the rest repeat their last vertex).
     """
     sizes = ((si,), (kj,))
-    _, unpack, finish = _batch_functions(1, 1, s, k, p, form, sizes)
+    _, unpack, finish = _batch_functions(1, 1, s, k, p, form, sizes, trivial)
     vertex = _vertex_function(1, 1, s, k, p, form, sizes)
     nz, m = p + 2, s + k
     h, f = ca.SX.sym("h", p, s), ca.SX.sym("f", p, k)
@@ -1520,7 +1521,7 @@ def _pair_post(s: int, k: int, p: int, form: str, si: int, kj: int) -> ca.Functi
     unpacked = unpack(h, f, z, lam, scale)
     certified = finish(h, f, *unpacked)
     value, exact = unpacked[0], ok > 0.5
-    if form == "paper":
+    if form == "paper" and trivial:
         best = _trivial_vertex(h, f, si, kj)[0]
         hit = ca.logic_and(ok < 0.5, ca.logic_and(value >= best - _GAP_TOL,
                                                   unpacked[6] <= _FEAS_TOL))
@@ -1746,7 +1747,9 @@ def _cold_function(links: int, obstacles: int, s: int, k: int, p: int, form: str
             h=ca.DM(np.tile(_REG * np.eye(nz), (1, c))),
             g=ca.DM(np.tile(np.r_[np.zeros(p), -1.0, -1.0][:, None], (1, c))),
             a=a, lba=-np.inf, uba=0.0, lbx=ca.DM(np.tile(lower[:, None], (1, c))), ubx=ub)
-        post = _pair_post(s, k, p, form, si, kj).map(c, "serial")
+        # The one-weight vertices are the candidates' (measured: with them in the post too,
+        # not one more pair of the J bench's or of 6000 random Fig. 4 pairs was settled).
+        post = _pair_post(s, k, p, form, si, kj, False).map(c, "serial")
         outs.append(post(h, f, sol["x"], ca.vertcat(sol["lam_x"], sol["lam_a"])))
     if len(groups) == 1:
         result = outs[0]
