@@ -59,6 +59,7 @@ def test_failed_lp_is_solved_again_exactly(monkeypatch):
 
 
 def test_failed_lp_without_a_way_out_names_back_end_status_and_pair(monkeypatch):
+    monkeypatch.setattr(describing, "_NATIVE", False)  # daqp.solve from Python, not CasADi's
     monkeypatch.setattr(describing.daqp, "solve", lambda *a, **k: (np.zeros(4), 0.0, -1, {}))
     nan = (np.nan, np.zeros(4), np.zeros(3), np.zeros(4), 0.0, np.zeros(2))
     monkeypatch.setitem(describing.BACKENDS, "casadi:highs", lambda *a, **k: nan)
