@@ -474,7 +474,7 @@ def bench_batch(quick: bool) -> list[Row]:
     rows: list[Row] = []
     one = None
     for size in sizes:
-        reps = max(1, min(50, 2000 // size)) if not quick else 2
+        reps = max(3, min(50, 2000 // size)) if not quick else 2
         t = _interleaved({size: (functools.partial(clearance, problem, qs[:size],
                                                    distance=False), 1)}, rounds=reps,
                          warmup=1 if size >= 1000 else 3)[size]
