@@ -647,8 +647,17 @@ def describing_matrix(
             fast = batch.warm(hp, fp, workspace) if name == "daqp" else None
             if fast is not None:
                 return fast
+        elif name == "daqp" and _NATIVE and \
+                (hp.shape[1] + fp.shape[1]) * (p + 2) <= _NATIVE_MAX_ENTRIES:
+            # The cold path tests finiteness itself, like the warm one.
+            batch = _batch(hp.shape[0], fp.shape[0], hp.shape[1], fp.shape[1], p, form, sizes)
+            fast = batch.cold(hp, fp)
+            if fast is not None:
+                return fast
         if np.isfinite(hp).all() and np.isfinite(fp).all():
-            return _solve_general(hp, fp, sizes, form, name, workspace)
+            # (without a workspace the cold native path, where it applies, was tried above)
+            return _solve_general(hp, fp, sizes, form, name, workspace,
+                                  cold_tried=workspace is None)
     first = as_points("links[0]", links[0])
     p = first.shape[1]
     hs = [first] + [as_points(f"links[{i}]", h, dim=p) for i, h in enumerate(links[1:], 1)]
@@ -927,12 +936,14 @@ def solve_padded(
     return _solve_general(hp, fp, sizes, form, backend, workspace)
 
 
-def _solve_general(hp, fp, sizes, form, backend, workspace) -> DescribingMatrix:
-    """:func:`solve_padded` past the warm fast path: each pair's LP by its back-end."""
+def _solve_general(hp, fp, sizes, form, backend, workspace,
+                   cold_tried: bool = False) -> DescribingMatrix:
+    """:func:`solve_padded` past the warm fast path: each pair's LP by its back-end
+    (``cold_tried``: the cold native path was tried already, where it applies)."""
     n, s, p = hp.shape
     nk, k, _ = fp.shape
     batch = _batch(n, nk, s, k, p, form, sizes)
-    native = (backend == "daqp" and workspace is None and _NATIVE
+    native = (not cold_tried and backend == "daqp" and workspace is None and _NATIVE
               and (s + k) * (p + 2) <= _NATIVE_MAX_ENTRIES)
     if native:
         fast = batch.cold(hp, fp)
