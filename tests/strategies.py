@@ -6,20 +6,21 @@ duplicated vertices, single points, flat (coplanar) sets in 3D; pairs that clear
 separated (a plane with a stated margin between them). Margins are constructed, never sampled,
 so that no example lands in the band where "touching" is a matter of rounding.
 
-The oracles use scipy only (linprog on LPs that are not planner's, SLSQP on the Euclidean QP) and
-never call planner, so they can witness its answers.
+The oracles use numpy and scipy only (linprog on LPs that are not planner's, an exact
+enumeration of supports for the Euclidean distance) and never call planner, so they can witness
+its answers.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import combinations
 
 import numpy as np
-import qpsolvers
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from numpy.typing import NDArray
-from scipy.optimize import linprog, minimize
+from scipy.optimize import linprog
 
 Array = NDArray[np.float64]
 
@@ -210,43 +211,64 @@ def hull_linf_distance(a: Array, b: Array) -> float:
 def euclidean_distance_bracket(a: Array, b: Array) -> tuple[float, float]:
     """(lower, upper) bounds on the Euclidean distance D between conv(a) and conv(b).
 
-    upper: |x - y| at SLSQP's convex weights (any feasible pair bounds D from above).
-    lower: the gap min(b . u) - max(a . u) along u = (y - x) / |y - x| (any unit u bounds D from
-    below). Both are rigorous whatever SLSQP does; a tight bracket shows that it converged.
+    Exact by enumeration, so it takes the same few milliseconds on every example (an
+    iterative QP solver, SLSQP, took minutes on two touching 3D segments with scipy 1.17).
+    The closest pair x = a^T lam, y = b^T mu can be taken at a vertex of the optimal face of
+    the weights polytope: a basic solution, with at most p + 2 positive weights (p + 1 when
+    D > 0: then they all sit on the two supporting planes) whose columns (a_i, 1, 0),
+    (-b_j, 0, 1) are linearly independent. On such a support the closest points of the two
+    affine hulls are unique, and they are the closest points of the hulls. So every pair of
+    supports (sigma from a, tau from b, |sigma| + |tau| <= p + 2) gets a least-squares solve
+    for the closest points of its affine hulls; the candidates whose weights are nonnegative
+    are feasible pairs, and D is the least of their distances.
+
+    upper: |x - y| at the best candidate's weights (clipped at 0 and renormalised, so it is a
+    feasible pair whatever rounding did). lower: the gap min(b . u) - max(a . u) along
+    u = (y - x) / |y - x| (any unit u bounds D from below). Both are rigorous; the bracket is
+    tight to rounding (~1e-15 of the scene's size) because the enumeration is exact.
     """
-    s, k = a.shape[0], b.shape[0]
+    a, b = np.unique(np.asarray(a, float), axis=0), np.unique(np.asarray(b, float), axis=0)
+    s, k, p = a.shape[0], b.shape[0], a.shape[1]
+    if s > 8 or k > 8:
+        raise ValueError(f"euclidean_distance_bracket enumerates supports: at most 8 distinct "
+                         f"vertices a set (its cost grows as C(s, p)); got {s} and {k}")
     scale = max(1.0, float(np.abs(np.vstack([a, b])).max()))
     a0, b0 = a / scale, b / scale
-
-    def obj(v: Array) -> tuple[float, Array]:
-        d = v[:s] @ a0 - v[s:] @ b0
-        return float(d @ d), np.r_[2 * a0 @ d, -2 * b0 @ d]
-
-    cons = [{"type": "eq", "fun": lambda v: np.array([v[:s].sum() - 1.0, v[s:].sum() - 1.0]),
-             "jac": lambda v: np.vstack([np.r_[np.ones(s), np.zeros(k)],
-                                         np.r_[np.zeros(s), np.ones(k)]])}]
     best = np.inf, 0.0
-    nearest = np.argmin(((a0[:, None] - b0[None]) ** 2).sum(-1))
-    starts = [np.r_[np.full(s, 1 / s), np.full(k, 1 / k)],
-              np.r_[np.eye(s)[nearest // k], np.eye(k)[nearest % k]]]
-    # SLSQP can stall (seen under a loaded machine); a second, unrelated solver (ProxQP on the
-    # same weights QP) gives one more feasible point and one more start. Still rigorous: every
-    # candidate only ever tightens a valid bracket.
-    m = np.vstack([a0, -b0]).T
-    rows = np.vstack([np.r_[np.ones(s), np.zeros(k)], np.r_[np.zeros(s), np.ones(k)]])
-    proxqp = qpsolvers.solve_qp(m.T @ m + 1e-14 * np.eye(s + k), np.zeros(s + k), A=rows,
-                                b=np.ones(2), lb=np.zeros(s + k), solver="proxqp",
-                                eps_abs=1e-13, eps_rel=0.0)
-    if proxqp is not None:
-        starts.append(np.clip(proxqp, 0.0, None))
-    for start in starts:
-        candidates = [start]
-        res = minimize(obj, start, jac=True, method="SLSQP", bounds=[(0, 1)] * (s + k),
-                       constraints=cons, options={"ftol": 1e-16, "maxiter": 1000})
-        candidates.append(res.x)
-        for cand in candidates:
-            best = _tighter(best, a, b, s, np.clip(cand, 0.0, None))
+    for i in range(1, p + 2):
+        for j in range(1, p + 3 - i):
+            sig = np.array(list(combinations(range(s), i)), dtype=int).reshape(-1, i)
+            tau = np.array(list(combinations(range(k), j)), dtype=int).reshape(-1, j)
+            if not sig.size or not tau.size:
+                continue
+            si, ti = np.repeat(sig, len(tau), axis=0), np.tile(tau, (len(sig), 1))
+            weights = _support_weights(a0[si], b0[ti])
+            for w, ss, tt in zip(weights, si, ti, strict=True):
+                if w.min() < -1e-9:
+                    continue
+                lam, mu = np.zeros(s), np.zeros(k)
+                lam[ss], mu[tt] = np.clip(w[:i], 0.0, None), np.clip(w[i:], 0.0, None)
+                best = _tighter(best, a, b, s, np.r_[lam, mu])
     return best[1], best[0]
+
+
+def _support_weights(sa: Array, sb: Array) -> Array:
+    """Weights (lam, mu) of the closest points of aff(sa) and aff(sb), for a stack of supports
+    sa (N, i, p), sb (N, j, p): x = sa_0 + sum alpha_r (sa_r - sa_0), likewise y, and
+    (alpha, beta) the least-squares solution of [da, -db] (alpha, beta) = sb_0 - sa_0. The
+    directions are normalised first, so that a short edge is as well posed as a long one; an
+    affinely dependent support gets the pseudo-inverse's point (a smaller support spans the
+    same hulls).
+    """
+    i = sa.shape[1]
+    g = np.concatenate([sa[:, 1:] - sa[:, :1], -(sb[:, 1:] - sb[:, :1])], axis=1)  # (N, m, p)
+    norms = np.linalg.norm(g, axis=2, keepdims=True)
+    norms[norms == 0.0] = 1.0
+    r = (sb[:, 0] - sa[:, 0])[..., None]  # (N, p, 1)
+    c = (np.linalg.pinv((g / norms).transpose(0, 2, 1), rcond=1e-13) @ r)[..., 0] / norms[..., 0]
+    alpha, beta = c[:, : i - 1], c[:, i - 1 :]
+    return np.concatenate([1.0 - alpha.sum(1, keepdims=True), alpha,
+                           1.0 - beta.sum(1, keepdims=True), beta], axis=1)
 
 
 def _tighter(best, a, b, s, v):

@@ -1,10 +1,10 @@
 """Tests of planner.describing: the describing function J (paper eq. 16-25) and its l1 repair.
 
 The geometric facts come from witnesses that share no code with the LP: planner.geometry's
-separating-axis test and closed-form planar distance, and scipy oracles in tests/strategies.py
-(point-in-hull and hull-distance LPs, SLSQP on the Euclidean distance). Pairs are *built*
-intersecting (shared point, shared vertex, nested) or separated by a stated margin, so no example
-sits in the band where touching is decided by rounding.
+separating-axis test and closed-form planar distance, and the oracles in tests/strategies.py
+(point-in-hull and hull-distance LPs in scipy, an exact enumeration for the Euclidean distance).
+Pairs are *built* intersecting (shared point, shared vertex, nested) or separated by a stated
+margin, so no example sits in the band where touching is decided by rounding.
 
 Tolerances: 1e-9 where the answer is exact arithmetic on an LP vertex (Fig. 1, zero on
 intersection, the paper form's invariances); 1e-7 (relative to max(1, J), or to the scene size
@@ -601,7 +601,7 @@ def test_l1_lies_between_D_and_sqrt2_D_in_2d(pair) -> None:
 @FAST
 @given(pair=pairs(3))
 def test_l1_lies_between_D_and_sqrt3_D_in_3d(pair) -> None:
-    lower, upper = euclidean_distance_bracket(pair.a, pair.b)  # SLSQP + separating axis
+    lower, upper = euclidean_distance_bracket(pair.a, pair.b)  # exact: supports enumerated
     assert upper - lower <= 1e-7 * pair.size, "oracle did not converge"
     value = J(pair.a, pair.b, "l1")
     tol = 1e-9 * pair.size

@@ -1,11 +1,11 @@
 """Tests of planner.geometry: the LP-free witnesses that the describing-function tests rely on.
 
 convex_hulls_intersect and polygon_distance are checked against oracles that share no code with
-them (scipy linprog on the L-inf distance between hulls, SLSQP on the Euclidean one, bracketed by
-a separating-axis lower bound), on deliberately built touching, nested, collinear, duplicated,
-flat and clearly separated sets (tests/strategies.py). Random pairs that land within a factor
-1e3 of the touching tolerance are skipped: there the answer is a matter of rounding, not of the
-code under test.
+them (scipy linprog on the L-inf distance between hulls, an exact enumeration of supports on
+the Euclidean one, bracketed by a separating-axis lower bound), on deliberately built touching,
+nested, collinear, duplicated, flat and clearly separated sets (tests/strategies.py). Random
+pairs that land within a factor 1e3 of the touching tolerance are skipped: there the answer is
+a matter of rounding, not of the code under test.
 """
 
 from __future__ import annotations
