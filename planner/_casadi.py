@@ -1,6 +1,12 @@
-"""Low-overhead evaluation of CasADi Functions from NumPy (``Function.buffer``)."""
+"""Low-overhead evaluation of CasADi Functions from NumPy (``Function.buffer``), and a way to
+keep CasADi's solver chatter off stdout."""
 
 from __future__ import annotations
+
+import contextlib
+import sys
+import threading
+from collections.abc import Iterator
 
 import casadi as ca
 import numpy as np
@@ -45,3 +51,42 @@ def all_finite(*exprs: ca.SX | ca.MX) -> ca.SX | ca.MX:
     """
     total = sum(ca.sum1(ca.vec(e)) for e in exprs)
     return total - total == 0
+
+
+class _ThreadMutedStream:
+    """sys.stdout as it was, except that writes from muted threads are dropped."""
+
+    def __init__(self, target) -> None:
+        self.target = target
+
+    def write(self, text: str) -> int:
+        return len(text) if getattr(_MUTED, "depth", 0) else self.target.write(text)
+
+    def __getattr__(self, name: str):
+        return getattr(self.target, name)
+
+
+_MUTED = threading.local()
+_MUTE_LOCK = threading.Lock()
+_MUTE_USERS = [0]
+
+
+@contextlib.contextmanager
+def casadi_output_muted() -> Iterator[None]:
+    """Drop what CasADi prints to ``sys.stdout`` from this thread (CLP's "Clp0006I ..." lines:
+    casadi's clp interface passes CLP a message handler at log level 1, with no option to
+    lower it, and casadi's Python build writes its messages through ``sys.stdout``). Other
+    threads' output goes through untouched, so a print elsewhere is never lost."""
+    with _MUTE_LOCK:
+        if _MUTE_USERS[0] == 0 and not isinstance(sys.stdout, _ThreadMutedStream):
+            sys.stdout = _ThreadMutedStream(sys.stdout)
+        _MUTE_USERS[0] += 1
+    _MUTED.depth = getattr(_MUTED, "depth", 0) + 1
+    try:
+        yield
+    finally:
+        _MUTED.depth -= 1
+        with _MUTE_LOCK:
+            _MUTE_USERS[0] -= 1
+            if _MUTE_USERS[0] == 0 and isinstance(sys.stdout, _ThreadMutedStream):
+                sys.stdout = sys.stdout.target

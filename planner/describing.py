@@ -40,7 +40,7 @@ import daqp
 import numpy as np
 from numpy.typing import NDArray
 
-from planner._casadi import Buffered, all_finite
+from planner._casadi import Buffered, all_finite, casadi_output_muted
 from planner._pairs import PairwiseMinimum
 from planner.errors import InputError, SolverError
 from planner.geometry import as_points
@@ -284,8 +284,9 @@ def _casadi_backend(plugin: str) -> Callable[..., tuple]:
         c, _, b = primal_lp(h, f, form)
         for tight in (True, False):  # tight tolerances first (see _HIGHS_TOLERANCES)
             solver = _casadi_solver(plugin, s, k, p, form, tight)
-            res = solver(g=c, a=casadi_primal_data(s, k, p, form)(h, f), lba=b, uba=b, lbx=0.0,
-                         ubx=np.inf)
+            with casadi_output_muted():  # CLP prints every solve's iterations
+                res = solver(g=c, a=casadi_primal_data(s, k, p, form)(h, f), lba=b, uba=b,
+                             lbx=0.0, ubx=np.inf)
             stats = solver.stats()
             if stats.get("success", False):
                 break

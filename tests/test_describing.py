@@ -865,3 +865,23 @@ def test_wrong_reference_answer_is_caught(monkeypatch) -> None:
         describing_function(RECT, tri_moved(2.5), backend="reference")
     assert (err.value.backend, err.value.pair) == ("reference", (0, 0))
     assert "optimality check" in err.value.status
+
+
+def test_clp_prints_nothing_while_other_threads_still_print(capsys) -> None:
+    # casadi's clp interface logs every solve to sys.stdout (no option lowers it): `planner j
+    # --backend casadi:clp --json` printed "Clp0006I ..." lines before its JSON.
+    import threading
+
+    from planner._casadi import casadi_output_muted
+
+    value = J(RECT, tri_moved(5.0), backend="casadi:clp")
+    assert value == pytest.approx(1 / 6, abs=1e-9)
+    assert "Clp" not in capsys.readouterr().out
+    with casadi_output_muted():  # while one thread is muted, the others print
+        print("muted thread")
+        other = threading.Thread(target=lambda: print("another thread"))
+        other.start()
+        other.join()
+    print("after")
+    out = capsys.readouterr().out
+    assert "muted thread" not in out and "another thread" in out and "after" in out
