@@ -1,61 +1,179 @@
 """The ``planner`` command line: ``j``, ``run``, ``problems``, ``bench`` and ``figures``.
 
-Exit codes: 0 success; 2 bad input (a file, key or argument, named in one line); 3 a link
-touched an obstacle and ``--fail-on-collision`` was given; 1 anything else (a solver failure, a
-diverged simulation); 130 interrupted. ``--debug`` shows the traceback instead of one line.
+Exit codes: 0 success; 2 bad input (a file, key or argument, named in one line, before any
+work); 3 a link touched an obstacle and ``--fail-on-collision`` was given; 1 anything else (a
+solver failure, a diverged simulation); 130 interrupted; 141 the reader of the output went
+away (``planner run ... | head -3``: quiet, as for any program stopped by SIGPIPE).
+``--debug`` shows the traceback instead of one line.
+
+Numbers are printed without solver noise: the LP answers to 7 significant digits (the
+certificate checks them to 1e-7), entries below 1e-7 of their vector's largest printed as 0;
+the run summary to 4 significant digits in text and 6 in JSON. Links are numbered from 1 at
+the base in every message, as in the paper and the CSV's columns (the Python API indexes
+them from 0).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import math
+import os
 import sys
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from planner import __version__
 from planner.errors import InputError, PlannerError
 
-# planner.rollout.ENGINES, spelled out so that --help does not import CasADi (tested equal).
+# planner.rollout.ENGINES and planner.describing.BACKENDS, spelled out so that --help does not
+# import CasADi (both tested equal).
 ENGINES = ("auto", "plain", "fused", "compiled", "horizon")
+BACKENDS = ("daqp", "qpsolvers:daqp", "qpsolvers:highs", "casadi:highs", "casadi:clp",
+            "reference")
+METRICS = ("describing", "l1", "distance")
 
-EXIT_OK, EXIT_ERROR, EXIT_INPUT, EXIT_COLLISION, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_OK, EXIT_ERROR, EXIT_INPUT, EXIT_COLLISION, EXIT_INTERRUPTED, EXIT_PIPE = \
+    0, 1, 2, 3, 130, 141
 
 
-def _points(text: str, name: str) -> np.ndarray:
-    """"30,20 30,50 60,50" -> (3, 2) array (or 3D points "x,y,z ...")."""
+# --------------------------------------------------------------------------- numbers
+
+
+def significant(value: float, digits: int) -> float:
+    """``value`` rounded to ``digits`` significant digits; -0.0 becomes 0.0, inf stays."""
+    if not math.isfinite(value) or value == 0.0:
+        return 0.0 if value == 0.0 else value
+    return float(f"{value:.{digits}g}") + 0.0
+
+
+def tidy(values: Any, digits: int = 7) -> Any:
+    """An array as a list with ``digits`` significant digits relative to its largest entry:
+    entries below 10^-digits of it are noise (the LP answers are certified to 1e-7) and print
+    as 0. None stays None."""
+    if values is None:
+        return None
+    arr = np.asarray(values, dtype=float)
+    top = float(np.max(np.abs(arr))) if arr.size else 0.0
+    if top == 0.0 or not math.isfinite(top):
+        return (arr + 0.0).tolist()
+    decimals = digits - 1 - math.floor(math.log10(top))
+    return (np.round(arr, decimals) + 0.0).tolist()  # + 0.0: no -0.0
+
+
+def _json_numbers(value: Any, digits: int = 6) -> Any:
+    """Every float in a JSON-able structure to ``digits`` significant digits; inf -> null."""
+    if isinstance(value, float):
+        return significant(value, digits) if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_numbers(v, digits) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_numbers(v, digits) for v in value]
+    return value
+
+
+def _snap(value: float, scale: float) -> float:
+    """0 for a value within 1e-9 of ``scale`` of zero (rounding, not a measurement)."""
+    return 0.0 if abs(value) <= 1e-9 * scale else value
+
+
+def _g(value: float, digits: int = 4) -> str:
+    """A number for text output: ``digits`` significant digits, never "-0"."""
+    return f"{significant(value, digits):.{digits}g}"
+
+
+# --------------------------------------------------------------------------- inputs
+
+
+def _points(text: str, flag: str) -> np.ndarray:
+    """"30,20 30,50 60,50" -> (3, 2) array (or 3D points "x,y,z ..."); errors name ``flag``."""
+    from planner.geometry import as_points
+
+    example = "\"30,20 30,50 60,50\" (x,y pairs, or x,y,z, separated by spaces)"
+    items = text.replace(";", " ").split()
+    if not items:
+        raise InputError(f"{flag}: no points given; write them as {example}")
     try:
-        pts = [[float(c) for c in item.split(",")] for item in text.replace(";", " ").split()]
+        pts = [[float(c) for c in item.split(",")] for item in items]
     except ValueError:
-        raise InputError(f"{name}: cannot read {text!r}; write points as \"x,y x,y ...\"") from None
-    if not pts or len({len(p) for p in pts}) != 1:
-        raise InputError(f"{name}: points must all have the same number of coordinates")
-    return np.array(pts)
+        raise InputError(f"{flag}: cannot read {text!r}; write points as {example}") from None
+    sizes = sorted({len(p) for p in pts})
+    if len(sizes) != 1:
+        raise InputError(f"{flag}: every point needs the same number of coordinates; {text!r} "
+                         f"mixes {' and '.join(map(str, sizes))}")
+    try:
+        return as_points(flag, pts)
+    except InputError as exc:
+        raise InputError(str(exc).replace("p = 2 or 3 coordinates", "2 or 3 coordinates")
+                         ) from None
+
+
+def _output(flag: str, value: str | None, example: str) -> Path | None:
+    """Check an output path before any work: not empty, not a folder, its folder exists and
+    takes a new file (probed with a temporary file, removed at once)."""
+    if value is None:
+        return None
+    if not value.strip():
+        raise InputError(f"{flag}: empty path; give a file name such as {example}")
+    path = Path(value).expanduser()
+    if path.is_dir():
+        raise InputError(f"{flag}: {value!r} is a folder; give a file name in it, such as "
+                         f"{str(path / example)!r}")
+    folder = path.parent
+    if not folder.is_dir():
+        raise InputError(f"{flag}: folder {str(folder)!r} does not exist")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".planner-probe.", dir=folder)
+    except OSError as exc:
+        raise InputError(f"{flag.lstrip('-')}: cannot write in {str(folder)!r}: "
+                         f"{exc.strerror or exc}") from None
+    os.close(fd)
+    os.unlink(probe)
+    return path
+
+
+def _folder(flag: str, value: str) -> Path:
+    """An output folder, created (with its parents) if missing; an error if a file is there."""
+    if not value.strip():
+        raise InputError(f"{flag}: empty path; give a folder such as figures")
+    path = Path(value).expanduser()
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{flag}: {value!r} is a file, not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{flag}: cannot create {value!r}: {exc.strerror or exc}") from None
+    return path
+
+
+# --------------------------------------------------------------------------- commands
 
 
 def _cmd_j(args: argparse.Namespace) -> int:
+    link, obstacle = _points(args.link, "--link"), _points(args.obstacle, "--obstacle")
+    if link.shape[1] != obstacle.shape[1]:
+        raise InputError(f"--obstacle: points have {obstacle.shape[1]} coordinates, --link's "
+                         f"have {link.shape[1]}")
     from planner.describing import describing_function
 
-    r = describing_function(_points(args.link, "--link"), _points(args.obstacle, "--obstacle"),
-                            form=args.form, backend=args.backend)
-
-    def listify(v):
-        return None if v is None else np.asarray(v).tolist()
-
-    out = {"J": r.value, "form": r.form, "backend": r.backend, "status": r.status,
-           "beta": listify(r.beta), "mu": listify(r.mu), "slack": listify(r.slack),
-           "link_point": listify(r.link_point), "obstacle_point": listify(r.obstacle_point)}
+    r = describing_function(link, obstacle, form=args.form, backend=args.backend)
+    out = {"J": significant(r.value, 7), "form": r.form, "backend": r.backend,
+           "status": r.status, "beta": tidy(r.beta), "mu": tidy(r.mu), "slack": tidy(r.slack),
+           "link_point": tidy(r.link_point), "obstacle_point": tidy(r.obstacle_point)}
     if args.json:
         print(json.dumps(out, indent=2))
         return EXIT_OK
-    print(f"J = {r.value:.10g}   ({r.form} form, back-end {r.backend}, {r.status})")
-    print(f"beta = {np.round(r.beta, 10).tolist()}")
-    print(f"mu   = {np.round(r.mu, 10).tolist()}")
+    print(f"J = {out['J']:.7g}   ({r.form} form, back-end {r.backend}, {r.status})")
+    print(f"beta = {out['beta']}   (weights of the --link vertices)")
+    print(f"mu   = {out['mu']}   (weights of the --obstacle vertices)")
     for name in ("link_point", "obstacle_point"):
-        v = getattr(r, name)
-        text = "none (that hull takes no part: J = 2 on its side)" if v is None else \
-            np.round(v, 10).tolist()
+        v = out[name]
+        text = "none (that hull takes no part: J = 2 on its side)" if v is None else v
         print(f"{name.replace('_', ' ')}: {text}")
     return EXIT_OK
 
@@ -84,71 +202,99 @@ def _progress(enabled: bool):
     return update, bar
 
 
+def _with_overrides(problem, args: argparse.Namespace):
+    """The problem with --metric / --j-min applied (checked before any work)."""
+    if args.metric is None and args.j_min is None:
+        return problem
+    av = problem.avoidance
+    metric = args.metric or av.metric
+    if (metric == "describing") != (av.metric == "describing") and args.j_min is None:
+        kind = "the paper's dimensionless J" if av.metric == "describing" else \
+            f"a length in {problem.length_unit}"
+        raise InputError(f"--j-min: --metric {metric} changes what j_min means (the "
+                         f"problem's j_min = {av.j_min:g} is {kind}); give --j-min too")
+    j_min = av.j_min if args.j_min is None else args.j_min
+    if not j_min > 0 or (metric == "describing" and j_min >= 2):
+        raise InputError(f"--j-min: must be > 0 (and < 2 for the paper's J), got {j_min:g}")
+    return problem.replace(avoidance=dataclasses.replace(av, metric=metric, j_min=j_min))
+
+
+def _contacts_text(contacts, limit: int = 4) -> str:
+    parts = [f"link {c.link} with {c.obstacle} at t = {c.first:.3f} s"
+             + (f" (until {c.last:.3f} s)" if c.last > c.first else "") for c in contacts]
+    more = f", and {len(parts) - limit} more pairs" if len(parts) > limit else ""
+    return ", ".join(parts[:limit]) + more
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from planner.problem import load
-    from planner.rollout import rollout, write_csv
 
-    problem = load(args.problem)
-    if args.metric is not None or args.j_min is not None:
-        from dataclasses import replace
-
-        av = problem.avoidance
-        metric = args.metric or av.metric
-        if (metric == "describing") != (av.metric == "describing") and args.j_min is None:
-            kind = "the paper's dimensionless J" if av.metric == "describing" else \
-                f"a length in {problem.length_unit}"
-            raise InputError(f"--j-min: --metric {metric} changes what j_min means (the "
-                             f"problem's j_min = {av.j_min:g} is {kind}); give --j-min too")
-        j_min = av.j_min if args.j_min is None else args.j_min
-        if not j_min > 0 or (metric == "describing" and j_min >= 2):
-            raise InputError(f"--j-min: must be > 0 (and < 2 for the paper's J), got {j_min:g}")
-        problem = problem.replace(avoidance=replace(av, metric=metric, j_min=j_min))
-    for out in (args.csv, args.plot):
-        if out is not None and not Path(out).resolve().parent.is_dir():
-            raise InputError(f"output: folder {str(Path(out).parent)!r} does not exist")
-    if args.plot is not None:  # a typo in the format must not cost the run
+    # Everything that can be wrong is checked before the run, so that a typo costs nothing.
+    csv_path = _output("--csv", args.csv, "run.csv")
+    plot_path = _output("--plot", args.plot, "run.png")
+    if csv_path is not None and plot_path is not None and \
+            csv_path.resolve() == plot_path.resolve():
+        raise InputError(f"--plot: the same file as --csv ({args.csv!r})")
+    if plot_path is not None:
         from planner.plotting import figure_format
 
-        figure_format(args.plot)
+        figure_format(plot_path)
+    problem = _with_overrides(load(args.problem), args)
+
+    from planner.rollout import rollout, write_csv
+
     update, bar = _progress(sys.stderr.isatty() and not args.quiet)
     traj = rollout(problem, avoidance=False if args.no_avoidance else None, progress=update,
                    engine=args.engine)
     if bar is not None:
         bar.close()
     s = traj.summary()
+    problem = traj.problem  # as it was run (--no-avoidance recorded)
     unit = problem.length_unit
     written = []
-    if args.csv:
-        target = Path(args.csv)
+    if csv_path is not None:
+        target = csv_path
         if not traj.ok:  # keep a previous good file; name the partial one plainly
             target = target.with_name(f"{target.stem}.partial{target.suffix or '.csv'}")
         written.append(write_csv(traj, target))
-    if args.plot and traj.t.size:
+    if plot_path is not None and traj.t.size:
         from planner.plotting import plot_run, save_figure
 
-        target = Path(args.plot)
+        target = plot_path
         if not traj.ok:
             target = target.with_name(f"{target.stem}.partial{target.suffix or '.png'}")
         written.append(save_figure(plot_run(traj), target))
+    av = problem.avoidance
+    # J, D and the clearance are >= 0 exactly; a last-bit negative value is rounding, and a
+    # value below 1e-9 of its scale (j_min; the arm's reach) prints as 0.
+    reach = float(sum(problem.robot.lengths))
+    s = dataclasses.replace(s, min_j=_snap(s.min_j, av.j_min),
+                            min_clearance=_snap(s.min_clearance, reach))
     if args.json:
-        print(json.dumps({"problem": problem.name, **s.__dict__, "length_unit": unit,
-                          "outputs": [str(w) for w in written]}, indent=2))
+        summary = dataclasses.asdict(s)
+        summary["contacts"] = [dataclasses.asdict(c) for c in s.contacts]
+        print(json.dumps(_json_numbers({
+            "problem": problem.name, "length_unit": unit,
+            "avoidance": {"enabled": av.enabled, "metric": av.metric, "j_min": av.j_min},
+            **summary, "outputs": [str(w) for w in written]}), indent=2))
     else:
-        metric = problem.avoidance.metric
         # The paper's J is dimensionless; the l1 and distance measures are lengths.
         name, of = {"describing": ("J", ""), "l1": ("J_l1", f" {unit}"),
-                    "distance": ("D", f" {unit}")}[metric]
-        av = "off" if args.no_avoidance or not problem.avoidance.enabled else \
-            f"on ({metric}, {name}_min = {problem.avoidance.j_min:g}{of})"
-        print(f"problem   {problem.name}   avoidance {av}")
-        print(f"min {name:<5} {s.min_j:.4g}{of} (the controller's clearance measure)")
-        print(f"clearance min {s.min_clearance:.4g} {unit} (geometric, any link to any obstacle)")
-        contact = f"yes, first at t = {s.first_contact:.3f} s" if s.collided else "no"
+                    "distance": ("D", f" {unit}")}[av.metric]
+        state = f"on ({av.metric}, {name}_min = {_g(av.j_min)}{of})" if av.enabled else "off"
+        print(f"problem   {problem.name}   avoidance {state}")
+        if math.isfinite(s.min_j):
+            print(f"min {name:<5} {_g(s.min_j)}{of} (the controller's clearance measure)")
+            print(f"clearance min {_g(s.min_clearance)} {unit} (geometric, any link to any "
+                  "obstacle)")
+        else:
+            print("clearance no obstacles")
+        contact = f"yes: {_contacts_text(s.contacts)}" if s.collided else "no"
         print(f"collided  {contact}")
-        print(f"tracking  RMS {s.rms_error:.4g} {unit}, max {s.max_error:.4g} {unit} "
+        print(f"tracking  RMS {_g(s.rms_error)} {unit}, max {_g(s.max_error)} {unit} "
               "(after 0.2 s)")
         print(f"time      {s.simulated:.3f} s simulated in {s.wall:.3f} s wall "
-              f"({s.simulated / max(s.wall, 1e-9):.1f}x real time), engine {s.engine}; "
+              f"({_g(s.simulated / max(s.wall, 1e-9), 3)}x real time), engine {s.engine}; "
               f"{s.setup:.3f} s of it setting up")
         for w in written:
             print(f"wrote     {w}")
@@ -159,53 +305,91 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"planner: simulation {traj.status}: {traj.message}", file=sys.stderr)
         return EXIT_ERROR
     if args.fail_on_collision and s.collided:
-        print(f"planner: collision at t = {s.first_contact:.3f} s", file=sys.stderr)
+        print(f"planner: collision: {_contacts_text(s.contacts, limit=1)}", file=sys.stderr)
         return EXIT_COLLISION
     return EXIT_OK
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    json_path = _output("--json", args.json, "bench.json")
     from planner import bench
 
     rows = bench.run(args.items or None, quick=args.quick)
     print(bench.format_table(rows))
-    if args.json:
-        bench.write_json(rows, args.json)
+    if json_path is not None:
+        bench.write_json(rows, json_path)
     return EXIT_OK
 
 
 def _cmd_figures(args: argparse.Namespace) -> int:
+    out = _folder("--out", args.out)
     from planner.figures import make_figures
 
-    for path in make_figures(Path(args.out)):
+    for path in make_figures(out):
         print(f"wrote {path}")
     return EXIT_OK
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="planner", description="Collision-free motion of redundant arms with the paper's "
-        "describing function J and configuration control.")
-    parser.add_argument("--debug", action="store_true", help="show tracebacks")
-    sub = parser.add_subparsers(dest="command", required=True)
+# --------------------------------------------------------------------------- parser
 
-    j = sub.add_parser("j", help="the describing function J of one link and one obstacle")
-    j.add_argument("--link", required=True, help='link vertices, e.g. "30,20 30,50 60,50 60,20"')
-    j.add_argument("--obstacle", required=True, help='obstacle vertices, e.g. "10,30 20,70 30,40"')
+
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser with its errors in one line, like every other planner error."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(EXIT_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _sub(sub, name: str, help: str, description: str) -> argparse.ArgumentParser:
+    return sub.add_parser(name, help=help, description=description,
+                          formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="planner", description="Collision-free motion of redundant arms with the paper's "
+        "describing function J and configuration control.",
+        epilog="Exit codes: 0 ok, 2 bad input, 3 a collision with --fail-on-collision, "
+               "1 anything else, 130 interrupted. Links are numbered from 1 at the base, as "
+               "in the paper.")
+    parser.add_argument("--version", action="version", version=f"planner {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    j = _sub(sub, "j", "the describing function J of one link and one obstacle",
+             "The paper's describing function J (eq. 16-18) of one link and one obstacle, "
+             "each given\nby its vertices; prints J, the weights beta (link) and mu "
+             "(obstacle) and the two\ncritical points (eq. 35).\n\n"
+             "example: planner j --link \"30,20 30,50 60,50 60,20\" --obstacle \"5,30 15,70 "
+             "25,40\"\n         (the paper's Fig. 1 pair at d = 5: J = 1/6)")
+    j.add_argument("--link", required=True,
+                   help='link vertices, e.g. "30,20 30,50 60,50 60,20" (2D or 3D points)')
+    j.add_argument("--obstacle", required=True, help='obstacle vertices, e.g. "5,30 15,70 25,40"')
     j.add_argument("--form", choices=("paper", "l1"), default="paper",
                    help="paper: eq. 16-18 as printed; l1: the same LP with Y free in sign and "
-                        "no slacks, which is the L1 distance between the hulls")
-    j.add_argument("--backend", default=None, help="LP back-end (default daqp)")
+                        "no slacks, which is the L1 distance between the hulls (default paper)")
+    j.add_argument("--backend", choices=BACKENDS, default=None, metavar="BACKEND",
+                   help="LP back-end: " + ", ".join(BACKENDS) + " (default daqp; reference "
+                        "is scipy's linprog)")
     j.add_argument("--json", action="store_true", help="print JSON")
     j.set_defaults(func=_cmd_j)
 
-    run = sub.add_parser("run", help="roll a problem out and report, export, plot")
+    run = _sub(sub, "run", "roll a problem out and report, export, plot",
+               "Roll a problem out: the configuration controller against the arm's full "
+               "Lagrangian\ndynamics, sampled at the problem's rate. Prints the summary "
+               "(clearance, which link\ntouched which obstacle and when, tracking error, "
+               "timing); writes the trajectory as\nCSV (lengths in the problem's unit, "
+               "stated in the file's # lines) and a figure.\nOutput paths are checked before "
+               "the run.\n\n"
+               "example: planner run paper-fig4 --csv fig4.csv --plot fig4.png")
     run.add_argument("problem", help="a problem file or a bundled name (see `planner problems`)")
-    run.add_argument("--csv", help="write the trajectory as CSV")
-    run.add_argument("--plot", help="write a PNG of the run")
+    run.add_argument("--csv", metavar="FILE", help="write the trajectory as CSV")
+    run.add_argument("--plot", metavar="FILE",
+                     help="write a figure of the run (format from the suffix: png, pdf, svg...)")
     run.add_argument("--no-avoidance", action="store_true", help="switch obstacle avoidance off")
-    run.add_argument("--metric", choices=("describing", "l1", "distance"),
-                     help="override the problem's clearance measure")
+    run.add_argument("--metric", choices=METRICS,
+                     help="override the problem's clearance measure: describing (the paper's "
+                          "J), l1 or distance (lengths; give --j-min in the problem's unit)")
     run.add_argument("--j-min", type=float, default=None,
                      help="override the threshold (needed when --metric changes its meaning)")
     run.add_argument("--fail-on-collision", action="store_true",
@@ -219,27 +403,55 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=_cmd_run)
 
-    probs = sub.add_parser("problems", help="list the bundled problems")
+    probs = _sub(sub, "problems", "list the bundled problems",
+                 "List the bundled problems (the files in problems/, installed with the "
+                 "package):\nany of these names works where `planner run` takes a problem.")
     probs.set_defaults(func=_cmd_problems)
 
-    bench = sub.add_parser("bench", help="benchmarks: medians and ratios, as a table")
+    bench = _sub(sub, "bench", "benchmarks: medians and ratios, as a table",
+                 "Time J, the robot model, the control step and whole rollouts: medians "
+                 "(min, max) over\nrepeats, ratios measured in the same run, and the "
+                 "project's speed targets beside\nthe measured figures.")
     bench.add_argument("items", nargs="*",
                        help="j, scaling, model, step, step-scaling, rollout (default all)")
-    bench.add_argument("--json", help="also write the table as JSON")
+    bench.add_argument("--json", metavar="FILE", help="also write the table as JSON")
     bench.add_argument("--quick", action="store_true", help="fewer repeats")
     bench.set_defaults(func=_cmd_bench)
 
-    figs = sub.add_parser("figures", help="regenerate every figure in figures/")
-    figs.add_argument("--out", default="figures", help="output folder (default figures)")
+    figs = _sub(sub, "figures", "regenerate the README's figures",
+                "Draw every figure of the README (the paper's Fig. 1, 3 and 4 reproduced, "
+                "each bundled\nscene with and without avoidance, where J stops being a "
+                "distance) into a folder,\ncreated if missing.")
+    figs.add_argument("--out", default="figures",
+                      help="output folder, created with its parents (default ./figures)")
     figs.set_defaults(func=_cmd_figures)
     return parser
 
 
+def _quiet_stdout() -> None:
+    """After a broken pipe: point stdout at /dev/null so that the interpreter's final flush
+    does not print a second BrokenPipeError."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # stdout without a file descriptor (captured, closed)
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        args = parser.parse_args(argv)
+    except SystemExit as done:  # --help, --version, a bad option: argparse has printed
+        return done.code if isinstance(done.code, int) else EXIT_OK if done.code is None \
+            else EXIT_INPUT
+    try:
+        code = args.func(args)
+        sys.stdout.flush()  # here, so that a closed pipe is reported below, not at exit
+        return code
+    except BrokenPipeError:
+        _quiet_stdout()
+        return EXIT_PIPE
     except KeyboardInterrupt:
         print("planner: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -32,7 +32,8 @@ from planner.geometry import planar_clearance
 from planner.problem import Problem, build_arm
 from planner.robots import PlanarArm
 
-__all__ = ["Summary", "Trajectory", "build_arm", "build_controller", "rollout", "write_csv"]
+__all__ = ["Contact", "Summary", "Trajectory", "build_arm", "build_controller", "read_csv_header",
+           "rollout", "write_csv"]
 
 FloatArray = NDArray[np.float64]
 
@@ -81,6 +82,24 @@ def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = N
 
 
 @dataclass(frozen=True)
+class Contact:
+    """A link that touched an obstacle (geometric clearance <= 0) in a run.
+
+    ``link`` is numbered from 1 at the base, as in the paper, the CSV's columns (q1 .. qn) and
+    every message (the API's index is ``link - 1``); ``obstacle`` is the obstacle's name and
+    ``obstacle_index`` its position in ``problem.obstacles`` (from 0). ``first`` and ``last``
+    are the first and last samples in contact (s), ``duration`` the time in contact (s).
+    """
+
+    link: int
+    obstacle: str
+    obstacle_index: int
+    first: float
+    last: float
+    duration: float
+
+
+@dataclass(frozen=True)
 class Summary:
     """The numbers ``planner run`` prints (lengths in the problem's unit)."""
 
@@ -95,6 +114,7 @@ class Summary:
     setup: float  # s of wall before the first sample (arm, controller, engine Functions)
     status: str
     engine: str  # the engine that ran ("auto" resolved)
+    contacts: tuple[Contact, ...] = ()  # every link-obstacle pair that touched, first first
 
 
 @dataclass(frozen=True)
@@ -105,6 +125,7 @@ class Trajectory:
     ``metric = "describing"``; the L1 or Euclidean distance in ``length_unit`` otherwise; NaN
     never: without obstacles it is +inf). ``clearance`` is the geometric minimum Euclidean
     distance between any link and obstacle, ``active`` the number of active avoidance channels.
+    ``pair_clearance`` (samples, links, obstacles) is the same distance for every pair.
     ``status`` is "completed", "diverged" or "interrupted", with ``message`` saying where.
     ``wall_time`` is the whole :func:`rollout` call (s), ``setup_time`` the part of it before
     the first sample (building arm, controller and the engine's Functions: cached per problem
@@ -127,6 +148,7 @@ class Trajectory:
     setup_time: float = 0.0
     engine: str = "plain"
     link_vertices: FloatArray = field(default_factory=lambda: np.zeros(0), repr=False)
+    pair_clearance: FloatArray = field(default_factory=lambda: np.zeros((0, 0, 0)), repr=False)
 
     @property
     def n(self) -> int:
@@ -146,6 +168,21 @@ class Trajectory:
         """True when some link touched an obstacle (geometric clearance <= 0)."""
         return bool(np.any(self.clearance <= 0.0))
 
+    def contacts(self) -> tuple[Contact, ...]:
+        """Every link-obstacle pair that touched (geometric clearance <= 0), ordered by the
+        time of its first contact."""
+        if self.pair_clearance.size == 0 or self.t.size < 1:
+            return ()
+        dt = float(self.t[1] - self.t[0]) if self.t.size > 1 else 0.0
+        touching = self.pair_clearance <= 0.0
+        out = []
+        for i, j in zip(*np.nonzero(touching.any(axis=0)), strict=True):
+            hits = np.flatnonzero(touching[:, i, j])
+            out.append(Contact(link=int(i) + 1, obstacle=self.problem.obstacles[j].name,
+                               obstacle_index=int(j), first=float(self.t[hits[0]]),
+                               last=float(self.t[hits[-1]]), duration=hits.size * dt))
+        return tuple(sorted(out, key=lambda c: (c.first, c.link, c.obstacle_index)))
+
     def summary(self, settle: float = 0.2) -> Summary:
         err = self.error
         late = err[self.t >= settle] if np.any(self.t >= settle) else err
@@ -159,6 +196,7 @@ class Trajectory:
             max_error=float(np.max(late)) if late.size else 0.0,
             simulated=float(self.t[-1]) if self.t.size else 0.0,
             wall=self.wall_time, setup=self.setup_time, status=self.status, engine=self.engine,
+            contacts=self.contacts(),
         )
 
     def columns(self) -> list[str]:
@@ -176,14 +214,70 @@ class Trajectory:
         return write_csv(self, path)
 
 
+CSV_READ = 'pandas.read_csv(path, comment="#")'
+"""The one call that reads a trajectory CSV into a DataFrame (its ``#`` lines are metadata)."""
+
+
+def csv_header(traj: Trajectory) -> list[str]:
+    """The ``# key: value`` lines that open a trajectory CSV: what was run, and the units.
+
+    The values are one line each; ``problem`` is the problem's name and ``source`` its file.
+    ``units`` gives every column's unit (the lengths in the problem's ``length_unit``).
+    """
+    from planner import __version__
+
+    p, unit, av = traj.problem, traj.problem.length_unit, traj.problem.avoidance
+    measure = {"describing": "the paper's J, dimensionless", "l1": f"L1 distance, {unit}",
+               "distance": f"Euclidean distance, {unit}"}[av.metric]
+    j_min = f"{av.j_min:g}" + ("" if av.metric == "describing" else f" {unit}")
+    units = ["t s"] + [f"{c}{i + 1} {u}" for c, u in (("q", "rad"), ("dq", "rad/s"),
+                                                     ("tau", "N m")) for i in range(traj.n)]
+    units += [f"{c} {unit}" for c in ("x", "y", "x_d", "y_d")]
+    j_unit = "dimensionless" if av.metric == "describing" else unit
+    units += [f"J {j_unit}", f"clearance {unit}", "active count"]
+    lines = {
+        "planner trajectory": f"planner {__version__}; read with {CSV_READ}",
+        "problem": p.name,
+        "description": p.description,
+        "source": p.source,
+        "length_unit": unit,
+        "avoidance": (f"on, metric {av.metric} ({measure}), j_min {j_min}" if av.enabled
+                      else "off"),
+        "engine": traj.engine,
+        "status": traj.status + (f": {traj.message}" if traj.message else ""),
+        "units": ", ".join(units),
+    }
+    return [f"# {k}: {' '.join(str(v).split())}" for k, v in lines.items()]
+
+
+def read_csv_header(path: str | Path) -> dict[str, str]:
+    """The ``# key: value`` lines of a trajectory CSV written by :func:`write_csv`."""
+    out: dict[str, str] = {}
+    with open(path, encoding="utf-8") as fh:
+        for line in fh:
+            if not line.startswith("#"):
+                break
+            key, _, value = line[1:].strip().partition(": ")
+            out[key] = value
+    return out
+
+
 def write_csv(traj: Trajectory, path: str | Path) -> Path:
-    """Write ``traj`` to ``path``: the old file stays untouched until the new one is complete."""
+    """Write ``traj`` to ``path``: the old file stays untouched until the new one is complete.
+
+    The file opens with ``#`` comment lines (:func:`csv_header`: the problem, its source, the
+    length unit, the avoidance settings, every column's unit), then one header row and one row
+    per control sample. ``pandas.read_csv(path, comment="#")`` reads it in one call; the csv
+    module after skipping the ``#`` lines; :func:`read_csv_header` returns the metadata.
+    """
     rows = traj.rows()
     last = rows.shape[1] - 1  # "active" is an integer column
+    header = csv_header(traj)
 
     def write(tmp: str) -> None:
-        with open(tmp, "w", newline="") as fh:
-            w = csv.writer(fh)
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+            fh.write("\n".join(header) + "\n")
+            w = csv.writer(fh, lineterminator="\n")
             w.writerow(traj.columns())
             for row in rows:
                 w.writerow([f"{v:.10g}" for v in row[:last]] + [str(int(row[last]))])
@@ -362,13 +456,15 @@ class _Recorder:
         k, n = self.count, self.n
         t = self.t[:k].copy()
         verts = self.vertices[:k].copy()
-        clearance = geometric_clearance(problem, t, verts)
+        pairs = pair_clearance(problem, t, verts)
+        clearance = pairs.min(axis=(1, 2)) if pairs.size else np.full(t.shape, math.inf)
         return Trajectory(
             problem=problem, t=t, q=self.x[:k, :n].copy(), dq=self.x[:k, n:].copy(),
             tau=self.tau[:k].copy(), x=self.ee[:k].copy(), x_d=self.xd[:k].copy(),
             J=self.j[:k].copy(), clearance=clearance, active=self.active[:k].copy(),
             status=status, message=message, wall_time=time.perf_counter() - start_wall,
             setup_time=self.setup_time, engine=self.engine, link_vertices=verts,
+            pair_clearance=pairs,
         )
 
 
@@ -378,11 +474,18 @@ def geometric_clearance(problem: Problem, t: FloatArray, link_vertices: FloatArr
 
     ``link_vertices`` is (N, n, v, 2) in length_unit. +inf without obstacles.
     """
-    if not problem.obstacles or t.size == 0:
-        return np.full(t.shape, math.inf)
-    best = np.full(t.shape, math.inf)
-    for obs in problem.obstacles:
+    pairs = pair_clearance(problem, t, link_vertices)
+    return pairs.min(axis=(1, 2)) if pairs.size else np.full(t.shape, math.inf)
+
+
+def pair_clearance(problem: Problem, t: FloatArray, link_vertices: FloatArray) -> FloatArray:
+    """Euclidean distance (length_unit) of every link to every obstacle, (N, n, K): closed
+    form (:func:`planner.geometry.planar_clearance`), nothing shared with the controller."""
+    n = link_vertices.shape[1] if link_vertices.ndim == 4 else 0
+    out = np.full((t.size, n, len(problem.obstacles)), math.inf)
+    if t.size == 0 or n == 0:
+        return out
+    for j, obs in enumerate(problem.obstacles):
         verts = np.asarray(obs.vertices)[None] + t[:, None, None] * np.asarray(obs.velocity)
-        d = planar_clearance(link_vertices, verts[:, None])
-        best = np.minimum(best, d.min(axis=1))
-    return best
+        out[:, :, j] = planar_clearance(link_vertices, verts[:, None])
+    return out

@@ -17,7 +17,7 @@ TRI = "10,30 20,70 30,40"
 def test_j_prints_the_papers_fig1_value_weights_and_critical_points(capsys):
     assert main(["j", "--link", RECT, "--obstacle", "7.5,30 17.5,70 27.5,40"]) == 0
     out = capsys.readouterr().out
-    assert "J = 0.08333333333" in out and "beta" in out and "link point" in out
+    assert "J = 0.08333333 " in out and "beta" in out and "link point" in out
 
 
 def test_j_json_and_l1_form(capsys):
@@ -38,6 +38,14 @@ def test_j_json_and_l1_form(capsys):
     (["run", "paper-fig4", "--metric", "l1"], "--j-min: --metric l1 changes what j_min means"),
     (["run", "paper-fig4", "--j-min", "3"], "--j-min: must be > 0 (and < 2"),
     (["run", "paper-fig4", "--plot", "out.pdfx"], "plot: unsupported image format 'pdfx'"),
+    (["j", "--link", "", "--obstacle", TRI], "--link: no points given"),
+    (["j", "--link", RECT, "--obstacle", "nan,1 2,3"], "--obstacle: non-finite coordinate"),
+    (["j", "--link", RECT, "--obstacle", "1,2,3"], "--obstacle: points have 3 coordinates"),
+    (["j", "--link", "1,2 3,4,5", "--obstacle", TRI], "--link: every point needs the same"),
+    (["run", "paper-fig4", "--engine", "turbo"], "argument --engine: invalid choice"),
+    (["run", "paper-fig4", "--csv", ""], "--csv: empty path"),
+    (["run", "paper-fig4", "--plot", " "], "--plot: empty path"),
+    (["run", "paper-fig4", "--csv", "x.csv", "--plot", "x.csv"], "--plot: the same file"),
 ])
 def test_bad_input_exits_2_with_one_line(argv, words, capsys):
     assert main(argv) == 2
@@ -103,3 +111,101 @@ def test_a_folder_given_as_the_problem_is_named_as_a_folder(tmp_path, capsys):
     assert main(["run", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "is a folder, not a problem file" in err[0]
+
+
+def _no_rollout(monkeypatch):
+    """Make any rollout fail loudly: an error found before the run must not start one."""
+    import planner.rollout
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the run started before its outputs were checked")
+
+    monkeypatch.setattr(planner.rollout, "rollout", refuse)
+
+
+@pytest.mark.parametrize("flag", ["--csv", "--plot"])
+def test_an_existing_folder_as_output_is_refused_before_the_run(flag, tmp_path, monkeypatch,
+                                                                 capsys):
+    _no_rollout(monkeypatch)
+    assert main(["run", "paper-fig4", flag, str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{flag}: {str(tmp_path)!r} is a folder" in err[0]
+
+
+def test_empty_output_paths_are_refused_before_the_run(tmp_path, monkeypatch, capsys):
+    _no_rollout(monkeypatch)
+    for argv in (["--csv", ""], ["--plot", ""]):
+        assert main(["run", "paper-fig4", *argv]) == 2
+        assert "empty path" in capsys.readouterr().err
+    assert main(["bench", "model", "--json", str(tmp_path)]) == 2
+    assert "--json: " in capsys.readouterr().err
+
+
+def test_version_is_the_packages(capsys):
+    import planner
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"planner {planner.__version__}"
+
+
+@pytest.mark.parametrize("command", ["j", "run", "problems", "bench", "figures"])
+def test_every_subcommand_help_page_has_a_description(command, capsys):
+    parser = __import__("planner.cli", fromlist=["build_parser"]).build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command").choices[command]
+    assert sub.description and len(sub.description) > 40
+    assert main([command, "--help"]) == 0
+    assert sub.description.splitlines()[0] in capsys.readouterr().out
+
+
+def test_backend_choices_are_the_describing_backends_and_are_listed(capsys):
+    from planner import cli, describing
+
+    assert sorted(cli.BACKENDS) == sorted(describing.BACKENDS)
+    assert main(["j", "--help"]) == 0
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert all(name in help_text for name in cli.BACKENDS)
+
+
+def test_a_closed_pipe_ends_the_output_quietly():
+    # `planner j ... | head -0`: the reader is gone before planner writes.
+    proc = subprocess.Popen([sys.executable, "-m", "planner.cli", "j", "--link", RECT,
+                             "--obstacle", TRI], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141
+    assert "BrokenPipeError" not in err and "Exception ignored" not in err, err
+
+
+def test_printed_numbers_carry_no_solver_noise(capsys):
+    assert main(["j", "--link", RECT, "--obstacle", "5,30 15,70 25,40", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["J"] == 0.1666667 and data["link_point"] == [30.0, 48.0]
+    assert all(v == float(f"{v:.7g}") for v in data["beta"] + data["mu"])
+    assert main(["run", "paper-fig4", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["simulated"] == 1.7
+    floats = [v for v in data.values() if isinstance(v, float)]
+    assert floats and all(v == float(f"{v:.6g}") for v in floats)
+
+
+def test_tidy_rounds_relative_to_the_largest_entry():
+    from planner.cli import significant, tidy
+
+    assert tidy([47.9999996864, -1e-12, 2.3000000000000003]) == [48.0, 0.0, 2.3]
+    assert tidy([-0.0]) == [0.0] and str(tidy([-0.0])[0]) == "0.0"
+    assert tidy(None) is None
+    assert significant(-0.0, 4) == 0.0 and str(significant(-0.0, 4)) == "0.0"
+    assert significant(0.000123456789, 3) == 0.000123
+
+
+def test_a_collision_names_the_link_from_1_the_obstacle_and_the_time(capsys):
+    assert main(["run", "paper-fig4", "--no-avoidance"]) == 0
+    out = capsys.readouterr().out
+    assert "avoidance off" in out
+    assert "collided  yes: link 3 with block at t = 1.0" in out, out
+    assert main(["run", "paper-fig4", "--no-avoidance", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    first = data["contacts"][0]
+    assert set(first) == {"link", "obstacle", "obstacle_index", "first", "last", "duration"}
+    assert (first["link"], first["obstacle"]) == (3, "block")
+    assert first["first"] == data["first_contact"] and data["avoidance"]["enabled"] is False

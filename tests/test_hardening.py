@@ -154,7 +154,9 @@ def test_interrupted_run_keeps_the_good_file_and_names_the_partial_one(monkeypat
     assert main(["run", "paper-fig4", "--csv", str(good)]) == 130
     assert good.read_text() == "previous good run\n"
     partial = tmp_path / "out.partial.csv"
-    assert partial.exists() and len(partial.read_text().splitlines()) == 1 + 199
+    rows = [line for line in partial.read_text().splitlines() if not line.startswith("#")]
+    assert partial.exists() and len(rows) == 1 + 199
+    assert "# status: interrupted" in partial.read_text()
     assert "interrupted" in capsys.readouterr().err
 
 

@@ -16,7 +16,7 @@ import pytest
 from planner.errors import InputError
 from planner.geometry import convex_hulls_intersect, polygon_distance
 from planner.problem import load
-from planner.rollout import rollout, write_csv
+from planner.rollout import read_csv_header, rollout, write_csv
 
 SCENES = ["paper-fig3", "paper-fig4", "five-link-two-obstacles"]
 
@@ -33,8 +33,9 @@ def runs(tmp_path_factory):
 
 
 def read_csv(path):
-    with open(path, newline="") as fh:
-        rows = list(csv.reader(fh))
+    """The csv module's reading, as the README gives it: skip the "#" lines."""
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.reader(line for line in fh if not line.startswith("#")))
     return rows[0], np.array(rows[1:], dtype=float)
 
 
@@ -204,3 +205,52 @@ def test_outputs_get_the_permissions_of_a_plain_open(runs, tmp_path):
     finally:
         os.umask(old)
     assert stat.S_IMODE(out.stat().st_mode) == stat.S_IMODE(plain.stat().st_mode) == 0o644
+
+
+@pytest.mark.parametrize("name", ["paper-fig4", "five-link-two-obstacles"])
+def test_csv_says_its_length_unit_problem_and_avoidance(runs, name):
+    problem, on, _, path = runs[name]
+    meta = read_csv_header(path)
+    assert meta["problem"] == problem.name and meta["source"] == problem.source
+    assert meta["length_unit"] == problem.length_unit
+    assert f"x {problem.length_unit}" in meta["units"]
+    assert f"clearance {problem.length_unit}" in meta["units"]
+    assert f"j_min {problem.avoidance.j_min:g}" in meta["avoidance"]
+    assert meta["avoidance"].startswith("on, metric " + problem.avoidance.metric)
+    assert meta["status"] == "completed"
+    header, data = read_csv(path)
+    assert data.shape == (len(on.t), len(header))
+
+
+def test_csv_reads_in_one_pandas_call(runs):
+    pandas = pytest.importorskip("pandas", reason="pandas is not a dependency; the csv module "
+                                 "reading is tested in test_csv_says_its_length_unit_...")
+    _, on, _, path = runs["paper-fig4"]
+    frame = pandas.read_csv(path, comment="#")  # the call the README gives
+    assert list(frame.columns) == on.columns() and len(frame) == len(on.t)
+    np.testing.assert_allclose(frame["clearance"], on.clearance, rtol=1e-9)
+
+
+def test_a_run_without_avoidance_records_avoidance_off(runs):
+    # plots label a run "avoidance on/off" from its trajectory's problem
+    _, on, off, _ = runs["paper-fig4"]
+    assert on.problem.avoidance.enabled and not off.problem.avoidance.enabled
+    assert rollout(off.problem, avoidance=True).problem.avoidance.enabled
+
+
+def test_summary_names_the_link_and_obstacle_that_touched_and_when(runs):
+    problem, _, off, _ = runs["paper-fig4"]
+    s = off.summary()
+    assert s.collided and s.contacts
+    first = s.contacts[0]
+    assert first.first == s.first_contact and first.obstacle == problem.obstacles[0].name
+    # checked against the typed kinematics: the link named (from 1) is the one in contact
+    k = int(np.flatnonzero(off.t == first.first)[0])
+    joints = typed_joints(np.asarray(problem.robot.lengths), off.q[k])
+    seg = joints[first.link - 1 : first.link + 1]
+    assert polygon_distance(seg, problem.obstacles[0].vertices_at(off.t[k])) <= 1e-9
+    before = typed_joints(np.asarray(problem.robot.lengths), off.q[k - 1])  # no contact yet
+    assert all(polygon_distance(before[i : i + 2], problem.obstacles[0].vertices_at(off.t[k - 1]))
+               > 0 for i in range(problem.robot.n))
+    assert first.last >= first.first and first.duration > 0
+    assert not runs["paper-fig4"][1].summary().contacts
