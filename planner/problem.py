@@ -385,9 +385,13 @@ def from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Problem:
         raise top.fail("obstacles", "expected an array of tables ([[obstacles]])")
     obstacles = tuple(_obstacle(_Reader(o, f"obstacles[{j}]", source), j)
                       for j, o in enumerate(raw_obstacles))
-    avoidance = _avoidance(_Reader(top.get("avoidance", {}), "avoidance", source))
+    raw_avoidance = top.get("avoidance", {})
+    avoidance = _avoidance(_Reader(raw_avoidance, "avoidance", source))
     if avoidance.enabled and not obstacles:
         avoidance = replace(avoidance, enabled=False)
+    if avoidance.enabled and "j_min" not in raw_avoidance:
+        raise ProblemFileError(source, "avoidance.j_min", _j_min_missing(avoidance.metric, unit,
+                                                                        robot.lengths))
     control = _control(_Reader(top.get("control", {}), "control", source))
     sim_r = _Reader(top.get("simulation", {}), "simulation", source)
     total = trajectory.approach + trajectory.duration
@@ -399,6 +403,22 @@ def from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Problem:
                       control=control, simulation=sim, source=source)
     _check_scene(problem)
     return problem
+
+
+def _j_min_missing(metric: str, unit: str, lengths: tuple[float, ...]) -> str:
+    """Why a scene with obstacles must state its threshold, and a value that would make sense:
+    5% of the mean link length (the paper's J_min = 0.05 keeps about 5 mm with 100 mm links)."""
+    mean = sum(lengths) / len(lengths)
+    hint = float(f"{0.05 * mean:.1g}")
+    suggestion = f"j_min = {hint:g} ({unit}: 5% of the mean link length, {mean:g} {unit})"
+    if metric == "describing":
+        return ("missing; a scene with obstacles must state its threshold. With metric = "
+                "\"describing\" (the default) j_min is the paper's dimensionless J, whose "
+                "meaning depends on the unit and on where the scene sits (the paper's scenes "
+                "use 0.05, in mm); a distance means the same everywhere: metric = "
+                f"\"distance\", {suggestion}")
+    return (f"missing; with metric = \"{metric}\" j_min is the clearance to keep, a length in "
+            f"{unit}: for example {suggestion}")
 
 
 def _check_scene(problem: Problem) -> None:

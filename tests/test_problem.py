@@ -161,3 +161,45 @@ def test_a_wheel_carries_the_bundled_problems(tmp_path):
     names = set(zipfile.ZipFile(wheel).namelist())
     for path in bundled_problems().values():
         assert f"planner/problems/{path.name}" in names
+
+
+@pytest.mark.parametrize("avoidance, metric", [
+    (None, "describing"),  # no [avoidance] table at all
+    ({}, "describing"),
+    ({"metric": "describing"}, "describing"),
+    ({"metric": "l1"}, "l1"),
+    ({"metric": "distance", "band": 0.5}, "distance"),
+])
+def test_a_scene_with_obstacles_must_state_its_threshold(avoidance, metric):
+    # No j_min is right everywhere: J's depends on the unit and the origin, a length's on the
+    # scene's size. The error says so and proposes 5% of the mean link (5 mm here).
+    data = copy.deepcopy(BASE)
+    if avoidance is None:
+        del data["avoidance"]
+    else:
+        data["avoidance"] = avoidance
+    with pytest.raises(ProblemFileError) as err:
+        from_dict(data, source="scene.toml")
+    msg = str(err.value)
+    assert msg.startswith("scene.toml: avoidance.j_min: missing"), msg
+    assert "j_min = 5 (mm: 5% of the mean link length, 100 mm)" in msg
+    if metric != "describing":
+        assert f'metric = "{metric}" j_min is the clearance to keep, a length in mm' in msg
+
+
+def test_the_threshold_suggestion_is_in_the_scenes_unit():
+    data = copy.deepcopy(BASE)
+    del data["avoidance"]
+    data["length_unit"] = "m"
+    data["robot"]["lengths"] = [0.4, 0.4, 0.4, 0.4]
+    data["trajectory"] = {"start": [1.2, 0.0], "end": [1.2, 0.3], "duration": 1.0}
+    data["obstacles"] = [{"vertices": [[0.5, 0.8], [0.6, 0.8], [0.6, 0.9], [0.5, 0.9]]}]
+    with pytest.raises(ProblemFileError, match=r"j_min = 0\.02 \(m: 5% of the mean link"):
+        from_dict(data)
+
+
+def test_no_threshold_is_needed_without_obstacles_or_with_avoidance_off():
+    data = copy.deepcopy(BASE)
+    del data["avoidance"]
+    assert not from_dict({**data, "obstacles": []}).avoidance.enabled
+    assert not from_dict({**data, "avoidance": {"enabled": False}}).avoidance.enabled
