@@ -147,9 +147,17 @@ class LinePath:
     """X_d(t) (m): an optional approach from ``origin`` to ``start`` (quintic, rest to rest)
     over ``approach`` s, then ``start`` to ``end`` over ``duration`` s, then held at ``end``.
 
-    ``profile`` "linear" moves at constant velocity (the paper's X_d(t) = [282, 50 t]);
-    "quintic" starts and stops at rest. One implementation, as CasADi expressions
-    (:meth:`expressions`); calling the path evaluates them.
+    ``profile`` "linear" moves at constant velocity v = (end - start) / duration (the paper's
+    X_d(t) = [282, 50 t]); "quintic" starts and stops at rest. ``blend`` (s, linear only, at
+    most duration / 2) makes the linear profile start and stop at rest without leaving the
+    paper's line or timing: X_d = start + v t s(t / blend) over the first ``blend`` s and
+    end - v r s(r / blend), r = duration - t, over the last, with s the quintic step. Position,
+    velocity and acceleration are then continuous (the velocity peaks at 1.78 v, 2/3 into the
+    blend, to keep the timing)
+    and X_d(t) is exactly start + v t between them. With ``blend = 0`` the velocity steps from
+    0 to v at the start and back at the end, which the arm feels as a torque spike.
+    One implementation, as CasADi expressions (:meth:`expressions`); calling the path
+    evaluates them.
     """
 
     start: FloatArray
@@ -158,7 +166,13 @@ class LinePath:
     profile: str = "linear"
     approach: float = 0.0
     origin: FloatArray | None = None
+    blend: float = 0.0
     _function: ca.Function | None = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.blend <= self.duration / 2:
+            raise InputError(f"blend: must be in [0, duration / 2 = {self.duration / 2:g}] s, "
+                             f"got {self.blend:g}")
 
     def expressions(self, t):
         """(X_d, dX_d/dt, d2X_d/dt2) as CasADi expressions of time t (s)."""
@@ -166,7 +180,19 @@ class LinePath:
         span = end - start
         tau = (t - self.approach) / self.duration
         if self.profile == "linear":
-            line = (start + tau * span, span / self.duration, ca.DM.zeros(2))
+            v = span / self.duration
+            line = (start + tau * span, v, ca.DM.zeros(2))
+            if self.blend > 0.0:
+                b, since = self.blend, t - self.approach
+                s, ds, dds = _quintic(since / b)
+                head = (start + v * since * s, v * (s + since / b * ds),
+                        v * (2 * ds + since / b * dds) / b)
+                left = self.duration - since
+                s, ds, dds = _quintic(left / b)
+                tail = (end - v * left * s, v * (s + left / b * ds),
+                        -v * (2 * ds + left / b * dds) / b)
+                line = [ca.if_else(since < b, h, ca.if_else(left < b, e, m))
+                        for h, e, m in zip(head, tail, line, strict=True)]
         else:
             s, ds, dds = _quintic(tau)
             line = (start + s * span, ds / self.duration * span,

@@ -49,6 +49,12 @@ __all__ = [
 UNITS: dict[str, float] = {"m": 1.0, "mm": 1e-3}
 METRICS = ("describing", "l1", "distance")
 PROFILES = ("linear", "quintic")
+# The default blend of a linear profile is this many tracking time constants (1 / frequency):
+# a critically damped loop has settled to 9% after 4 of them.
+BLEND_SETTLING = 4.0
+# A start pose whose end effector is farther than this fraction of the mean link length from
+# trajectory.start, with no approach, is an error: X_d would jump at t = 0.
+START_GAP = 0.01
 
 
 @dataclass(frozen=True)
@@ -72,7 +78,14 @@ class RobotSpec:
 @dataclass(frozen=True)
 class TrajectorySpec:
     """X_d(t): ``approach`` s from the start pose's end effector to ``start`` (quintic, at rest
-    at both ends), then from ``start`` to ``end`` in ``duration`` s with ``profile``."""
+    at both ends), then from ``start`` to ``end`` in ``duration`` s with ``profile``.
+
+    ``blend`` (s, "linear" only): the constant-velocity line starts and stops at rest over its
+    first and last ``blend`` s, on the same line and with the same end times, so that the
+    desired velocity has no step (see :class:`planner.control.LinePath`). None (the default)
+    is :meth:`resolved_blend`: 4 / control.frequency, the tracking loop's settling time (0.1 s
+    at the default 40 rad/s), at most duration / 4. 0 restores the bare step.
+    """
 
     start: tuple[float, float]
     end: tuple[float, float]
@@ -80,6 +93,15 @@ class TrajectorySpec:
     profile: str = "linear"
     approach: float = 0.0
     kind: str = "line"
+    blend: float | None = None
+
+    def resolved_blend(self, frequency: float) -> float:
+        """The blend (s) a controller with tracking bandwidth ``frequency`` (rad/s) uses."""
+        if self.profile != "linear":
+            return 0.0
+        if self.blend is not None:
+            return self.blend
+        return min(BLEND_SETTLING / frequency, self.duration / 4)
 
 
 @dataclass(frozen=True)
@@ -305,6 +327,15 @@ def _trajectory(r: _Reader) -> TrajectorySpec:
         profile=r.string("profile", "linear", choices=PROFILES),
         approach=r.number("approach", 0.0, low=0.0),
     )
+    if "blend" in r.table:
+        blend = r.number("blend", low=0.0)
+        if spec.profile != "linear":
+            raise r.fail("blend", f"only a \"linear\" profile blends (\"{spec.profile}\" "
+                         "starts and stops at rest already)")
+        if blend > spec.duration / 2:
+            raise r.fail("blend", f"must be <= duration / 2 = {spec.duration / 2:g} s, got "
+                         f"{blend:g}")
+        spec = replace(spec, blend=blend)
     r.done()
     return spec
 
@@ -435,6 +466,18 @@ def _check_scene(problem: Problem) -> None:
             if convex_hulls_intersect(link, obs.vertices_at(0.0), tol=0.0):
                 raise ProblemFileError(src, f"obstacles[{j}].vertices",
                                        f"overlaps link {i} of the arm at t = 0 (robot.q0)")
+    tr = problem.trajectory
+    gap = float(np.linalg.norm(arm.end_effector(np.asarray(rb.q0)) / problem.scale
+                               - np.asarray(tr.start)))
+    mean = sum(rb.lengths) / rb.n
+    if tr.approach == 0.0 and gap > START_GAP * mean:
+        x0 = arm.end_effector(np.asarray(rb.q0)) / problem.scale
+        raise ProblemFileError(src, "trajectory.start", (
+            f"{gap:.3g} {problem.length_unit} from where robot.q0 puts the end effector "
+            f"({x0[0]:.6g}, {x0[1]:.6g}): X_d(0) would jump there at t = 0 (a torque spike). "
+            "Set trajectory.approach (s) to move there first, or start the line at the end "
+            f"effector (allowed gap {START_GAP:.0%} of the mean link, "
+            f"{START_GAP * mean:.3g} {problem.length_unit})"))
     reach = sum(rb.lengths)
     for key in ("start", "end"):
         point = np.asarray(getattr(problem.trajectory, key))

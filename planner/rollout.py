@@ -69,7 +69,7 @@ def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = N
     tr = problem.trajectory
     x0 = arm.end_effector(np.asarray(problem.robot.q0))
     path = LinePath(np.asarray(tr.start) * s, np.asarray(tr.end) * s, tr.duration, tr.profile,
-                    tr.approach, x0)
+                    tr.approach, x0, blend=tr.resolved_blend(problem.control.frequency))
     gains = Gains.for_arm(float(np.sum(problem.robot.masses)), arm.reach, problem.control,
                           arm.n)
     av = problem.avoidance

@@ -18,6 +18,7 @@ from planner.control import (
     smoothstep_weight,
 )
 from planner.describing import describing_matrix
+from planner.errors import InputError
 from planner.problem import ControlSpec
 from planner.robots import PlanarArm
 
@@ -63,10 +64,10 @@ def test_point_jacobian_matches_the_robot_models_derived_one():
                            ARM.link_point_jacobian(q, link, x), atol=1e-12)
 
 
-@pytest.mark.parametrize("profile", ["linear", "quintic"])
-def test_line_path_velocity_and_acceleration_are_its_derivatives(profile):
+@pytest.mark.parametrize("profile, blend", [("linear", 0.0), ("linear", 0.1), ("quintic", 0.0)])
+def test_line_path_velocity_and_acceleration_are_its_derivatives(profile, blend):
     path = LinePath(np.array([0.25, 0.015]), np.array([0.25, -0.065]), 1.6, profile, 1.0,
-                    np.array([0.287, 0.094]))
+                    np.array([0.287, 0.094]), blend=blend)
     h = 1e-5
     for t in np.linspace(0.01, 2.55, 37):
         _, v0, a0 = path(t)
@@ -76,6 +77,34 @@ def test_line_path_velocity_and_acceleration_are_its_derivatives(profile):
         assert np.allclose((vp - vm) / (2 * h), a0, atol=1e-3)
     assert np.allclose(path(0.0)[0], [0.287, 0.094]) and np.allclose(path(1.0)[0], [0.25, 0.015])
     assert np.allclose(path(5.0)[0], [0.25, -0.065]) and np.allclose(path(5.0)[1], 0.0)
+
+
+@pytest.mark.parametrize("approach", [0.0, 0.5])
+def test_blended_linear_path_has_a_continuous_velocity_and_is_the_papers_line_between(approach):
+    # Fig. 4: X_d(t) = [282.8, 50 t] mm from an arm at rest. Unblended, the desired velocity
+    # steps 0 -> 50 mm/s at the start (and at an approach's end) and back at the end.
+    start, end, duration, blend = np.array([0.2828, 0.0]), np.array([0.2828, 0.085]), 1.7, 0.1
+    path = LinePath(start, end, duration, "linear", approach, start - [0.01, 0.0], blend=blend)
+    v = (end - start) / duration
+    dt = 5e-4
+    t = np.arange(0.0, approach + duration + 0.3, dt)
+    x, vel, acc = (np.array(a) for a in zip(*(path(tk) for tk in t), strict=True))
+    jumps = np.abs(np.diff(vel, axis=0)).max()
+    assert jumps <= np.abs(acc).max() * dt * 1.01 + 1e-12  # no step anywhere
+    assert np.abs(acc).max() < 10 * np.linalg.norm(v) / blend  # bounded: 4.4 v / blend here
+    assert np.allclose(vel[0], 0.0) and np.allclose(vel[-1], 0.0)
+    middle = (t >= approach + blend) & (t <= approach + duration - blend)
+    np.testing.assert_allclose(x[middle], start + np.outer(t[middle] - approach, v), atol=1e-12)
+    np.testing.assert_allclose(vel[middle], np.broadcast_to(v, vel[middle].shape), atol=1e-12)
+    assert np.allclose(path(approach)[0], start) and np.allclose(path(approach + duration)[0], end)
+    assert np.linalg.norm(vel, axis=1).max() <= 1.78 * np.linalg.norm(v)  # the catch-up
+    bare = LinePath(start, end, duration, "linear", approach, start, blend=0.0)
+    assert np.allclose(bare(approach + 1e-9)[1], v)  # the step the blend removes
+
+
+def test_a_blend_longer_than_half_the_line_is_refused():
+    with pytest.raises(InputError, match="blend: must be in"):
+        LinePath(np.zeros(2), np.ones(2), 1.0, blend=0.6)
 
 
 def test_adaptive_law_integrates_f_and_keeps_gains_within_their_bounds():

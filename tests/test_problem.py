@@ -203,3 +203,41 @@ def test_no_threshold_is_needed_without_obstacles_or_with_avoidance_off():
     del data["avoidance"]
     assert not from_dict({**data, "obstacles": []}).avoidance.enabled
     assert not from_dict({**data, "avoidance": {"enabled": False}}).avoidance.enabled
+
+
+def test_a_start_away_from_the_end_effector_needs_an_approach():
+    # q0 puts the end effector at (282.84, 0) mm; a line starting 24 mm away with no approach
+    # made X_d jump at t = 0 (an -18 N m spike on a 3-link arm).
+    with pytest.raises(ProblemFileError) as err:
+        from_dict(variant("trajectory.start", [258.8, 0.0]), source="scene.toml")
+    msg = str(err.value)
+    assert msg.startswith("scene.toml: trajectory.start: 24 mm from where robot.q0 puts")
+    assert "trajectory.approach" in msg
+    data = variant("trajectory.start", [258.8, 0.0])
+    data["trajectory"]["approach"] = 0.5
+    assert from_dict(data).trajectory.approach == 0.5
+    assert from_dict(BASE).trajectory.start == (282.8, 0.0)  # 0.04 mm off: the paper's
+
+
+def test_a_linear_line_blends_by_default_for_four_tracking_time_constants():
+    p = from_dict(BASE)
+    assert p.trajectory.blend is None and p.trajectory.profile == "linear"
+    assert p.trajectory.resolved_blend(p.control.frequency) == pytest.approx(4 / 40.0)
+    short = from_dict(variant("trajectory.duration", 0.2))
+    assert short.trajectory.resolved_blend(40.0) == pytest.approx(0.05)  # duration / 4
+    assert from_dict(variant("trajectory.blend", 0.0)).trajectory.resolved_blend(40.0) == 0.0
+    quintic = from_dict(variant("trajectory.profile", "quintic"))
+    assert quintic.trajectory.resolved_blend(40.0) == 0.0
+
+
+@pytest.mark.parametrize("changes, words", [
+    ({"blend": 1.0}, "must be <= duration / 2 = 0.85 s"),
+    ({"blend": -0.1}, "must be >= 0"),
+    ({"blend": 0.1, "profile": "quintic"}, "only a \"linear\" profile blends"),
+])
+def test_bad_blends_are_named(changes, words):
+    data = copy.deepcopy(BASE)
+    data["trajectory"].update(changes)
+    with pytest.raises(ProblemFileError, match=r"trajectory\.blend") as err:
+        from_dict(data)
+    assert words in str(err.value)

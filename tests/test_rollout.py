@@ -254,3 +254,15 @@ def test_summary_names_the_link_and_obstacle_that_touched_and_when(runs):
                > 0 for i in range(problem.robot.n))
     assert first.last >= first.first and first.duration > 0
     assert not runs["paper-fig4"][1].summary().contacts
+
+
+def test_the_papers_constant_velocity_line_starts_without_a_torque_spike(runs):
+    # Fig. 4 starts at 50 mm/s from rest, Fig. 3's line at the end of a quintic approach:
+    # unblended, tau(0) was the run's largest torque (1.13 N m) and Fig. 3's torque jumped by
+    # 1.0 N m in one sample at the switch (t = 1.0 s).
+    _, _, off4, _ = runs["paper-fig4"]
+    assert np.abs(off4.tau[0]).max() < 0.01 * np.abs(off4.tau).max()
+    _, _, off3, _ = runs["paper-fig3"]
+    jumps = np.abs(np.diff(off3.tau, axis=0)).max(axis=1)
+    switch = (off3.t[1:] > 0.95) & (off3.t[1:] < 1.05)
+    assert jumps[switch].max() < 0.1 * np.abs(off3.tau).max()
