@@ -28,13 +28,18 @@ class ProblemFileError(InputError):
 
 
 class SolverError(PlannerError, RuntimeError):
-    """A solver did not report an optimal solution (names back-end, status and pair)."""
+    """A solver did not report an optimal solution (names back-end, status and pair).
+
+    ``pair`` is (link, obstacle) as API indices from 0; the message numbers both from 1.
+    """
 
     def __init__(self, backend: str, status: str, pair: tuple[int, int] | None = None) -> None:
         self.backend = backend
         self.status = status
         self.pair = pair
-        where = "" if pair is None else f" on link {pair[0]}, obstacle {pair[1]}"
+        # Messages number links and obstacles from 1, as the paper does; ``pair`` keeps the
+        # API's indices from 0.
+        where = "" if pair is None else f" on link {pair[0] + 1}, obstacle {pair[1] + 1}"
         super().__init__(f"back-end {backend!r} returned status {status!r}{where}")
 
 

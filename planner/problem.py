@@ -457,7 +457,7 @@ def _check_scene(problem: Problem) -> None:
     src, rb = problem.source, problem.robot
     try:
         arm = build_arm(problem)
-    except InputError as exc:  # e.g. "inertias: link 3 has no inertia about its joint ..."
+    except InputError as exc:  # e.g. "inertias: link 4 has no inertia about its joint ..."
         key, _, what = str(exc).partition(": ")
         raise ProblemFileError(src, f"robot.{key}", what) from None
     links = [v / problem.scale for v in arm.link_vertices(np.asarray(rb.q0))]
@@ -465,7 +465,8 @@ def _check_scene(problem: Problem) -> None:
         for i, link in enumerate(links):
             if convex_hulls_intersect(link, obs.vertices_at(0.0), tol=0.0):
                 raise ProblemFileError(src, f"obstacles[{j}].vertices",
-                                       f"overlaps link {i} of the arm at t = 0 (robot.q0)")
+                                       f"overlaps link {i + 1} of the arm (numbered from 1 "
+                                       "at the base) at t = 0 (robot.q0)")
     tr = problem.trajectory
     gap = float(np.linalg.norm(arm.end_effector(np.asarray(rb.q0)) / problem.scale
                                - np.asarray(tr.start)))

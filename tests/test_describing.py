@@ -759,7 +759,8 @@ def test_daqp_failure_names_backend_status_and_pair(monkeypatch) -> None:
     with pytest.raises(SolverError) as err:
         describing_matrix(LINKS, OBSTACLES)
     assert (err.value.backend, err.value.status, err.value.pair) == ("daqp", "exitflag -1", (1, 0))
-    assert str(err.value) == "back-end 'daqp' returned status 'exitflag -1' on link 1, obstacle 0"
+    # the message numbers from 1, as the paper does; .pair keeps the API's indices
+    assert str(err.value) == "back-end 'daqp' returned status 'exitflag -1' on link 2, obstacle 1"
     assert isinstance(err.value, RuntimeError)
 
 
@@ -773,7 +774,7 @@ def test_reference_failure_names_backend_status_and_pair(monkeypatch) -> None:
         describing_matrix(LINKS, OBSTACLES, backend="reference")
     assert err.value.backend == "reference" and err.value.pair == (0, 0)
     assert "infeasible" in err.value.status
-    assert "'reference'" in str(err.value) and "link 0, obstacle 0" in str(err.value)
+    assert "'reference'" in str(err.value) and "link 1, obstacle 1" in str(err.value)
 
 
 def test_casadi_failure_names_backend_status_and_pair(monkeypatch) -> None:

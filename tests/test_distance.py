@@ -520,7 +520,7 @@ def test_failing_solver_and_fallback_raise_solver_error_naming_solver_status_and
     err = info.value
     assert err.backend == "daqp" and status in err.status and err.pair == (0, 0)
     assert "fallback failed" in err.status and "faces: refused" in err.status
-    assert "link 0, obstacle 0" in str(err)
+    assert "link 1, obstacle 1" in str(err)
 
 
 def test_qpsolvers_not_found_raises_solver_error(monkeypatch):

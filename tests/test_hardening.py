@@ -65,7 +65,7 @@ def test_failed_lp_without_a_way_out_names_back_end_status_and_pair(monkeypatch)
     with pytest.raises(SolverError) as err:
         describing_matrix([RECT, RECT], [TRI])
     msg = str(err.value)
-    assert "'daqp'" in msg and "exitflag -1" in msg and "link 0, obstacle 0" in msg
+    assert "'daqp'" in msg and "exitflag -1" in msg and "link 1, obstacle 1" in msg
 
 
 def test_wrong_lp_answer_is_caught_and_repaired(monkeypatch):

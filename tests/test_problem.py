@@ -101,7 +101,7 @@ def test_defaults_fill_what_the_file_leaves_out():
     ("obstacles.0.vertices", [[0, 0], [10, 0], [20, 0]], "obstacles[0].vertices", "zero area"),
     ("obstacles.0.vertices", [[0, 0], [10, 0]], "obstacles[0].vertices", "at least 3"),
     ("obstacles.0.vertices", [[150, -10], [250, -10], [250, 10], [150, 10]],
-     "obstacles[0].vertices", "overlaps link"),
+     "obstacles[0].vertices", "overlaps link 3 of the arm (numbered from 1 at the base)"),
     ("trajectory.end", [282.8, 400.0], "trajectory.end", "outside the workspace"),
     ("control.rate_hz", 0.0, "control.rate_hz", "must be > 0"),
     ("simulation", {"substeps": 0}, "simulation.substeps", "whole number"),

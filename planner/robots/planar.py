@@ -103,8 +103,8 @@ class PlanarArm:
         # would make H singular for every q.
         if inertias_[-1] + masses_[-1] * com_[-1] ** 2 <= 0:
             raise InputError(
-                f"inertias: link {n - 1} has no inertia about its joint (inertia 0 and com 0), "
-                "so the mass matrix is singular"
+                f"inertias: link {n} (the last) has no inertia about its joint (inertia 0 and "
+                "com 0), so the mass matrix is singular"
             )
         self._n = n
         self._lengths = _frozen(lengths_)
