@@ -317,3 +317,16 @@ def test_the_compiled_cache_keeps_the_newest_libraries(tmp_path, monkeypatch):
     step._evict(tmp_path, keep=tmp_path / "step_0.so")  # the one just made stays
     assert sorted(f.name for f in tmp_path.glob("*.so")) == ["step_0.so", "step_3.so",
                                                             "step_4.so", "step_5.so"]
+
+
+def test_the_test_session_compiles_into_its_own_folder_not_the_users_cache():
+    # tests/conftest.py: the compiled libraries of a test run never land in ~/.cache/planner
+    import os
+    from pathlib import Path
+
+    from planner.step import cache_dir
+
+    folder = cache_dir()
+    assert folder.name == "planner-compiled" and "pytest-" in str(folder)
+    user = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "planner"
+    assert user not in folder.parents and folder != user / "compiled"
