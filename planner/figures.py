@@ -4,16 +4,23 @@ style plots with and without avoidance, their time series, and where J stops bei
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.colors import LogNorm
 
-from planner.describing import describing_function
+from planner.describing import describing_function, describing_matrix
 from planner.errors import InputError
 from planner.geometry import polygon_distance
-from planner.plotting import plot_scene, plot_timeseries, save_figure
+from planner.plotting import (
+    plot_scene,
+    plot_timeseries,
+    save_figure,
+    scene_aspect,
+    snapshot_colorbar,
+)
 from planner.problem import bundled_problems, load
 from planner.rollout import rollout
 
@@ -29,23 +36,34 @@ def fig1_describing_function():
     j = [describing_function(RECTANGLE, TRIANGLE - [x, 0]).value for x in d]
     jl1 = [describing_function(RECTANGLE, TRIANGLE - [x, 0], form="l1").value for x in d]
     dist = [polygon_distance(RECTANGLE, TRIANGLE - [x, 0]) for x in d]
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained",
+                               gridspec_kw={"width_ratios": [0.8, 1.2]})
     for x, c in ((0, "tab:red"), (2.5, "tab:orange"), (5, "tab:green"), (8, "tab:blue")):
         tri = TRIANGLE - [x, 0]
         a.fill(*np.vstack([tri, tri[:1]]).T, alpha=0.25, color=c,
-               label=f"d = {x}: J = {describing_function(RECTANGLE, tri).value:.4g}")
-    a.fill(*np.vstack([RECTANGLE, RECTANGLE[:1]]).T, color="grey", alpha=0.5)
+               label=f"triangle at d = {x}: J = {describing_function(RECTANGLE, tri).value:.4g}")
+    a.fill(*np.vstack([RECTANGLE, RECTANGLE[:1]]).T, color="grey", alpha=0.5,
+           label="rectangle (the link)")
     a.set_aspect("equal")
-    a.legend(fontsize=8)
-    a.set_title("Fig. 1: rectangle and triangle moved by -d along X (mm)", fontsize=10)
-    b.plot(d, j, label="paper J (eq. 16-18)")
-    b.plot(d, np.array(jl1) / 10, label="l1 form / 10 (mm / 10)")
-    b.plot(d, np.array(dist) / 10, "--", label="Euclidean D / 10 (mm / 10)")
-    b.plot([0, 2.5, 5, 8], [0, 1 / 12, 1 / 6, 2], "ko", label="paper's values")
-    b.set_xlabel("d [mm]")
-    b.legend(fontsize=8)
-    b.set_title("J saturates at 2 with a steep ramp; D and the l1 form grow linearly",
-                fontsize=10)
+    a.set_xlabel("x [mm]")
+    a.set_ylabel("y [mm]")
+    a.legend(fontsize=7, loc="upper right")
+    a.set_title("Fig. 1: the triangle (obstacle) moved by d along -x", fontsize=10)
+    b.plot(d, j, color="tab:blue", label="paper J (eq. 16-18), left axis")
+    b.plot([0, 2.5, 5, 8], [0, 1 / 12, 1 / 6, 2], "ko", label="the paper's values")
+    b.set_xlabel("displacement d of the triangle [mm]")
+    b.set_ylabel("J (dimensionless)", color="tab:blue")
+    right = b.twinx()
+    right.plot(d, jl1, color="tab:orange", label="l1 form of the LP: L1 distance [mm]")
+    right.plot(d, dist, "--", color="tab:green", label="Euclidean distance D [mm] (= L1 here)")
+    right.set_ylabel("distance [mm]")
+    right.set_ylim(-0.6, 12.6)
+    b.set_ylim(-0.1, 2.1)
+    lines = b.get_legend_handles_labels()
+    more = right.get_legend_handles_labels()
+    b.legend(lines[0] + more[0], lines[1] + more[1], fontsize=8, loc="center left")
+    b.set_title("J ramps, then jumps to its ceiling 2 at d = 6-7 mm; the distances grow "
+                "linearly", fontsize=10)
     return fig
 
 
@@ -89,29 +107,75 @@ def j_versus_distance():
     return fig
 
 
+def _j_jump_note(traj) -> tuple[float, float, str] | None:
+    """Where the paper's J(t) falls fastest, if it falls by more than a third within 20 ms:
+    (t, J, a sentence naming the links, from 1, whose J takes over and from where)."""
+    if traj.problem.avoidance.metric != "describing" or traj.J.size < 40:
+        return None
+    dt = float(traj.t[1] - traj.t[0])
+    w = max(1, round(0.02 / dt))
+    drop = traj.J[:-w] - traj.J[w:]
+    k = int(np.argmax(drop))
+    if drop[k] < max(traj.J[k], 1e-9) / 3:
+        return None
+    obstacles = [o.vertices_at(float(traj.t[k])) for o in traj.problem.obstacles]
+    before = describing_matrix(list(traj.link_vertices[k]), obstacles).values.min(axis=1)
+    after = describing_matrix(list(traj.link_vertices[k + w]), obstacles).values.min(axis=1)
+    new = int(np.argmin(after))
+    old = int(np.argmin(before))
+    ceiling = describing_matrix(list(traj.link_vertices[max(k - 10 * w, 0)]),
+                                obstacles).values.min(axis=1)[new]
+    came = "from its ceiling J = 2 (no interaction)" if ceiling > 1.9 else \
+        f"from {ceiling:.2f}"
+    text = (f"t = {traj.t[k]:.2f} s: J falls {traj.J[k]:.2f} -> {traj.J[k + w]:.2f} in "
+            f"{w * dt * 1e3:.0f} ms while the clearance falls smoothly: link {new + 1}'s J "
+            f"comes down {came} along the LP's steep ramp (Fig. 1 at d = 6-7 mm) and "
+            f"undercuts link {old + 1}'s. J is not a distance (README).")
+    if new == old:
+        text = (f"t = {traj.t[k]:.2f} s: J falls {traj.J[k]:.2f} -> {traj.J[k + w]:.2f} in "
+                f"{w * dt * 1e3:.0f} ms while the clearance falls smoothly: link {new + 1}'s J "
+                "crosses the LP's steep ramp (Fig. 1 at d = 6-7 mm). J is not a distance "
+                "(README).")
+    return float(traj.t[k]), float(traj.J[k]), text
+
+
 def scenario_figures(name: str, out: Path) -> list[Path]:
     """Scene (with and without avoidance) and time series of one bundled problem."""
     problem = load(name)
     on = rollout(problem)
     off = rollout(problem, avoidance=False)
     stem = name.replace("-", "_")
-    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 5.5), layout="constrained")
-    plot_scene(on, a)
-    plot_scene(off, b)
+    aspect = scene_aspect(on)
+    width = 13.0
+    fig, (a, b) = plt.subplots(1, 2, figsize=(width, min(7.5, max(3.2, 5.6 * aspect + 1.3))),
+                               layout="constrained")
+    plot_scene(on, a, colorbar=False)
+    plot_scene(off, b, colorbar=False)
+    snapshot_colorbar(fig, [a, b], on)
     paths = [save_figure(fig, out / f"{stem}.png")]
-    fig = plt.figure(figsize=(9, 9), layout="constrained")
+    fig = plt.figure(figsize=(9, 9.5), layout="constrained")
     axes = fig.subplots(4, 1, sharex=True)
     plot_timeseries(on, axes)
-    plot_timeseries(off, axes)
-    fig.suptitle(f"{problem.name}: with and without avoidance", fontsize=11)
+    plot_timeseries(off, axes, linestyle="--")
+    note = _j_jump_note(on)
+    if note is not None:  # the jump, marked, and explained in the caption
+        t, value, text = note
+        axes[0].annotate("J jumps: see below", (t, value), xytext=(12, -4),
+                         textcoords="offset points", va="top", fontsize=8,
+                         arrowprops={"arrowstyle": "->", "lw": 0.8})
+        fig.supxlabel(textwrap.fill(text, 125), fontsize=8, x=0.02, ha="left")
+    fig.suptitle(f"{problem.name}: with avoidance (solid) and without (dashed); "
+                 f"lengths in {problem.length_unit}", fontsize=11)
     paths.append(save_figure(fig, out / f"{stem}_timeseries.png"))
     return paths
 
 
 def make_figures(out: Path = Path("figures")) -> list[Path]:
-    """Write every figure into ``out``; returns the paths written."""
-    if not out.is_dir():
-        raise InputError(f"--out: folder {str(out)!r} does not exist")
+    """Write every figure into ``out`` (created, with its parents); returns the paths."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"out: {str(out)!r} is a file, not a folder")
+    out.mkdir(parents=True, exist_ok=True)
     paths = [save_figure(fig1_describing_function(), out / "fig1_describing_function.png"),
              save_figure(j_versus_distance(), out / "j_versus_distance.png")]
     for name in bundled_problems():

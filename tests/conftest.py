@@ -14,6 +14,7 @@ processes: a library is compiled to a per-process name and moved into place.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 
 import pytest
@@ -25,6 +26,18 @@ settings.register_profile(
     "triage", parent=settings.get_profile("ci"), phases=[Phase.explicit, Phase.generate]
 )
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    # Without pytest-timeout (it comes with the [dev] extra) its setting and mark are inert:
+    # declared here so that pytest does not warn about them.
+    if importlib.util.find_spec("pytest_timeout") is None:
+        parser.addini("timeout", "per-test time limit (s); needs pytest-timeout")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if importlib.util.find_spec("pytest_timeout") is None:
+        config.addinivalue_line("markers", "timeout(seconds): needs pytest-timeout")
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -529,9 +529,9 @@ def test_qpsolvers_not_found_raises_solver_error(monkeypatch):
     monkeypatch.setattr(qpsolvers, "solve_problem",
                         lambda problem, solver, **kw: SimpleNamespace(found=False, x=None, z=None))
     with pytest.raises(SolverError) as info:
-        distance_matrix([SEG], [SQUARE, SQUARE], solver="qpsolvers:proxqp")
+        distance_matrix([SEG], [SQUARE, SQUARE], solver="qpsolvers:daqp")
     err = info.value
-    assert (err.backend, err.status, err.pair) == ("qpsolvers:proxqp", "not found", (0, 0))
+    assert (err.backend, err.status, err.pair) == ("qpsolvers:daqp", "not found", (0, 0))
 
 
 def _blurred_solve_problem(monkeypatch, blur):
