@@ -60,7 +60,7 @@ class Row:
         unit: e.g. ``"us"``, ``"s"``, ``"MB"``; ``""`` for a pure number.
         ratio: this row's median / the median of the row named ``ratio_to`` (same run), or None.
         ratio_to: the ``what`` of the reference row, or None.
-        note: repeats, targets (met or missed, by how much) and caveats.
+        note: repeats, targets (met or not, with the measured figure) and caveats.
     """
 
     item: str
@@ -135,18 +135,21 @@ def _row(item: str, what: str, samples_ns: np.ndarray, *, unit: str = "us", per:
 
 
 def _target(value: float, op: str, limit: float, unit: str, label: str = "target") -> str:
-    """``"target <= 5 us: met"`` or ``"target <= 5 us: MISSED by 5.1x"``."""
+    """``"target <= 5 us: met (2.5 us)"`` or ``"target <= 5 us: not met (9.1 us, 1.83x the
+    target)"``.
+
+    The targets are the project's own goals, stated beside the figure they judge: a reader
+    sees what was measured, what it is compared to, and by how much it is off.
+    """
     ok = {"<": value < limit, "<=": value <= limit, ">": value > limit,
           ">=": value >= limit}[op]
     unit_text = f" {unit}" if unit else ""
     head = f"{label} {op} {limit:g}{unit_text}"
+    measured = f"{value:.3g}{unit_text}"
     if ok:
-        return f"{head}: met"
-    if op in ("<", "<="):
-        factor = value / limit if limit > 0 else math.inf
-    else:
-        factor = limit / value if value > 0 else math.inf
-    return f"{head}: MISSED by {factor:.3g}x"
+        return f"{head}: met ({measured})"
+    ratio = value / limit if limit != 0 else math.inf
+    return f"{head}: not met ({measured}, {ratio:.3g}x the target)"
 
 
 # --------------------------------------------------------------------------- machine
@@ -925,7 +928,10 @@ def format_table(rows: Sequence[Row]) -> str:
                                      ("python", "numpy", "scipy", "casadi", "daqp", "highspy",
                                       "coal")) + f"; planner {info['planner']}",
             "median, min, max over n timed repeats; ratio = this row's median / row #k's "
-            "median, both measured interleaved in the same run"]
+            "median, both measured interleaved in the same run",
+            "targets (in the notes): the project's own speed goals, each beside the figure it "
+            "judges; 'not met' says by how much. They are goals, not requirements: the "
+            "results do not depend on them"]
     index = {r.what: k for k, r in enumerate(rows, 1)}
     table = [("#", "item", "what", "median", "min", "max", "unit", "ratio", "note")]
     for k, r in enumerate(rows, 1):

@@ -99,3 +99,18 @@ def test_cli_bench(tmp_path, capsys):
     assert main(["bench", "model", "--quick", "--json", str(path)]) == 0
     assert "model_buffer" in capsys.readouterr().out
     assert {r["item"] for r in json.loads(path.read_text())["rows"]} == {"model"}
+
+
+def test_targets_read_as_target_measured_and_met_or_not():
+    # the figure, what it is compared to, and by how much it is off: not "MISSED by 11.2x"
+    assert bench._target(2.5, "<=", 3, "us") == "target <= 3 us: met (2.5 us)"
+    assert bench._target(9.14, "<=", 5, "us", "first target") == \
+        "first target <= 5 us: not met (9.14 us, 1.83x the target)"
+    assert bench._target(129, ">=", 200, "x") == \
+        "target >= 200 x: not met (129 x, 0.645x the target)"
+
+
+def test_the_table_says_what_its_targets_are(rows):
+    text = bench.format_table(rows)
+    assert "targets (in the notes): the project's own speed goals" in text
+    assert "MISSED" not in text
