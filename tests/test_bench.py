@@ -15,20 +15,27 @@ from planner.errors import InputError
 FIELDS = {"item", "what", "median", "min", "max", "unit", "ratio", "ratio_to", "note"}
 
 
+_ROWS: dict[str, list[bench.Row]] = {}
+
+
+def rows_of(item: str) -> list[bench.Row]:
+    """One item's quick rows, run once per session by the first test that needs them (so that
+    each item's cost lands in its own test, not in one long fixture)."""
+    if item not in _ROWS:
+        _ROWS[item] = bench.run([item], quick=True)
+    return _ROWS[item]
+
+
 @pytest.fixture(scope="module")
 def rows() -> list[bench.Row]:
-    return bench.run(None, quick=True)
-
-
-def test_every_item_gives_rows(rows):
-    assert {r.item for r in rows} == set(bench.ITEMS)
+    return [r for item in bench.ITEMS for r in rows_of(item)]
 
 
 @pytest.mark.parametrize("item", list(bench.ITEMS))
-def test_rows_are_well_formed(rows, item):
-    mine = [r for r in rows if r.item == item]
-    assert mine
-    whats = {r.what for r in rows}
+def test_rows_are_well_formed(item):
+    mine = rows_of(item)
+    assert mine and {r.item for r in mine} == {item}
+    whats = {r.what for r in mine}
     for r in mine:
         assert isinstance(r, bench.Row)
         assert {f.name for f in dataclasses.fields(r)} == FIELDS
@@ -43,6 +50,10 @@ def test_rows_are_well_formed(rows, item):
         assert isinstance(r.note, str)
     with pytest.raises(dataclasses.FrozenInstanceError):
         mine[0].median = 1.0  # type: ignore[misc]
+
+
+def test_every_item_gives_rows(rows):
+    assert {r.item for r in rows} == set(bench.ITEMS)
 
 
 def test_targets_are_stated(rows):
