@@ -34,10 +34,10 @@ NAMES = [
     "03_rectangular_obstacle_fig4.ipynb",
     "04_your_own_problem.ipynb",
 ]
-CELL_TIMEOUT = 30  # s per cell: the suite's per-test bound (pyproject.toml), cell by cell
-# A notebook is one test of many cells (kernel start included): its own bound, above the
-# suite's 30 s per test. Each takes 3-12 s on an idle 2-core machine.
-NOTEBOOK_TIMEOUT = 120
+# s of wall time per cell, against a hung kernel: the suite's wall bound (pyproject.toml). Each
+# notebook, one test, also stays within the suite's 30 s of CPU per test (tests/conftest.py;
+# the kernel's CPU counted too): 3-10 s each.
+CELL_TIMEOUT = 120
 KERNEL = "python3"
 MAX_BYTES = 1_500_000  # a stored notebook, outputs included: figures at 100 dpi, small GIFs
 _NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
@@ -129,7 +129,6 @@ def test_notebook_is_stored_with_outputs_and_a_reasonable_size(name):
     assert size < MAX_BYTES, f"{name}: {size / 1e6:.1f} MB stored"
 
 
-@pytest.mark.timeout(NOTEBOOK_TIMEOUT)
 @pytest.mark.parametrize("name", NAMES)
 def test_notebook_runs_and_its_stored_outputs_are_the_current_codes(name, tmp_path):
     _imports_or_skip()
