@@ -76,7 +76,8 @@ def plot_scene(traj: Trajectory, ax: Axes | None = None, *, frames: int = 12,
             verts = np.vstack([verts, obs.vertices_at(t1)])  # the name above its whole sweep
         ax.annotate(obs.name, (float(np.mean(verts[:, 0])), float(verts[:, 1].max())),
                     xytext=(0, 3), textcoords="offset points", ha="center", va="bottom",
-                    fontsize=8, color="darkred")
+                    fontsize=8, color="darkred",
+                    bbox={"fc": "white", "ec": "none", "alpha": 0.7, "pad": 0.5})
     for k in idx:
         verts = traj.link_vertices[k]
         colour = cmap(norm(float(traj.t[k])))
