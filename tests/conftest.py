@@ -109,7 +109,8 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config)
     if not count:
         return
     used = [(dict(r.user_properties).get("cpu_seconds", 0.0), r.nodeid)
-            for key in ("passed", "failed") for r in terminalreporter.stats.get(key, [])
+            for key in ("passed", "failed", "xfailed", "xpassed")
+            for r in terminalreporter.stats.get(key, [])
             if getattr(r, "when", None) == "call"]
     terminalreporter.write_sep("=", f"most CPU per test (limit {CPU_LIMIT:g} s)")
     for seconds, nodeid in sorted(used, reverse=True)[:count]:
