@@ -15,20 +15,27 @@ from planner.errors import InputError
 FIELDS = {"item", "what", "median", "min", "max", "unit", "ratio", "ratio_to", "note"}
 
 
+_ROWS: dict[str, list[bench.Row]] = {}
+
+
+def rows_of(item: str) -> list[bench.Row]:
+    """One item's quick rows, run once per session by the first test that needs them (so that
+    each item's cost lands in its own test, not in one long fixture)."""
+    if item not in _ROWS:
+        _ROWS[item] = bench.run([item], quick=True)
+    return _ROWS[item]
+
+
 @pytest.fixture(scope="module")
 def rows() -> list[bench.Row]:
-    return bench.run(None, quick=True)
-
-
-def test_every_item_gives_rows(rows):
-    assert {r.item for r in rows} == set(bench.ITEMS)
+    return [r for item in bench.ITEMS for r in rows_of(item)]
 
 
 @pytest.mark.parametrize("item", list(bench.ITEMS))
-def test_rows_are_well_formed(rows, item):
-    mine = [r for r in rows if r.item == item]
-    assert mine
-    whats = {r.what for r in rows}
+def test_rows_are_well_formed(item):
+    mine = rows_of(item)
+    assert mine and {r.item for r in mine} == {item}
+    whats = {r.what for r in mine}
     for r in mine:
         assert isinstance(r, bench.Row)
         assert {f.name for f in dataclasses.fields(r)} == FIELDS
@@ -43,6 +50,10 @@ def test_rows_are_well_formed(rows, item):
         assert isinstance(r.note, str)
     with pytest.raises(dataclasses.FrozenInstanceError):
         mine[0].median = 1.0  # type: ignore[misc]
+
+
+def test_every_item_gives_rows(rows):
+    assert {r.item for r in rows} == set(bench.ITEMS)
 
 
 def test_targets_are_stated(rows):
@@ -99,3 +110,18 @@ def test_cli_bench(tmp_path, capsys):
     assert main(["bench", "model", "--quick", "--json", str(path)]) == 0
     assert "model_buffer" in capsys.readouterr().out
     assert {r["item"] for r in json.loads(path.read_text())["rows"]} == {"model"}
+
+
+def test_targets_read_as_target_measured_and_met_or_not():
+    # the figure, what it is compared to, and by how much it is off: not "MISSED by 11.2x"
+    assert bench._target(2.5, "<=", 3, "us") == "target <= 3 us: met (2.5 us)"
+    assert bench._target(9.14, "<=", 5, "us", "first target") == \
+        "first target <= 5 us: not met (9.14 us, 1.83x the target)"
+    assert bench._target(129, ">=", 200, "x") == \
+        "target >= 200 x: not met (129 x, 0.645x the target)"
+
+
+def test_the_table_says_what_its_targets_are(rows):
+    text = bench.format_table(rows)
+    assert "targets (in the notes): the project's own speed goals" in text
+    assert "MISSED" not in text

@@ -66,7 +66,7 @@ def test_failed_lp_without_a_way_out_names_back_end_status_and_pair(monkeypatch)
     with pytest.raises(SolverError) as err:
         describing_matrix([RECT, RECT], [TRI])
     msg = str(err.value)
-    assert "'daqp'" in msg and "exitflag -1" in msg and "link 0, obstacle 0" in msg
+    assert "'daqp'" in msg and "exitflag -1" in msg and "link 1, obstacle 1" in msg
 
 
 def test_wrong_lp_answer_is_caught_and_repaired(monkeypatch):
@@ -155,7 +155,9 @@ def test_interrupted_run_keeps_the_good_file_and_names_the_partial_one(monkeypat
     assert main(["run", "paper-fig4", "--csv", str(good)]) == 130
     assert good.read_text() == "previous good run\n"
     partial = tmp_path / "out.partial.csv"
-    assert partial.exists() and len(partial.read_text().splitlines()) == 1 + 199
+    rows = [line for line in partial.read_text().splitlines() if not line.startswith("#")]
+    assert partial.exists() and len(rows) == 1 + 199
+    assert "# status: interrupted" in partial.read_text()
     assert "interrupted" in capsys.readouterr().err
 
 

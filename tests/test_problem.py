@@ -101,7 +101,7 @@ def test_defaults_fill_what_the_file_leaves_out():
     ("obstacles.0.vertices", [[0, 0], [10, 0], [20, 0]], "obstacles[0].vertices", "zero area"),
     ("obstacles.0.vertices", [[0, 0], [10, 0]], "obstacles[0].vertices", "at least 3"),
     ("obstacles.0.vertices", [[150, -10], [250, -10], [250, 10], [150, 10]],
-     "obstacles[0].vertices", "overlaps link"),
+     "obstacles[0].vertices", "overlaps link 3 of the arm (numbered from 1 at the base)"),
     ("trajectory.end", [282.8, 400.0], "trajectory.end", "outside the workspace"),
     ("control.rate_hz", 0.0, "control.rate_hz", "must be > 0"),
     ("simulation", {"substeps": 0}, "simulation.substeps", "whole number"),
@@ -161,3 +161,83 @@ def test_a_wheel_carries_the_bundled_problems(tmp_path):
     names = set(zipfile.ZipFile(wheel).namelist())
     for path in bundled_problems().values():
         assert f"planner/problems/{path.name}" in names
+
+
+@pytest.mark.parametrize("avoidance, metric", [
+    (None, "describing"),  # no [avoidance] table at all
+    ({}, "describing"),
+    ({"metric": "describing"}, "describing"),
+    ({"metric": "l1"}, "l1"),
+    ({"metric": "distance", "band": 0.5}, "distance"),
+])
+def test_a_scene_with_obstacles_must_state_its_threshold(avoidance, metric):
+    # No j_min is right everywhere: J's depends on the unit and the origin, a length's on the
+    # scene's size. The error says so and proposes 5% of the mean link (5 mm here).
+    data = copy.deepcopy(BASE)
+    if avoidance is None:
+        del data["avoidance"]
+    else:
+        data["avoidance"] = avoidance
+    with pytest.raises(ProblemFileError) as err:
+        from_dict(data, source="scene.toml")
+    msg = str(err.value)
+    assert msg.startswith("scene.toml: avoidance.j_min: missing"), msg
+    assert "j_min = 5 (mm: 5% of the mean link length, 100 mm)" in msg
+    if metric != "describing":
+        assert f'metric = "{metric}" j_min is the clearance to keep, a length in mm' in msg
+
+
+def test_the_threshold_suggestion_is_in_the_scenes_unit():
+    data = copy.deepcopy(BASE)
+    del data["avoidance"]
+    data["length_unit"] = "m"
+    data["robot"]["lengths"] = [0.4, 0.4, 0.4, 0.4]
+    data["trajectory"] = {"start": [1.2, 0.0], "end": [1.2, 0.3], "duration": 1.0}
+    data["obstacles"] = [{"vertices": [[0.5, 0.8], [0.6, 0.8], [0.6, 0.9], [0.5, 0.9]]}]
+    with pytest.raises(ProblemFileError, match=r"j_min = 0\.02 \(m: 5% of the mean link"):
+        from_dict(data)
+
+
+def test_no_threshold_is_needed_without_obstacles_or_with_avoidance_off():
+    data = copy.deepcopy(BASE)
+    del data["avoidance"]
+    assert not from_dict({**data, "obstacles": []}).avoidance.enabled
+    assert not from_dict({**data, "avoidance": {"enabled": False}}).avoidance.enabled
+
+
+def test_a_start_away_from_the_end_effector_needs_an_approach():
+    # q0 puts the end effector at (282.84, 0) mm; a line starting 24 mm away with no approach
+    # made X_d jump at t = 0 (an -18 N m spike on a 3-link arm).
+    with pytest.raises(ProblemFileError) as err:
+        from_dict(variant("trajectory.start", [258.8, 0.0]), source="scene.toml")
+    msg = str(err.value)
+    assert msg.startswith("scene.toml: trajectory.start: 24 mm from where robot.q0 puts")
+    assert "trajectory.approach" in msg
+    data = variant("trajectory.start", [258.8, 0.0])
+    data["trajectory"]["approach"] = 0.5
+    assert from_dict(data).trajectory.approach == 0.5
+    assert from_dict(BASE).trajectory.start == (282.8, 0.0)  # 0.04 mm off: the paper's
+
+
+def test_a_linear_line_blends_by_default_for_four_tracking_time_constants():
+    p = from_dict(BASE)
+    assert p.trajectory.blend is None and p.trajectory.profile == "linear"
+    assert p.trajectory.resolved_blend(p.control.frequency) == pytest.approx(4 / 40.0)
+    short = from_dict(variant("trajectory.duration", 0.2))
+    assert short.trajectory.resolved_blend(40.0) == pytest.approx(0.05)  # duration / 4
+    assert from_dict(variant("trajectory.blend", 0.0)).trajectory.resolved_blend(40.0) == 0.0
+    quintic = from_dict(variant("trajectory.profile", "quintic"))
+    assert quintic.trajectory.resolved_blend(40.0) == 0.0
+
+
+@pytest.mark.parametrize("changes, words", [
+    ({"blend": 1.0}, "must be <= duration / 2 = 0.85 s"),
+    ({"blend": -0.1}, "must be >= 0"),
+    ({"blend": 0.1, "profile": "quintic"}, "only a \"linear\" profile blends"),
+])
+def test_bad_blends_are_named(changes, words):
+    data = copy.deepcopy(BASE)
+    data["trajectory"].update(changes)
+    with pytest.raises(ProblemFileError, match=r"trajectory\.blend") as err:
+        from_dict(data)
+    assert words in str(err.value)
