@@ -53,6 +53,12 @@ UNITS: dict[str, float] = {"m": 1.0, "mm": 1e-3}
 METRICS = ("describing", "l1", "distance")
 PROFILES = ("linear", "quintic")
 ORIENTATIONS = ("free", "hold")
+# The default blend of a linear profile is this many tracking time constants (1 / frequency):
+# a critically damped loop has settled to 9% after 4 of them.
+BLEND_SETTLING = 4.0
+# A start pose whose end effector is farther than this fraction of the mean link length from
+# trajectory.start, with no approach, is an error: X_d would jump at t = 0.
+START_GAP = 0.01
 
 
 @dataclass(frozen=True)
@@ -126,6 +132,12 @@ class TrajectorySpec:
     """X_d(t): ``approach`` s from the start pose's end effector to ``start`` (quintic, at rest
     at both ends), then from ``start`` to ``end`` in ``duration`` s with ``profile``.
 
+    ``blend`` (s, "linear" only): the constant-velocity line starts and stops at rest over its
+    first and last ``blend`` s, on the same line and with the same end times, so that the
+    desired velocity has no step (see :class:`planner.control.LinePath`). None (the default)
+    is :meth:`resolved_blend`: 4 / control.frequency, the tracking loop's settling time (0.1 s
+    at the default 40 rad/s), at most duration / 4. 0 restores the bare step.
+
     Points have the robot's dimension (2 planar, 3 spatial). ``orientation``: "free" (the
     default: a position task, m = 2 or 3) or "hold" (spatial arms: the end-effector frame also
     keeps the orientation it has at q0, a 6-D task; see :class:`planner.control.TrackingTask`).
@@ -138,6 +150,15 @@ class TrajectorySpec:
     approach: float = 0.0
     kind: str = "line"
     orientation: str = "free"  # "hold": keep the start pose's end-effector orientation (3D)
+    blend: float | None = None
+
+    def resolved_blend(self, frequency: float) -> float:
+        """The blend (s) a controller with tracking bandwidth ``frequency`` (rad/s) uses."""
+        if self.profile != "linear":
+            return 0.0
+        if self.blend is not None:
+            return self.blend
+        return min(BLEND_SETTLING / frequency, self.duration / 4)
 
 
 @dataclass(frozen=True)
@@ -470,6 +491,15 @@ def _trajectory(r: _Reader, dim: int = 2) -> TrajectorySpec:
     if spec.orientation == "hold" and dim != 3:
         raise r.fail("orientation", "\"hold\" needs a spatial arm ([robot] model or urdf); "
                      "a planar arm's task is its end-effector position")
+    if "blend" in r.table:
+        blend = r.number("blend", low=0.0)
+        if spec.profile != "linear":
+            raise r.fail("blend", f"only a \"linear\" profile blends (\"{spec.profile}\" "
+                         "starts and stops at rest already)")
+        if blend > spec.duration / 2:
+            raise r.fail("blend", f"must be <= duration / 2 = {spec.duration / 2:g} s, got "
+                         f"{blend:g}")
+        spec = replace(spec, blend=blend)
     r.done()
     return spec
 
@@ -595,9 +625,13 @@ def from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Problem:
         raise top.fail("obstacles", "expected an array of tables ([[obstacles]])")
     obstacles = tuple(_obstacle(_Reader(o, f"obstacles[{j}]", source), j, dim)
                       for j, o in enumerate(raw_obstacles))
-    avoidance = _avoidance(_Reader(top.get("avoidance", {}), "avoidance", source), spatial)
+    raw_avoidance = top.get("avoidance", {})
+    avoidance = _avoidance(_Reader(raw_avoidance, "avoidance", source), spatial)
     if avoidance.enabled and not obstacles and not avoidance.self_collision:
         avoidance = replace(avoidance, enabled=False)
+    if avoidance.enabled and "j_min" not in raw_avoidance:
+        raise ProblemFileError(source, "avoidance.j_min", _j_min_missing(
+            avoidance.metric, unit, None if spatial else robot.lengths))
     limits_r = _Reader(top.get("joint_limits", {}), "joint_limits", source)
     if limits_r.table and not spatial:
         raise top.fail("joint_limits", "only spatial arms have joint limits (a planar arm's "
@@ -619,13 +653,35 @@ def from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Problem:
     return problem
 
 
+def _j_min_missing(metric: str, unit: str, lengths: tuple[float, ...] | None) -> str:
+    """Why a scene with obstacles must state its threshold, and a value that would make sense:
+    5% of the mean link length (the paper's J_min = 0.05 keeps about 5 mm with 100 mm links);
+    for a spatial arm (``lengths`` None) 3 cm, the bundled Panda scenes' value."""
+    if lengths is None:
+        hint = 0.03 / UNITS[unit]
+        suggestion = (f"j_min = {hint:g} ({unit}: what the bundled Panda scenes keep; the "
+                      "bodies' convex sets stand off their meshes by up to ~2 cm more)")
+    else:
+        mean = sum(lengths) / len(lengths)
+        hint = float(f"{0.05 * mean:.1g}")
+        suggestion = f"j_min = {hint:g} ({unit}: 5% of the mean link length, {mean:g} {unit})"
+    if metric == "describing":
+        return ("missing; a scene with obstacles must state its threshold. With metric = "
+                "\"describing\" (the default) j_min is the paper's dimensionless J, whose "
+                "meaning depends on the unit and on where the scene sits (the paper's scenes "
+                "use 0.05, in mm); a distance means the same everywhere: metric = "
+                f"\"distance\", {suggestion}")
+    return (f"missing; with metric = \"{metric}\" j_min is the clearance to keep, a length in "
+            f"{unit}: for example {suggestion}")
+
+
 def _check_scene(problem: Problem) -> None:
     """Reject scenes no controller can start: an arm inside an obstacle, a line out of reach
     (and, for a spatial arm, a start pose outside its joint limits)."""
     src, rb = problem.source, problem.robot
     try:
         arm = build_arm(problem)
-    except InputError as exc:  # e.g. "inertias: link 3 has no inertia about its joint ..."
+    except InputError as exc:  # e.g. "inertias: link 4 has no inertia about its joint ..."
         key, _, what = str(exc).partition(": ")
         raise ProblemFileError(src, f"robot.{key}", what) from None
     except ImportError as exc:  # a named robot without example-robot-data
@@ -638,7 +694,9 @@ def _check_scene(problem: Problem) -> None:
         for i, link in enumerate(links):
             if convex_hulls_intersect(link, obs.vertices_at(0.0), tol=0.0):
                 raise ProblemFileError(src, f"obstacles[{j}].vertices",
-                                       f"overlaps link {i} of the arm at t = 0 (robot.q0)")
+                                       f"overlaps link {i + 1} of the arm (numbered from 1 "
+                                       "at the base) at t = 0 (robot.q0)")
+    _check_start_gap(problem, arm, sum(rb.lengths) / rb.n)
     reach = sum(rb.lengths)
     for key in ("start", "end"):
         point = np.asarray(getattr(problem.trajectory, key))
@@ -646,6 +704,22 @@ def _check_scene(problem: Problem) -> None:
             raise ProblemFileError(src, f"trajectory.{key}",
                                    f"outside the workspace: |X| = {np.linalg.norm(point):g} > "
                                    f"reach {reach:g} {problem.length_unit}")
+
+
+def _check_start_gap(problem: Problem, arm: PlanarArm | SpatialArm, mean: float) -> None:
+    """With no approach, the line must start where q0 puts the end effector (``mean``: the
+    mean link length in the problem's unit)."""
+    tr, rb = problem.trajectory, problem.robot
+    x0 = arm.end_effector(np.asarray(rb.q0)) / problem.scale
+    gap = float(np.linalg.norm(x0 - np.asarray(tr.start)))
+    if tr.approach == 0.0 and gap > START_GAP * mean:
+        where = ", ".join(f"{c:.6g}" for c in x0)
+        raise ProblemFileError(problem.source, "trajectory.start", (
+            f"{gap:.3g} {problem.length_unit} from where robot.q0 puts the end effector "
+            f"({where}): X_d(0) would jump there at t = 0 (a torque spike). "
+            "Set trajectory.approach (s) to move there first, or start the line at the end "
+            f"effector (allowed gap {START_GAP:.0%} of the mean link, "
+            f"{START_GAP * mean:.3g} {problem.length_unit})"))
 
 
 def _check_spatial_scene(problem: Problem, arm: SpatialArm) -> None:
@@ -678,6 +752,7 @@ def _check_spatial_scene(problem: Problem, arm: SpatialArm) -> None:
                 raise ProblemFileError(src, "robot.q0", f"bodies {arm.bodies[a]} and "
                                        f"{arm.bodies[b]} overlap at q0 (their convex sets), "
                                        "and avoidance.self_collision is on")
+    _check_start_gap(problem, arm, arm.reach / arm.n / problem.scale)
     shoulder = arm.joint_positions(q0)[0]
     for key in ("start", "end"):
         point = np.asarray(getattr(problem.trajectory, key)) * problem.scale

@@ -39,7 +39,10 @@ class SpatialVerdict:
 
     ``pair`` and ``self_pair``: (body, obstacle) and (body, body) names attaining the least
     distance at each sample ("" where not measured); ``measured``: False where a stride
-    skipped the sample (a certified lower bound is given there)."""
+    skipped the sample (a certified lower bound is given there). ``contacts``: every pair
+    that touched (distance <= 0) as (link, other, obstacle index or -1 for a self pair,
+    the samples in contact), link names the URDF's (a link's several collision objects
+    merged), ordered by the first sample."""
 
     clearance: FloatArray
     pair: tuple[tuple[str, str], ...]
@@ -47,6 +50,7 @@ class SpatialVerdict:
     self_pair: tuple[tuple[str, str], ...]
     joint_margin: FloatArray
     measured: NDArray[np.bool_]
+    contacts: tuple[tuple[str, str, int, NDArray[np.int64]], ...] = ()
 
 
 @functools.lru_cache(maxsize=8)
@@ -89,31 +93,48 @@ def spatial_verdict(robot, arm, q: FloatArray, obstacles: list[FloatArray],
     measured = np.ones(n, dtype=bool)
     if n == 0:
         return SpatialVerdict(np.zeros(0), (), np.zeros(0), (), margin, measured)
+    link = {b.name: b.link for b in check.bodies}
+    index = {name: j for j, name in enumerate(names)}
+    contacts: list = []
     if obstacles:
-        clr, pair, seen = _refined(
+        clr, pair, seen, touch = _refined(
             lambda qq, idx, s: check.obstacle_clearance(
                 qq, [o[idx] for o in obstacles], names=names, stride=s), q, stride)
         measured &= seen
+        contacts += _contacts(touch, link, lambda other: (other, index[other]))
     else:
         clr, pair = np.full(n, np.inf), (("", ""),) * n
     if self_collision:
-        own, own_pair, seen = _refined(lambda qq, idx, s: check.self_clearance(qq, stride=s),
-                                       q, stride)
+        own, own_pair, seen, touch = _refined(
+            lambda qq, idx, s: check.self_clearance(qq, stride=s), q, stride)
         measured &= seen
+        contacts += _contacts(touch, link, lambda other: (link[other], -1))
     else:
         own, own_pair = np.full(n, np.inf), (("", ""),) * n
-    return SpatialVerdict(clr, pair, own, own_pair, margin, measured)
+    contacts.sort(key=lambda c: (int(c[3][0]), c[0], c[1]))
+    return SpatialVerdict(clr, pair, own, own_pair, margin, measured, tuple(contacts))
+
+
+def _contacts(touch: dict, link: dict, other) -> list:
+    """(link, other, obstacle index, samples) per touching pair, a link's objects merged."""
+    merged: dict = {}
+    for (body, name), samples in touch.items():
+        key = (link[body], *other(name))
+        merged[key] = np.union1d(merged.get(key, np.zeros(0, dtype=np.int64)), samples)
+    return [(*key, samples.astype(np.int64)) for key, samples in merged.items()]
 
 
 def _refined(measure, q: FloatArray, stride: int):
     """A strided check, then the skipped samples whose bound is below the run's least
-    measured distance measured too: (values (N,), pair names, measured (N,))."""
+    measured distance measured too: (values (N,), pair names, measured (N,), the samples at
+    which each pair of names touched)."""
     n = q.shape[0]
     everything = np.arange(n)
     c = measure(q, everything, stride)
     values = np.where(c.measured, c.distance, c.lower)
     seen = c.measured.copy()
     pair = [c.pairs[int(k)] if k >= 0 else ("", "") for k in c.pair]
+    touch = _touching(c.per_pair, c.pairs, everything)
     if not seen.all():
         floor = np.nanmin(c.distance[seen]) if seen.any() else np.inf
         again = np.flatnonzero(~seen & (c.lower < floor))
@@ -123,4 +144,12 @@ def _refined(measure, q: FloatArray, stride: int):
             seen[again] = True
             for i, k in zip(again, d.pair, strict=True):
                 pair[i] = d.pairs[int(k)]
-    return values, tuple(pair), seen
+            for key, samples in _touching(d.per_pair, d.pairs, again).items():
+                touch[key] = np.union1d(touch.get(key, np.zeros(0, dtype=np.int64)), samples)
+    return values, tuple(pair), seen, touch
+
+
+def _touching(per_pair: FloatArray, pairs, samples: NDArray[np.int64]) -> dict:
+    """{pair names: the samples (of ``samples``) where its distance is <= 0}."""
+    hit = np.nan_to_num(per_pair, nan=np.inf) <= 0.0
+    return {pairs[k]: samples[np.flatnonzero(hit[:, k])] for k in np.flatnonzero(hit.any(0))}

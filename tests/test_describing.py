@@ -1,10 +1,10 @@
 """Tests of planner.describing: the describing function J (paper eq. 16-25) and its l1 repair.
 
 The geometric facts come from witnesses that share no code with the LP: planner.geometry's
-separating-axis test and closed-form planar distance, and scipy oracles in tests/strategies.py
-(point-in-hull and hull-distance LPs, SLSQP on the Euclidean distance). Pairs are *built*
-intersecting (shared point, shared vertex, nested) or separated by a stated margin, so no example
-sits in the band where touching is decided by rounding.
+separating-axis test and closed-form planar distance, and the oracles in tests/strategies.py
+(point-in-hull and hull-distance LPs in scipy, an exact enumeration for the Euclidean distance).
+Pairs are *built* intersecting (shared point, shared vertex, nested) or separated by a stated
+margin, so no example sits in the band where touching is decided by rounding.
 
 Tolerances: 1e-9 where the answer is exact arithmetic on an LP vertex (Fig. 1, zero on
 intersection, the paper form's invariances); 1e-7 (relative to max(1, J), or to the scene size
@@ -601,7 +601,7 @@ def test_l1_lies_between_D_and_sqrt2_D_in_2d(pair) -> None:
 @FAST
 @given(pair=pairs(3))
 def test_l1_lies_between_D_and_sqrt3_D_in_3d(pair) -> None:
-    lower, upper = euclidean_distance_bracket(pair.a, pair.b)  # SLSQP + separating axis
+    lower, upper = euclidean_distance_bracket(pair.a, pair.b)  # exact: supports enumerated
     assert upper - lower <= 1e-7 * pair.size, "oracle did not converge"
     value = J(pair.a, pair.b, "l1")
     tol = 1e-9 * pair.size
@@ -761,7 +761,8 @@ def test_daqp_failure_names_backend_status_and_pair(monkeypatch) -> None:
     with pytest.raises(SolverError) as err:
         describing_matrix(LINKS, OBSTACLES)
     assert (err.value.backend, err.value.status, err.value.pair) == ("daqp", "exitflag -1", (1, 0))
-    assert str(err.value) == "back-end 'daqp' returned status 'exitflag -1' on link 1, obstacle 0"
+    # the message numbers from 1, as the paper does; .pair keeps the API's indices
+    assert str(err.value) == "back-end 'daqp' returned status 'exitflag -1' on link 2, obstacle 1"
     assert isinstance(err.value, RuntimeError)
 
 
@@ -775,7 +776,7 @@ def test_reference_failure_names_backend_status_and_pair(monkeypatch) -> None:
         describing_matrix(LINKS, OBSTACLES, backend="reference")
     assert err.value.backend == "reference" and err.value.pair == (0, 0)
     assert "infeasible" in err.value.status
-    assert "'reference'" in str(err.value) and "link 0, obstacle 0" in str(err.value)
+    assert "'reference'" in str(err.value) and "link 1, obstacle 1" in str(err.value)
 
 
 def test_casadi_failure_names_backend_status_and_pair(monkeypatch) -> None:
@@ -1035,3 +1036,23 @@ def test_a_bad_stack_raises_input_error_naming_the_argument() -> None:
         describing_matrix(good, np.zeros((2, 1, 4, 2)))
     with pytest.raises(InputError, match=r"^workspace: "):
         describing_matrix(good, [SQUARE], workspace=DescribingWorkspace())
+
+
+def test_clp_prints_nothing_while_other_threads_still_print(capsys) -> None:
+    # casadi's clp interface logs every solve to sys.stdout (no option lowers it): `planner j
+    # --backend casadi:clp --json` printed "Clp0006I ..." lines before its JSON.
+    import threading
+
+    from planner._casadi import casadi_output_muted
+
+    value = J(RECT, tri_moved(5.0), backend="casadi:clp")
+    assert value == pytest.approx(1 / 6, abs=1e-9)
+    assert "Clp" not in capsys.readouterr().out
+    with casadi_output_muted():  # while one thread is muted, the others print
+        print("muted thread")
+        other = threading.Thread(target=lambda: print("another thread"))
+        other.start()
+        other.join()
+    print("after")
+    out = capsys.readouterr().out
+    assert "muted thread" not in out and "another thread" in out and "after" in out

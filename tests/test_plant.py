@@ -10,7 +10,7 @@ from planner.robots import cached_arm
 
 pytest.importorskip("pinocchio", reason='the 3D stack: pip install "planner[spatial]"')
 
-from planner.robots import named_arm  # noqa: E402
+from planner.robots import named_arm
 
 Q = np.array([0.1, -0.3, 0.2, -2.2, 0.3, 2.0, 0.8])
 

@@ -15,10 +15,10 @@ import pytest
 
 pytest.importorskip("pinocchio", reason='the 3D stack: pip install "planner[spatial]"')
 
-from planner._casadi import Buffered  # noqa: E402
-from planner.describing import DescribingWorkspace, describing_function, solve_padded  # noqa: E402
-from planner.rigid_lp import RigidBatch, encode, rigid_vertex_function  # noqa: E402
-from planner.robots import named_arm  # noqa: E402
+from planner._casadi import Buffered
+from planner.describing import DescribingWorkspace, describing_function, solve_padded
+from planner.rigid_lp import RigidBatch, encode, rigid_vertex_function
+from planner.robots import named_arm
 
 Q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8])
 BOXES = np.array([[[x, y, z] for x in (0.45, 0.55) for y in (0.35, 0.45) for z in (0.1, 0.3)],
@@ -74,7 +74,7 @@ def test_the_rigid_re_solve_equals_the_plain_path_and_the_reference(form, kind):
         q, t = Q0 + rng.normal(scale=0.25, size=7), rng.uniform(0.0, 2.0)
         ws = DescribingWorkspace(form)
         plain, h, f = _plain(arm, moving, kind, q, t, form, ws)  # cold: daqp makes the bases
-        ok, values, link, other, grad, located = _rigid(batch, arm, ws, q, t)
+        ok, values, link, _, grad, located = _rigid(batch, arm, ws, q, t)
         assert np.all(ok > 0.5)  # the bases of this very configuration are optimal here
         np.testing.assert_allclose(values, plain.values.ravel(), rtol=0, atol=1e-8)
         np.testing.assert_allclose(link.reshape(-1, 3), plain.link_points.reshape(-1, 3),

@@ -7,9 +7,9 @@ import pytest
 
 pytest.importorskip("pinocchio", reason='the 3D stack: pip install "planner[spatial]"')
 
-from planner.problem import SpatialRobotSpec  # noqa: E402
-from planner.robots import named_arm  # noqa: E402
-from planner.verdict import joint_margins, spatial_verdict  # noqa: E402
+from planner.problem import SpatialRobotSpec
+from planner.robots import named_arm
+from planner.verdict import joint_margins, spatial_verdict
 
 Q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8])
 PANDA = SpatialRobotSpec(q0=tuple(Q0), dq0=(0.0,) * 7, model="panda")
