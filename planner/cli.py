@@ -219,8 +219,12 @@ def _with_overrides(problem, args: argparse.Namespace):
     return problem.replace(avoidance=dataclasses.replace(av, metric=metric, j_min=j_min))
 
 
-def _contacts_text(contacts, limit: int = 4) -> str:
-    parts = [f"link {c.link} with {c.obstacle} at t = {c.first:.3f} s"
+def _contacts_text(contacts, limit: int = 4, bodies: Sequence[str] | None = None) -> str:
+    """Who touched whom and when; a spatial arm's bodies by their URDF link names."""
+    def who(c) -> str:
+        return f"link {c.link}" if bodies is None else bodies[c.link - 1]
+
+    parts = [f"{who(c)} with {c.obstacle} at t = {c.first:.3f} s"
              + (f" (until {c.last:.3f} s)" if c.last > c.first else "") for c in contacts]
     more = f", and {len(parts) - limit} more pairs" if len(parts) > limit else ""
     return ", ".join(parts[:limit]) + more
@@ -267,7 +271,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     av = problem.avoidance
     # J, D and the clearance are >= 0 exactly; a last-bit negative value is rounding, and a
     # value below 1e-9 of its scale (j_min; the arm's reach) prints as 0.
-    reach = float(sum(problem.robot.lengths))
+    bodies = None
+    if problem.spatial:
+        from planner.problem import build_arm
+
+        arm = build_arm(problem)
+        bodies, reach = arm.bodies, arm.reach / problem.scale
+    else:
+        reach = float(sum(problem.robot.lengths))
     s = dataclasses.replace(s, min_j=_snap(s.min_j, av.j_min),
                             min_clearance=_snap(s.min_clearance, reach))
     if args.json:
@@ -285,14 +296,22 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"problem   {problem.name}   avoidance {state}")
         if math.isfinite(s.min_j):
             print(f"min {name:<5} {_g(s.min_j)}{of} (the controller's clearance measure)")
-            print(f"clearance min {_g(s.min_clearance)} {unit} (geometric, any link to any "
-                  "obstacle)")
+        if problem.obstacles:
+            where = ("the URDF's collision meshes to any obstacle (coal, certified)"
+                     if problem.spatial else "geometric, any link to any obstacle")
+            print(f"clearance min {_g(s.min_clearance)} {unit} ({where})")
         else:
             print("clearance no obstacles")
-        contact = f"yes: {_contacts_text(s.contacts)}" if s.collided else "no"
+        if problem.spatial:
+            print(f"self      min {_g(s.min_self_clearance)} {unit} (between the arm's own "
+                  "bodies, meshes)")
+            limits = ("LEFT a joint limit" if s.left_limits else "inside every joint limit")
+            print(f"limits    {limits}: min margin {_g(s.min_joint_margin)} rad; torques "
+                  f"saturated in {s.saturated} samples")
+        contact = f"yes: {_contacts_text(s.contacts, bodies=bodies)}" if s.collided else "no"
         print(f"collided  {contact}")
         print(f"tracking  RMS {_g(s.rms_error)} {unit}, max {_g(s.max_error)} {unit} "
-              "(after 0.2 s)")
+              f"(after {s.settle:g} s)")
         print(f"time      {s.simulated:.3f} s simulated in {s.wall:.3f} s wall "
               f"({_g(s.simulated / max(s.wall, 1e-9), 3)}x real time), engine {s.engine}; "
               f"{s.setup:.3f} s of it setting up")
@@ -304,8 +323,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if not traj.ok:
         print(f"planner: simulation {traj.status}: {traj.message}", file=sys.stderr)
         return EXIT_ERROR
-    if args.fail_on_collision and s.collided:
-        print(f"planner: collision: {_contacts_text(s.contacts, limit=1)}", file=sys.stderr)
+    if args.fail_on_collision and s.failed:
+        if s.collided:
+            print(f"planner: collision: {_contacts_text(s.contacts, limit=1, bodies=bodies)}",
+                  file=sys.stderr)
+        if s.left_limits:
+            print(f"planner: a joint left its limits (margin {_g(s.min_joint_margin)} rad)",
+                  file=sys.stderr)
         return EXIT_COLLISION
     return EXIT_OK
 
@@ -393,7 +417,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--j-min", type=float, default=None,
                      help="override the threshold (needed when --metric changes its meaning)")
     run.add_argument("--fail-on-collision", action="store_true",
-                     help="exit 3 when any link touches an obstacle")
+                     help="exit 3 when any link touches an obstacle; for a spatial arm also "
+                          "when two of its bodies touch or a joint leaves its URDF limits")
     run.add_argument("--engine", choices=ENGINES, default="auto",
                      help="how the loop is evaluated (same results). auto: fused where it "
                           "applies (an LP metric and an obstacle), else plain. compiled and "

@@ -173,6 +173,9 @@ class Trajectory:
     (rad) of the nearest joint to its nearest limit, ``saturated`` how many joints' torque
     the plant clipped at the URDF's effort limit (``tau`` is the command);
     ``clearance_pairs`` / ``self_pairs`` name the pair attaining each sample's minimum.
+    The mesh check measures every ``simulation.check_stride``-th sample and every other one
+    it cannot prove farther than the run's minimum (``measured``); elsewhere the two
+    clearance columns hold its certified lower bound (below the true distance).
     """
 
     problem: Problem
@@ -194,6 +197,8 @@ class Trajectory:
     self_clearance: FloatArray = field(default_factory=lambda: np.zeros(0))
     joint_margin: FloatArray = field(default_factory=lambda: np.zeros(0))
     saturated: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    measured: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=bool),
+                                        repr=False)
     clearance_pairs: tuple[tuple[str, str], ...] = field(default=(), repr=False)
     self_pairs: tuple[tuple[str, str], ...] = field(default=(), repr=False)
     pair_clearance: FloatArray = field(default_factory=lambda: np.zeros((0, 0, 0)), repr=False)
@@ -339,7 +344,10 @@ def csv_header(traj: Trajectory) -> list[str]:
                       "m/s^2 along -z" + (", compensated by the plant"
                                           if p.robot.gravity_compensation else "")),
             "clearance": ("measured on the URDF's collision meshes (coal, certified), "
-                          "obstacles and the arm's own bodies")} if p.spatial else {}),
+                          "obstacles and the arm's own bodies, every "
+                          f"{p.simulation.check_stride}th sample and wherever it could be "
+                          "below the run's minimum; elsewhere a certified lower bound")}
+           if p.spatial else {}),
         "engine": traj.engine,
         "status": traj.status + (f": {traj.message}" if traj.message else ""),
         "units": ", ".join(units),
@@ -602,7 +610,8 @@ def _spatial_record(problem: Problem, t: FloatArray, q: FloatArray, tau: FloatAr
                 saturated=saturated_joints(arm, q, tau,
                                            gravity_compensation=problem.robot.
                                            gravity_compensation),
-                clearance_pairs=verdict.pair, self_pairs=verdict.self_pair)
+                clearance_pairs=verdict.pair, self_pairs=verdict.self_pair,
+                measured=verdict.measured)
 
 
 def geometric_clearance(problem: Problem, t: FloatArray, link_vertices: FloatArray

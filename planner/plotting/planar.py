@@ -1,34 +1,24 @@
-"""Figures: the arm over its obstacles (paper Fig. 3 and 4) and the time series of a run.
+"""Figures of a planar arm's run: the arm over its obstacles (paper Fig. 3 and 4) and the time
+series.
 
-Functions here draw on matplotlib Axes and return them; :func:`save_figure` writes a figure
-atomically. Nothing here runs a simulation.
+Functions here draw on matplotlib Axes and return them; nothing here runs a simulation.
 """
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
-from pathlib import Path
-
-import matplotlib
-
-matplotlib.use(os.environ.get("MPLBACKEND", "Agg"))  # no display on CI or servers
 
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
-from matplotlib.backend_bases import FigureCanvasBase
-from matplotlib.cm import ScalarMappable
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
-from planner._io import atomic_write
-from planner.errors import InputError
+from planner.plotting.common import _has_label, _length_label, snapshot_colorbar
 from planner.rollout import Trajectory
 
-__all__ = ["animate", "plot_run", "plot_scene", "plot_timeseries", "save_figure", "scene_aspect",
-           "snapshot_colorbar"]
+__all__ = ["animate", "plot_run", "plot_scene", "plot_timeseries", "scene_aspect"]
 
 
 def _joints(verts: np.ndarray) -> np.ndarray:
@@ -36,13 +26,6 @@ def _joints(verts: np.ndarray) -> np.ndarray:
     if verts.shape[1] == 2:
         return np.vstack([verts[:, 0], verts[-1, 1]])
     return np.vstack([(verts[:, 0] + verts[:, 3]) / 2, (verts[-1, 1] + verts[-1, 2]) / 2])
-
-
-def _length_label(traj: Trajectory) -> tuple[str, str]:
-    """(name, unit suffix) of the controller's clearance measure: J is dimensionless."""
-    av, unit = traj.problem.avoidance, traj.problem.length_unit
-    return {"describing": ("J", ""), "l1": ("J_l1", f" {unit}"),
-            "distance": ("D", f" {unit}")}[av.metric]
 
 
 def plot_scene(traj: Trajectory, ax: Axes | None = None, *, frames: int = 12,
@@ -118,15 +101,6 @@ def plot_scene(traj: Trajectory, ax: Axes | None = None, *, frames: int = 12,
     return ax
 
 
-def snapshot_colorbar(fig: Figure, axes, norm: Normalize | Trajectory):
-    """The colour scale of :func:`plot_scene`'s arm snapshots (time, s) beside ``axes``."""
-    if isinstance(norm, Trajectory):
-        norm = Normalize(float(norm.t[0]), float(norm.t[-1]))
-    mappable = ScalarMappable(norm=norm, cmap="viridis")
-    return fig.colorbar(mappable, ax=axes, label="time of the arm snapshot [s]", shrink=0.85,
-                        pad=0.02)
-
-
 def scene_aspect(traj: Trajectory) -> float:
     """Height / width of the scene :func:`plot_scene` draws (arm, obstacles, paths), so that a
     figure can be sized to it instead of leaving empty bands around an equal-aspect plot."""
@@ -183,10 +157,6 @@ def plot_timeseries(traj: Trajectory, axes: Sequence[Axes] | None = None,
     return axes
 
 
-def _has_label(ax: Axes, prefix: str) -> bool:
-    return any(str(a.get_label()).startswith(prefix) for a in ax.get_lines())
-
-
 def plot_run(traj: Trajectory, baseline: Trajectory | None = None) -> Figure:
     """One figure: the scene (and the run without avoidance beside it) over the time series."""
     scenes = 1 if baseline is None else 2
@@ -236,25 +206,3 @@ def animate(traj: Trajectory, *, frames: int = 60, interval: int = 50):
         return [arm_line, path_line, *patches]
 
     return FuncAnimation(fig, draw, frames=len(idx), interval=interval, blit=False)
-
-
-def figure_format(path: str | Path) -> str:
-    """The image format a path's suffix names (no suffix: png), or an :class:`InputError`
-    naming the supported ones (checked before a run, so that a typo loses no work)."""
-    fmt = Path(path).suffix.lstrip(".").lower() or "png"
-    supported = FigureCanvasBase.get_supported_filetypes()
-    if fmt not in supported:
-        raise InputError(f"plot: unsupported image format {fmt!r} in {str(path)!r}; use one of "
-                         f"{', '.join(sorted(supported))}")
-    return fmt
-
-
-def save_figure(fig: Figure, path: str | Path, **kwargs) -> Path:
-    """Save atomically: a temporary file in the same folder, then moved into place."""
-    dpi = kwargs.pop("dpi", 110)
-    try:
-        fmt = figure_format(path)
-        return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format=fmt, **kwargs),
-                            "plot")
-    finally:
-        plt.close(fig)
