@@ -1241,6 +1241,223 @@ def _panda_check_rows(quick: bool) -> list[Row]:
     ]
 
 
+# --------------------------------------------------------------------------- item: spatial
+
+
+_PANDA_Q0 = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]
+_PANDA_BOXES = (((0.55, 0.0, 0.2), (0.1, 0.1, 0.2)), ((0.3, 0.35, 0.55), (0.1, 0.1, 0.2)),
+                ((0.0, -0.45, 0.4), (0.1, 0.1, 0.2)))
+
+
+def _panda_scene(duration: float = 2.0):
+    """The Panda tracking a 0.4 m line (a 0.5 s approach, then 1.5 s) beside 3 boxes: every
+    moving body against every box and the 20 SRDF self pairs are the controller's pairs."""
+    from planner.problem import from_dict
+
+    return from_dict({
+        "name": "panda-three-boxes",
+        "robot": {"model": "panda", "q0": _PANDA_Q0},
+        "trajectory": {"start": [0.45, -0.2, 0.45], "end": [0.45, 0.2, 0.45], "duration": 1.5,
+                       "profile": "quintic", "approach": 0.5},
+        "obstacles": [{"name": f"box{i}", "centre": list(c), "size": list(z)}
+                      for i, (c, z) in enumerate(_PANDA_BOXES)],
+        "avoidance": {"j_min": 0.03},
+        "simulation": {"duration": duration}})
+
+
+def _pink_solver(problem, closest: int | None):
+    """pink's differential IK with its collision barrier on the same Panda and boxes: the
+    URDF's collision meshes (as Pinocchio loads them) against coal boxes, every body-box pair
+    and the SRDF's self pairs; ``closest``: the barrier's dimension (None: all pairs).
+    Returns (step(q) -> velocity, the number of pairs)."""
+    import coal
+    import pink
+    import pinocchio as pin
+    from pink.barriers import SelfCollisionBarrier
+    from pink.tasks import FrameTask, PostureTask
+
+    from planner.geometry.spatial import panda_paths
+
+    urdf, srdf, share = panda_paths()
+    full = pin.buildModelFromUrdf(str(urdf))
+    geom = pin.buildGeomFromUrdf(full, str(urdf), pin.COLLISION, package_dirs=[str(share)])
+    fingers = [full.getJointId(j) for j in ("panda_finger_joint1", "panda_finger_joint2")]
+    model, geom = pin.buildReducedModel(full, geom, fingers, pin.neutral(full))
+    geom.addAllCollisionPairs()
+    pin.removeCollisionPairs(model, geom, str(srdf))
+    bodies = geom.ngeoms
+    for j, obs in enumerate(problem.obstacles):
+        verts = np.asarray(obs.vertices)
+        centre, size = (verts.max(0) + verts.min(0)) / 2, verts.max(0) - verts.min(0)
+        gid = geom.addGeometryObject(pin.GeometryObject(
+            f"box{j}", 0, pin.SE3(np.eye(3), centre), coal.Box(*size)))
+        for b in range(bodies):
+            geom.addCollisionPair(pin.CollisionPair(b, gid))
+    pairs = len(geom.collisionPairs)
+    q0 = np.asarray(problem.robot.q0, dtype=float)
+    config = pink.Configuration(model, model.createData(), q0, collision_model=geom)
+    hand = FrameTask("panda_hand", position_cost=1.0, orientation_cost=0.0)
+    hand.set_target(config.get_transform_frame_to_world("panda_hand"))
+    posture = PostureTask(cost=1e-3)
+    posture.set_target(q0)
+    barrier = SelfCollisionBarrier(n_collision_pairs=pairs if closest is None else closest,
+                                   gain=20.0, safe_displacement_gain=1.0, d_min=0.03)
+    dt = 1.0 / problem.control.rate_hz
+
+    def step(q):
+        config.update(q)
+        return pink.solve_ik(config, [hand, posture], dt, solver="daqp", barriers=[barrier],
+                             safety_break=False)
+
+    return step, pairs
+
+
+def bench_spatial(quick: bool) -> list[Row]:
+    """The Panda against 3 boxes (all body-box and self pairs): the controller's step as a
+    robot runs it (FusedController, VM and compiled), a 2 s rollout at 1 kHz with each
+    engine, and in the same run pink's solve_ik with its collision barrier on the same Panda
+    and boxes (all pairs, and its 4 closest), at the same states."""
+    if importlib.util.find_spec("pinocchio") is None:
+        return [Row("spatial", "Panda: skipped", 0.0, 0.0, 0.0, "",
+                    note="Pinocchio/coal not installed (pip install \"planner[spatial]\")")]
+    from planner.rollout import build_arm, build_controller, rollout
+    from planner.step import FusedController
+    from planner.verdict import spatial_verdict
+
+    p = _panda_scene(0.4 if quick else 2.0)
+    arm = build_arm(p)
+    ctl0 = build_controller(p, arm)
+    pairs = ctl0.clearance.pairs
+    dt = 1.0 / p.control.rate_hz
+    reference = rollout(p, engine="fused")
+    stride = 4 if quick else 2
+    states = list(zip(reference.t.tolist()[::stride], reference.q[::stride],
+                      reference.dq[::stride], strict=True))
+    contenders: dict[str, Callable[[float, Any, Any], object]] = {}
+    notes: dict[str, str] = {}
+    plain = build_controller(p, arm)
+    contenders["plain"] = lambda t, q, qd: plain.step(t, q, qd, dt)
+    vm = FusedController(arm, build_controller(p, arm))
+    contenders["fused"] = lambda t, q, qd: vm.step(t, q, qd, dt)
+    try:
+        compiled = FusedController(arm, build_controller(p, arm), compiled=True)
+        contenders["compiled"] = lambda t, q, qd, f=compiled: f.step(t, q, qd, dt)
+    except Exception as exc:  # no C compiler
+        notes["compiled"] = f"skipped: {type(exc).__name__}: {exc}"
+    pink_pairs = {}
+    if importlib.util.find_spec("pink") is not None:
+        for key, closest in (("pink", None), ("pink4", 4)):
+            step, count = _pink_solver(p, closest)
+            pink_pairs[key] = count
+            contenders[key] = lambda t, q, qd, step=step: step(q)
+    else:
+        notes["pink"] = "pink not installed (pip install \"planner[bench]\")"
+    names = list(contenders)
+    actions = [(lambda t, q, qd, fn=contenders[k]: _timed(fn, t, q, qd)) for k in names]
+    _replay(actions, states[:3])
+    timings = _replay(actions, states)
+    ns = {k: np.array([v[0] for v in timings[i]], dtype=float) for i, k in enumerate(names)}
+    what = f"Panda x 3 boxes, {pairs} pairs ({len(ctl0.paired) * 3} body-box, " \
+           f"{len(ctl0.self_pairs)} self)"
+    fused = _row("spatial", f"FusedController.step (torque control step), {what}", ns["fused"],
+                 note=_target(float(np.median(ns["fused"])) / 1e3, "<=", 100, "us",
+                              "target (VM)"))
+    rows = [fused]
+    if "compiled" in ns:
+        rows.append(_row("spatial", "  the same compiled (FusedController(compiled=True))",
+                         ns["compiled"], ref=fused, note=_target(
+                             float(np.median(ns["compiled"])) / 1e3, "<=", 40, "us", "target")))
+    rows.append(_row("spatial", "  the plain controller ctl.step (the reference path)",
+                     ns["plain"], ref=fused, note=notes.get("compiled", "")))
+    fastest = rows[1] if "compiled" in ns else fused
+    for key, label in (("pink", "all pairs"), ("pink4", "its 4 closest pairs")):
+        if key in ns:
+            row = _row("spatial", f"pink solve_ik + collision barrier (velocity IK step: FK, "
+                       f"coal distances, QP), {label} of {pink_pairs['pink']}", ns[key],
+                       ref=fastest, note="pink.Configuration.update(q) + solve_ik(daqp), the "
+                       "Panda's meshes against coal boxes, d_min = 3 cm")
+            rows.append(row)
+    if "pink" in ns:
+        ratio = float(np.median(ns["pink"]) / np.median(ns[fastest_key(ns)]))
+        rows.append(Row("spatial", "pink (all pairs) / planner's fastest controller step, same "
+                        "run", ratio, ratio, ratio, "x", note=_target(ratio, ">=", 30, "x",
+                                                                      "target")))
+    elif "pink" in notes:
+        rows.append(Row("spatial", "pink: skipped", 0.0, 0.0, 0.0, "", note=notes["pink"]))
+    rows += _spatial_rollout_rows(p, arm, quick, spatial_verdict)
+    return rows
+
+
+def fastest_key(ns: dict[str, np.ndarray]) -> str:
+    """The planner contender with the smallest median (compiled where present)."""
+    return min((k for k in ("fused", "compiled") if k in ns), key=lambda k: np.median(ns[k]))
+
+
+def _timed(fn, t, q, qd) -> tuple[int]:
+    t0 = time.perf_counter_ns()
+    fn(t, q, qd)
+    return (time.perf_counter_ns() - t0,)
+
+
+def _spatial_rollout_rows(p, arm, quick: bool, verdict) -> list[Row]:
+    """A 2 s rollout at 1 kHz with each engine (its mesh check included), and the check
+    alone."""
+    from planner.rollout import rollout
+
+    runs = 1 if quick else 3
+    engines = ("fused", "compiled", "horizon")
+    walls: dict[str, list[int]] = {e: [] for e in engines}
+    failed: dict[str, str] = {}
+    for e in engines:  # first runs build and compile (cached per problem and process/disk)
+        try:
+            rollout(p, engine=e)
+        except Exception as exc:
+            failed[e] = f"{type(exc).__name__}: {exc}"
+    traj = None
+    for r in range(runs):
+        for i in range(len(engines)):
+            e = engines[(i + r) % len(engines)]
+            if e in failed:
+                continue
+            t0 = time.perf_counter_ns()
+            traj = rollout(p, engine=e)
+            walls[e].append(time.perf_counter_ns() - t0)
+    simulated = float(traj.t[-1]) if traj is not None else 0.0
+    obstacles = [(np.asarray(o.vertices)[None] + traj.t[:, None, None] * np.asarray(o.velocity))
+                 for o in p.obstacles]
+    check = []
+    for _ in range(runs):
+        t0 = time.perf_counter_ns()
+        verdict(p.robot, arm, traj.q, obstacles, [o.name for o in p.obstacles],
+                stride=p.simulation.check_stride)
+        check.append(time.perf_counter_ns() - t0)
+    rows = []
+    best = None
+    for e in engines:
+        if e in failed or not walls[e]:
+            rows.append(Row("spatial", f"{simulated:g} s rollout, engine {e}: skipped", 0.0, 0.0,
+                            0.0, "", note=failed.get(e, "")))
+            continue
+        wall = np.array(walls[e], dtype=float)
+        factor = simulated / (float(np.median(wall)) / 1e9)
+        row = _row("spatial", f"{simulated:g} s rollout at 1 kHz, engine {e} (mesh check "
+                   "included)", wall, unit="s", note=f"{factor:.1f}x real time")
+        rows.append(row)
+        if best is None or np.median(wall) < best[1]:
+            best = (e, float(np.median(wall)))
+    check_ns = np.array(check, dtype=float)
+    rows.append(_row("spatial", f"  of which the mesh check (stride {p.simulation.check_stride}, "
+                     "obstacles and self pairs, certified)", check_ns, unit="s"))
+    if best is not None:
+        factor = simulated / (best[1] / 1e9)
+        without = simulated / max((best[1] - float(np.median(check_ns))) / 1e9, 1e-9)
+        rows.append(Row("spatial", f"real-time factor of the fastest engine ({best[0]})", factor,
+                        factor, factor, "x", note="; ".join([
+                            _target(factor, ">=", 10, "x", "target"),
+                            f"{without:.1f}x without the mesh check"])))
+    return rows
+
+
 # --------------------------------------------------------------------------- API
 
 
@@ -1254,6 +1471,7 @@ ITEMS: dict[str, Callable[[bool], list[Row]]] = {
     "step-scaling": bench_step_scaling,
     "rollout": bench_rollout,
     "geometry3d": bench_geometry3d,
+    "spatial": bench_spatial,
 }
 """Bench items by name, in the order ``run(None)`` runs them."""
 
