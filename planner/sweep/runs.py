@@ -1,0 +1,152 @@
+"""One scene-run of a sweep, as one row of the results table.
+
+:func:`run_one` draws the scene, applies the grid point, rolls it out
+(:func:`planner.rollout.rollout`) and returns a row: a dict with the columns of
+:func:`columns`. A run that fails (a :class:`~planner.errors.PlannerError`, a diverged
+simulation, or any other exception) is a row too, with ``status`` "failed" or "diverged" and
+the error's type and message; its measurements are NaN. Only an interruption (Ctrl-C reaching
+a worker) raises, so that an interrupted chunk is never recorded as done.
+
+Collisions are judged by the rollout's independent geometric check
+(:attr:`planner.rollout.Trajectory.collided`: closed-form polygon distances), never by the J
+the controller used. Lengths are in the base problem's ``length_unit``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import time
+from typing import Any
+
+import numpy as np
+
+from planner.errors import PlannerError
+from planner.sweep.scenes import draw_scene, run_hash, run_problem
+from planner.sweep.spec import SweepSpec, _random_columns, canonical_json
+
+__all__ = ["RunInterrupted", "columns", "failed_row", "run_chunk", "run_one"]
+
+# Columns every sweep has, with their Arrow types (the factors' columns come first).
+FIXED_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("run", "int64"),            # scene-run index: scene * grid points + point
+    ("scene", "int64"),
+    ("point", "int64"),          # grid point index
+    ("seed", "int64"),
+    ("scene_hash", "string"),    # SHA-256 of the scene's problem (before the grid point)
+    ("run_hash", "string"),      # ... of the run's problem and engine
+    ("redraws", "int64"),        # invalid draws rejected before this scene
+    ("status", "string"),        # completed, diverged, failed
+    ("collided", "bool"),        # geometric: some link touched an obstacle
+    ("first_contact", "double"),  # s, NaN when none
+    ("min_clearance", "double"),  # geometric, length_unit
+    ("min_j", "double"),         # the controller's measure (J, L1 or D)
+    ("rms_error", "double"),     # tracking, after the first 0.2 s, length_unit
+    ("max_error", "double"),
+    ("active_max", "int64"),     # avoidance channels active at once, the most
+    ("active_mean", "double"),   # ... on average over the samples
+    ("active_fraction", "double"),  # share of samples with a channel active
+    ("simulated", "double"),     # s
+    ("wall", "double"),          # s, the whole run (drawing, validating, rollout)
+    ("setup", "double"),         # s of the rollout before its first sample (building Functions)
+    ("engine", "string"),        # the engine that ran
+    ("error_type", "string"),
+    ("error", "string"),
+    ("worker", "string"),        # host:pid that ran it
+    ("problem", "string"),       # the run's problem dict, canonical JSON (from_dict reads it)
+)
+
+
+def _grid_type(values: list[Any]) -> str:
+    if all(isinstance(v, bool) for v in values):
+        return "bool"
+    if all(isinstance(v, str) for v in values):
+        return "string"
+    if all(isinstance(v, int) for v in values):
+        return "int64"
+    return "double"
+
+
+def columns(spec: SweepSpec) -> list[tuple[str, str]]:
+    """(name, Arrow type) of every column: grid factors, random factors, then the fixed ones."""
+    out = []
+    for i, factor in enumerate(spec.factors):
+        out.append((factor, _grid_type([p[i][1] for p in spec.grid])))
+    base = spec.base()
+    for name in _random_columns(spec.draws, base):
+        whole = name in ("links", "obstacles")
+        out.append((name, "int64" if whole else "double"))
+    return out + list(FIXED_COLUMNS)
+
+
+class RunInterrupted(Exception):
+    """Ctrl-C reached the process running a scene: its chunk must not be recorded."""
+
+
+def _worker() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def run_one(spec: SweepSpec, run: int) -> dict[str, Any]:
+    """Scene-run ``run`` of ``spec`` as a row (see :func:`columns`)."""
+    start = time.perf_counter()
+    scene_index, point = spec.locate(run)
+    row: dict[str, Any] = {name: None for name, _ in columns(spec)}
+    row.update(dict(spec.grid[point]))
+    row.update(run=run, scene=scene_index, point=point, seed=spec.seed, status="failed",
+               collided=None, first_contact=math.nan, min_clearance=math.nan, min_j=math.nan,
+               rms_error=math.nan, max_error=math.nan, active_max=None, active_mean=math.nan,
+               active_fraction=math.nan, simulated=math.nan, setup=math.nan,
+               engine=spec.engine, error_type="", error="", worker=_worker(), problem="")
+    try:
+        scene = draw_scene(spec, scene_index)
+        row.update(dict(scene.values), scene_hash=scene.hash, redraws=scene.redraws)
+        from planner.rollout import rollout
+
+        _, data, problem = run_problem(spec, run)
+        row.update(problem=canonical_json(data), run_hash=run_hash(data, spec.engine))
+        traj = rollout(problem, engine=spec.engine)
+        if traj.status == "interrupted":
+            raise RunInterrupted(traj.message)
+        s = traj.summary()
+        active = np.asarray(traj.active)
+        row.update(
+            status=traj.status, collided=s.collided,
+            first_contact=math.nan if s.first_contact is None else s.first_contact,
+            min_clearance=s.min_clearance, min_j=s.min_j, rms_error=s.rms_error,
+            max_error=s.max_error, active_max=int(active.max()) if active.size else 0,
+            active_mean=float(active.mean()) if active.size else 0.0,
+            active_fraction=float(np.mean(active > 0)) if active.size else 0.0,
+            simulated=s.simulated, setup=s.setup, engine=s.engine)
+        if not traj.ok:
+            row.update(error_type="SimulationError", error=traj.message)
+    except KeyboardInterrupt as exc:
+        raise RunInterrupted("interrupted") from exc
+    except RunInterrupted:
+        raise
+    except PlannerError as exc:
+        row.update(status="failed", error_type=type(exc).__name__, error=str(exc))
+    except Exception as exc:  # a bug or a library failure: the sweep goes on, the row says it
+        row.update(status="failed", error_type=type(exc).__name__, error=str(exc) or repr(exc))
+    for key in ("min_clearance", "min_j"):  # Parquet keeps inf; CSV readers mostly do too
+        if row[key] is not None and not math.isfinite(row[key]) and row[key] > 0:
+            row[key] = math.inf
+    row["wall"] = time.perf_counter() - start
+    return row
+
+
+def run_chunk(spec: SweepSpec, runs: tuple[int, ...]) -> list[dict[str, Any]]:
+    """Rows of the given scene-runs, in order (a Dask task runs one chunk)."""
+    return [run_one(spec, r) for r in runs]
+
+
+def failed_row(spec: SweepSpec, run: int, error_type: str, error: str) -> dict[str, Any]:
+    """The row of a run that never returned (e.g. its worker died every time it ran it)."""
+    scene_index, point = spec.locate(run)
+    row: dict[str, Any] = {name: None for name, _ in columns(spec)}
+    row.update(dict(spec.grid[point]))
+    row.update(run=run, scene=scene_index, point=point, seed=spec.seed, status="failed",
+               engine=spec.engine, error_type=error_type, error=error, problem="",
+               wall=math.nan)
+    return row

@@ -1,0 +1,201 @@
+"""The results folder of a sweep: one Parquet file per finished chunk, written atomically.
+
+A folder holds ``sweep.json`` (the manifest: the sweep's digest, its columns, the machine and
+the package revision that started it) and files ``runs-<first>-<count>-<hash>.parquet``, one per
+finished chunk, named by the chunk's content (the sweep's digest and its run indices): a chunk
+that runs twice (a worker lost after it finished, a retry) overwrites its own file instead of
+adding a second. Each file is written to a temporary name in the folder and moved into place
+(:func:`planner._io.atomic_write`), so a reader never sees half a chunk, and an interrupted
+sweep keeps every chunk that finished. Resuming reads the ``run`` column of the files present
+and runs only the rest (:meth:`ResultStore.done_runs`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from planner._io import atomic_write
+from planner.errors import InputError, PlannerError
+from planner.sweep.runs import columns
+from planner.sweep.spec import SweepSpec
+
+__all__ = ["MANIFEST", "ResultStore", "Results", "read_results", "require_pyarrow"]
+
+MANIFEST = "sweep.json"
+_GLOB = "runs-*.parquet"
+
+
+def require_pyarrow():
+    """pyarrow and pyarrow.parquet, or a :class:`PlannerError` saying how to install them."""
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError as exc:  # pragma: no cover - the dev extra has it
+        raise PlannerError("sweep results need pyarrow: pip install \"planner[sweep]\" "
+                           f"({exc})") from None
+    return pa, pq
+
+
+def _schema(cols: Sequence[Sequence[str]]):
+    pa, _ = require_pyarrow()
+    types = {"int64": pa.int64(), "double": pa.float64(), "string": pa.string(),
+             "bool": pa.bool_()}
+    return pa.schema([(name, types[kind]) for name, kind in cols])
+
+
+class ResultStore:
+    """The results folder of one sweep (created if missing; its parent must exist).
+
+    Raises:
+        InputError: the folder holds the results of a different sweep (another digest), or
+            cannot be created.
+    """
+
+    def __init__(self, folder: str | Path, spec: SweepSpec) -> None:
+        require_pyarrow()
+        self.folder = Path(folder)
+        self.spec = spec
+        self.columns = columns(spec)
+        self.schema = _schema(self.columns)
+        if self.folder.exists() and not self.folder.is_dir():
+            raise InputError(f"--out: {str(self.folder)!r} is a file, not a results folder")
+        if not self.folder.parent.is_dir():
+            raise InputError(f"--out: folder {str(self.folder.parent)!r} does not exist")
+        self.folder.mkdir(exist_ok=True)
+        manifest = self.folder / MANIFEST
+        if manifest.is_file():
+            old = json.loads(manifest.read_text(encoding="utf-8"))
+            if old.get("digest") != spec.digest:
+                raise InputError(
+                    f"--out: {str(self.folder)!r} holds the results of another sweep "
+                    f"({old.get('name')!r}, digest {str(old.get('digest'))[:12]}; this one is "
+                    f"{spec.digest[:12]}): choose another folder")
+            if old.get("scenes") == spec.scenes:
+                return
+        elif any(self.folder.iterdir()):
+            raise InputError(f"--out: {str(self.folder)!r} is not empty and has no {MANIFEST}: "
+                             "choose an empty or new folder")
+        self._write_manifest()
+
+    def _write_manifest(self) -> None:
+        from planner.bench import machine
+
+        spec = self.spec
+        data = {"name": spec.name, "description": spec.description, "digest": spec.digest,
+                "source": spec.source, "base": spec.base_name, "seed": spec.seed,
+                "scenes": spec.scenes, "grid_points": len(spec.grid),
+                "factors": list(spec.factors), "engine": spec.engine,
+                "length_unit": spec.base().get("length_unit", "m"),
+                "columns": [list(c) for c in self.columns], "machine": machine(),
+                "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+
+        def write(tmp: str) -> None:
+            Path(tmp).write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+
+        atomic_write(self.folder / MANIFEST, write, "--out")
+
+    def chunk_path(self, runs: Sequence[int]) -> Path:
+        """The file of a chunk: named by its first run, its size and a hash of its content."""
+        h = hashlib.sha256(f"{self.spec.digest}:{','.join(map(str, runs))}".encode())
+        return self.folder / f"runs-{runs[0]:07d}-{len(runs):05d}-{h.hexdigest()[:12]}.parquet"
+
+    def done_runs(self) -> set[int]:
+        """Run indices already on disk."""
+        _, pq = require_pyarrow()
+        done: set[int] = set()
+        for path in sorted(self.folder.glob(_GLOB)):
+            done.update(pq.read_table(path, columns=["run"]).column("run").to_pylist())
+        return done
+
+    def write(self, rows: Sequence[Mapping[str, Any]]) -> Path:
+        """Write one chunk's rows (sorted by run) atomically; returns the file."""
+        pa, pq = require_pyarrow()
+        rows = sorted(rows, key=lambda r: r["run"])
+        table = pa.Table.from_pylist([{k: r.get(k) for k, _ in self.columns} for r in rows],
+                                     schema=self.schema)
+        path = self.chunk_path([r["run"] for r in rows])
+        atomic_write(path, lambda tmp: pq.write_table(table, tmp), "--out")
+        return path
+
+
+@dataclass(frozen=True)
+class Results:
+    """Every row of a results folder, sorted by run (a ``pyarrow.Table``), and its manifest."""
+
+    folder: Path
+    manifest: dict[str, Any]
+    table: Any
+
+    @property
+    def rows(self) -> int:
+        return self.table.num_rows
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Each column as a NumPy array (strings and booleans as object arrays, where a
+        missing value is None)."""
+        out = {}
+        for name in self.table.column_names:
+            col = self.table.column(name)
+            kind = str(col.type)
+            if kind in ("double", "float") or (kind == "int64" and col.null_count == 0):
+                out[name] = col.to_numpy()
+            else:
+                arr = np.empty(len(col), dtype=object)
+                arr[:] = col.to_pylist()
+                out[name] = arr
+        return out
+
+    def problem(self, run: int):
+        """The :class:`~planner.problem.Problem` of scene-run ``run`` (re-run it with
+        :func:`planner.rollout.rollout` to look at it)."""
+        from planner.problem import from_dict
+
+        runs = self.table.column("run").to_pylist()
+        if run not in runs:
+            raise InputError(f"run: no run {run} in {str(self.folder)!r}")
+        text = self.table.column("problem")[runs.index(run)].as_py()
+        if not text:
+            raise InputError(f"run: run {run} failed before its problem was built")
+        return from_dict(json.loads(text), source=f"{self.folder} run {run}")
+
+    def to_csv(self, path: str | Path, *, drop: Iterable[str] = ("problem",)) -> Path:
+        """Write the rows as CSV atomically (without the long ``problem`` column by default)."""
+        import pyarrow.csv as pcsv
+
+        keep = [c for c in self.table.column_names if c not in set(drop)]
+        table = self.table.select(keep)
+        return atomic_write(path, lambda tmp: pcsv.write_csv(table, tmp), "--csv")
+
+
+def read_results(folder: str | Path) -> Results:
+    """Read every finished chunk of a results folder.
+
+    Raises:
+        InputError: not a results folder (no manifest).
+        PlannerError: a run appears in two files (it never should: the store names chunks by
+            their content and a resumed sweep runs only the missing runs).
+    """
+    pa, pq = require_pyarrow()
+    folder = Path(folder)
+    manifest = folder / MANIFEST
+    if not manifest.is_file():
+        raise InputError(f"results: {str(folder)!r} is not a sweep's results folder (no "
+                         f"{MANIFEST})")
+    meta = json.loads(manifest.read_text(encoding="utf-8"))
+    schema = _schema(meta["columns"])
+    parts = [pq.read_table(p, schema=schema) for p in sorted(folder.glob(_GLOB))]
+    table = pa.concat_tables(parts) if parts else schema.empty_table()
+    table = table.sort_by("run")
+    runs = table.column("run").to_numpy()
+    if runs.size and np.any(np.diff(runs) == 0):
+        dup = int(runs[1:][np.diff(runs) == 0][0])
+        raise PlannerError(f"results: run {dup} appears twice in {str(folder)!r}")
+    return Results(folder=folder, manifest=meta, table=table)
