@@ -1,4 +1,4 @@
-"""The ``planner`` command line: ``j``, ``run``, ``problems``, ``bench`` and ``figures``.
+"""The ``planner`` command line: ``j``, ``run``, ``problems``, ``bench``, ``figures``, ``sweep``.
 
 Exit codes: 0 success; 2 bad input (a file, key or argument, named in one line); 3 a link
 touched an obstacle and ``--fail-on-collision`` was given; 1 anything else (a solver failure, a
@@ -182,6 +182,13 @@ def _cmd_figures(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    """``planner sweep SWEEP --out RESULTS``, ``planner sweep report RESULTS``, ``--list``."""
+    from planner.sweep import cli as sweep_cli  # lazily: Dask and pyarrow load only here
+
+    return sweep_cli.main(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="planner", description="Collision-free motion of redundant arms with the paper's "
@@ -228,6 +235,26 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", help="also write the table as JSON")
     bench.add_argument("--quick", action="store_true", help="fewer repeats")
     bench.set_defaults(func=_cmd_bench)
+
+    sw = sub.add_parser("sweep", help="run a sweep of scenes on Dask, or report its results",
+                        description="planner sweep SWEEP.toml --out RESULTS: run every "
+                        "scene-run of a sweep (a file or a bundled name) on an embedded Dask "
+                        "cluster or --scheduler, results as Parquet; the same command resumes. "
+                        "planner sweep report RESULTS [--out DIR]: tables and figures. "
+                        "planner sweep --list: the bundled sweeps.")
+    sw.add_argument("target", nargs="*", metavar="SWEEP | report RESULTS",
+                    help="a sweep file or bundled sweep; or the word report and a results "
+                         "folder (write ./report for a sweep file named report)")
+    sw.add_argument("--out", help="the results folder (run) or the report's folder (report)")
+    sw.add_argument("--workers", type=int, help="workers (default: one per core)")
+    sw.add_argument("--scheduler", help="address of a running Dask scheduler "
+                    "(tcp://host:8786) instead of an embedded cluster")
+    sw.add_argument("--limit", type=int, help="only the first N scene-runs")
+    sw.add_argument("--chunk", type=int, help="scene-runs per Dask task (default automatic)")
+    sw.add_argument("--csv", help="also write every row as CSV")
+    sw.add_argument("--list", action="store_true", help="list the bundled sweeps")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(func=_cmd_sweep)
 
     figs = sub.add_parser("figures", help="regenerate every figure in figures/")
     figs.add_argument("--out", default="figures", help="output folder (default figures)")

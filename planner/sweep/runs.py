@@ -37,6 +37,7 @@ FIXED_COLUMNS: tuple[tuple[str, str], ...] = (
     ("scene_hash", "string"),    # SHA-256 of the scene's problem (before the grid point)
     ("run_hash", "string"),      # ... of the run's problem and engine
     ("redraws", "int64"),        # invalid draws rejected before this scene
+    ("rejected", "string"),      # why: "problem key: count; ..."
     ("status", "string"),        # completed, diverged, failed
     ("collided", "bool"),        # geometric: some link touched an obstacle
     ("first_contact", "double"),  # s, NaN when none
@@ -101,7 +102,8 @@ def run_one(spec: SweepSpec, run: int) -> dict[str, Any]:
                engine=spec.engine, error_type="", error="", worker=_worker(), problem="")
     try:
         scene = draw_scene(spec, scene_index)
-        row.update(dict(scene.values), scene_hash=scene.hash, redraws=scene.redraws)
+        row.update(dict(scene.values), scene_hash=scene.hash, redraws=scene.redraws,
+                   rejected="; ".join(f"{k}: {v}" for k, v in scene.rejected))
         from planner.rollout import rollout
 
         _, data, problem = run_problem(spec, run)
