@@ -14,6 +14,9 @@ Each item is one function returning :class:`Row` objects, registered in :data:`I
 * ``rollout``: wall time and real-time factor of the Fig. 4 rollout, its fixed cost and (full
   mode) each engine; peak memory and real-time factor of a 10 s rollout at 1 kHz in a fresh
   process (peak = the process's own VmHWM: on Linux ru_maxrss is inherited across fork/exec).
+* ``sweep``: :mod:`planner.sweep` on a LocalCluster of 1 and 2 workers against a plain loop of
+  rollout() calls on the same 200 random Fig. 4-shaped scenes; the per-scene setup; (full
+  mode) the compiled engine's per-scene time on new scenes against the default engine's.
 
 The machine is shared and noisy, so every number is a median over many timed calls (each call
 timed alone with :func:`time.perf_counter_ns`, after a warm-up, with the garbage collector
@@ -24,6 +27,7 @@ ratio is always this row's median over the median of the row named in ``ratio_to
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import gc
@@ -875,6 +879,159 @@ def bench_rollout(quick: bool) -> list[Row]:
     return rows
 
 
+# --------------------------------------------------------------------------- item: sweep
+
+
+def _sweep_spec(seed: int, scenes: int, duration: float | None, engine: str = "auto"):
+    """The fig4-metrics sweep's random Fig. 4-like scenes at one grid point (the paper's J,
+    J_min = 0.05): ``scenes`` of them, drawn with ``seed``."""
+    import tomllib
+
+    from planner.sweep.spec import bundled_sweeps, sweep_from_dict
+
+    path = bundled_sweeps()["fig4-metrics"]
+    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    data.update(seed=seed, scenes=scenes, engine=engine, grid={})
+    if duration is not None:
+        data["set"] = {**data.get("set", {}), "trajectory.approach": 0.0,
+                       "simulation.duration": duration}
+    return sweep_from_dict(data, source=str(path), folder=path.parent)
+
+
+def _warm_worker() -> None:
+    """Imports and a one-sample rollout in a fresh worker (what a loop's process has done)."""
+    from planner.rollout import rollout
+
+    rollout(_fig4(1e-3))
+
+
+def bench_sweep(quick: bool) -> list[Row]:
+    """Sweep throughput: a plain loop of rollout() calls against planner.sweep on a LocalCluster
+    with 1 and 2 workers, on the same random Fig. 4-shaped scenes, block by block (the order
+    rotating), the clusters started beforehand (their start-up is its own row); the per-scene
+    setup (building the Functions of a new problem) in those runs; and (full mode) the
+    compiled engine's per-scene time in a sweep against the default engine's."""
+    import shutil
+    import tempfile
+
+    try:
+        import distributed
+    except ImportError as exc:  # pragma: no cover - the dev extra has it
+        return [Row("sweep", "sweep: not measured", 0.0, 0.0, 0.0, "", None, None,
+                    f"needs dask[distributed] and pyarrow (pip install planner[sweep]): {exc}")]
+    from planner.rollout import rollout
+    from planner.sweep.runner import run_sweep
+    from planner.sweep.scenes import run_problem
+    from planner.sweep.store import read_results
+
+    blocks, per_block = (2, 3) if quick else (4, 50)
+    duration = 0.05 if quick else None
+    sizes = (1,) if quick else (1, 2)
+    folder = Path(tempfile.mkdtemp(prefix="planner-bench-sweep-"))
+    clusters: dict[int, Any] = {}
+    starts: dict[int, float] = {}
+    loop_s: list[float] = []
+    sweep_s: dict[int, list[float]] = {n: [] for n in sizes}
+    setups: list[float] = []
+    walls: list[float] = []
+    try:
+        for n in sizes:
+            t0 = time.perf_counter()
+            cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1,
+                                               processes=True, dashboard_address=":0",
+                                               silence_logs=40)
+            with distributed.Client(cluster, set_as_default=False) as client:
+                client.run(_warm_worker)
+            starts[n] = time.perf_counter() - t0
+            clusters[n] = cluster
+        for b in range(blocks):
+            spec = _sweep_spec(1000 + b, per_block, duration)
+            problems = [run_problem(spec, r)[2] for r in range(spec.total)]
+            contenders = ["loop", *sizes]
+            for c in contenders[b % len(contenders):] + contenders[:b % len(contenders)]:
+                t0 = time.perf_counter()
+                if c == "loop":
+                    for p in problems:
+                        rollout(p)
+                    loop_s.append((time.perf_counter() - t0) / spec.total)
+                    continue
+                out = folder / f"b{b}-w{c}"
+                run_sweep(spec, out, scheduler=clusters[c].scheduler_address, workers=c)
+                sweep_s[c].append((time.perf_counter() - t0) / spec.total)
+                cols = read_results(out).columns()
+                setups += list(cols["setup"])
+                walls += list(cols["wall"])
+    finally:
+        for cluster in clusters.values():
+            with contextlib.suppress(Exception):
+                cluster.close()
+        shutil.rmtree(folder, ignore_errors=True)
+    scenes = blocks * per_block
+    sim = "0.05 s simulated" if quick else "2.0 s simulated each (0.3 s approach + the line)"
+    loop = _row("sweep", f"plain loop of rollout() over {scenes} random Fig. 4-shaped scenes, "
+                "per scene", np.asarray(loop_s) * 1e9, unit="s",
+                note=f"{blocks} blocks of {per_block} scenes, {sim}; the median over blocks")
+    rows = [loop]
+    for n in sizes:
+        r = _row("sweep", f"  planner.sweep on a LocalCluster of {n} worker{'s' * (n > 1)}, "
+                 "per scene", np.asarray(sweep_s[n]) * 1e9, unit="s", ref=loop)
+        if n == 1:
+            over = r.ratio - 1.0
+            note = (f"sweep machinery (tasks, drawing and validating scenes, Parquet, "
+                    f"run_sweep's set-up) {over:+.1%} of a rollout; "
+                    + _target(over * 100, "<=", 10, "%", "target overhead"))
+        else:
+            speed = 1.0 / r.ratio
+            note = (f"throughput {speed:.2f}x the loop; "
+                    + _target(speed, ">=", 1.7, "x", "target"))
+        rows.append(dataclasses.replace(r, note=f"{r.note}; {note}"))
+    for n in sizes:
+        rows.append(Row("sweep", f"  cluster start-up, {n} worker{'s' * (n > 1)} (LocalCluster "
+                        "+ imports + a first rollout in each worker)", starts[n], starts[n],
+                        starts[n], "s", None, None, "n=1; paid once per `planner sweep`"))
+    setup, wall = float(np.median(setups)), float(np.median(walls))
+    rows.append(Row("sweep", "  per-run setup inside those sweeps (arm, controller, the "
+                    "problem's Functions: every random scene is a new problem)", setup,
+                    float(np.min(setups)), float(np.max(setups)), "s", None, None,
+                    f"n={len(setups)}; {setup / wall:.0%} of the median run ({wall:.3g} s): "
+                    "what one library per problem shape (issue 12, deliverable 3) would save"))
+    if not quick:
+        rows += _sweep_engines()
+    return rows
+
+
+def _sweep_engines() -> list[Row]:
+    """The compiled engine against the default one on new random scenes, per scene: today a
+    new problem is a new C library (compiled once per scene)."""
+    from planner.rollout import rollout
+    from planner.sweep.scenes import run_problem
+
+    spec = _sweep_spec(77, 3, None)
+    times: dict[str, list[float]] = {"fused": [], "compiled": []}
+    failed = ""
+    for r in range(spec.total):
+        problem = run_problem(spec, r)[2]
+        for engine in times:
+            t0 = time.perf_counter()
+            try:
+                rollout(problem, engine=engine)
+            except Exception as exc:  # e.g. no C compiler
+                failed = f"{type(exc).__name__}: {exc}"
+                continue
+            times[engine].append(time.perf_counter() - t0)
+    fused = _row("sweep", "  default engine (fused), a new random scene, per scene",
+                 np.asarray(times["fused"]) * 1e9, unit="s", note="in-process, first run of "
+                 "each problem")
+    rows = [fused]
+    if times["compiled"]:
+        rows.append(_row("sweep", "  compiled engine, a new random scene (compiles its C), per "
+                         "scene", np.asarray(times["compiled"]) * 1e9, unit="s", ref=fused,
+                         note="a scene's numbers are baked into its C code today"))
+    else:
+        rows[0] = dataclasses.replace(fused, note=f"{fused.note}; compiled failed: {failed}")
+    return rows
+
+
 # --------------------------------------------------------------------------- API
 
 
@@ -885,6 +1042,7 @@ ITEMS: dict[str, Callable[[bool], list[Row]]] = {
     "step": bench_step,
     "step-scaling": bench_step_scaling,
     "rollout": bench_rollout,
+    "sweep": bench_sweep,
 }
 """Bench items by name, in the order ``run(None)`` runs them."""
 

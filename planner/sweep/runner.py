@@ -37,6 +37,7 @@ from planner.sweep.store import ResultStore
 __all__ = ["MAX_CHUNK", "SweepRun", "chunk_size", "chunks", "run_sweep"]
 
 MAX_CHUNK = 25
+CONNECT_TIMEOUT = "10s"  # to reach a --scheduler
 CHUNKS_PER_WORKER = 4
 
 
@@ -111,12 +112,14 @@ def _cluster(workers: int | None, scheduler: str | None):
     cluster = None
     if scheduler is None:
         n = workers or _cores()
+        # ":0": the scheduler's HTTP server (always started) on a free port, not on 8787,
+        # which another cluster on the machine may hold.
         cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                           dashboard_address=None, silence_logs=logging.ERROR)
+                                           dashboard_address=":0", silence_logs=logging.ERROR)
         client = distributed.Client(cluster)
     else:
         try:
-            client = distributed.Client(scheduler, timeout="10s")
+            client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT)
         except (OSError, TimeoutError) as exc:
             raise InputError(f"--scheduler: cannot reach {scheduler!r}: {exc}") from None
     try:

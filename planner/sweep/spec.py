@@ -17,7 +17,7 @@ problem file's ``[control]``)::
     max_redraws = 1000       # invalid draws in a row before the sweep gives up
 
     [set]                    # fixed changes to the base problem, by dotted key
-    "trajectory.approach" = 0.3
+    "trajectory.approach" = 0.3   # (and "obstacles" = [...] replaces the obstacle list)
 
     [grid]                   # every combination runs on every scene
     metric = ["describing", "l1", "distance"]
@@ -484,6 +484,9 @@ def sweep_from_dict(data: Mapping[str, Any], *, source: str = "<dict>",
     if not isinstance(sets, Mapping):
         raise top.fail("set", "expected a table of dotted keys")
     for key, value in sets.items():
+        if key == "obstacles":  # the whole list (e.g. [] for a scene of random obstacles only)
+            base["obstacles"] = copy.deepcopy(value)
+            continue
         path = _path(key) if "." in key else None
         if path is None:
             raise ProblemFileError(source, f"set.{key}", "expected a dotted problem key such "

@@ -1,0 +1,116 @@
+"""planner.sweep.store: chunks written atomically, named by content, read back once each."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from planner.errors import InputError, PlannerError
+from planner.sweep.runs import run_one
+from planner.sweep.spec import load_sweep
+from planner.sweep.store import MANIFEST, ResultStore, read_results
+from tests.sweeps import stable, write_tiny
+
+
+@pytest.fixture(scope="module")
+def spec(tmp_path_factory):
+    return load_sweep(write_tiny(tmp_path_factory.mktemp("spec"), scenes=2))
+
+
+@pytest.fixture(scope="module")
+def rows(spec):
+    return [run_one(spec, r) for r in range(spec.total)]
+
+
+def test_rows_read_back_as_written(tmp_path, spec, rows):
+    store = ResultStore(tmp_path / "out", spec)
+    store.write(rows[2:])
+    store.write(rows[:2])
+    assert store.done_runs() == set(range(spec.total))
+    back = read_results(tmp_path / "out")
+    assert back.rows == spec.total
+    assert [stable(r) for r in back.table.to_pylist()] == [stable(r) for r in rows]
+    assert back.manifest["digest"] == spec.digest and back.manifest["length_unit"] == "mm"
+    problem = back.problem(1)
+    assert problem.avoidance.metric == "l1"
+
+
+def test_a_chunk_written_twice_overwrites_its_own_file(tmp_path, spec, rows):
+    store = ResultStore(tmp_path / "out", spec)
+    first = store.write(rows[:2])
+    again = store.write(list(reversed(rows[:2])))  # the same runs, another order
+    assert first == again
+    assert len(list((tmp_path / "out").glob("runs-*.parquet"))) == 1
+    assert read_results(tmp_path / "out").rows == 2
+
+
+def test_a_run_in_two_files_is_reported(tmp_path, spec, rows):
+    store = ResultStore(tmp_path / "out", spec)
+    store.write(rows[:2])
+    store.write(rows[1:3])
+    with pytest.raises(PlannerError, match="run 1 appears twice"):
+        read_results(tmp_path / "out")
+
+
+def test_a_failed_write_leaves_no_file(tmp_path, spec, rows, monkeypatch):
+    import pyarrow.parquet as pq
+
+    store = ResultStore(tmp_path / "out", spec)
+
+    def broken(table, where, **kw):
+        with open(where, "wb") as fh:
+            fh.write(b"PAR1 half a file")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(pq, "write_table", broken)
+    with pytest.raises(OSError, match="disk full"):
+        store.write(rows[:2])
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [MANIFEST]
+    assert store.done_runs() == set()
+
+
+def test_another_sweeps_folder_is_refused(tmp_path, spec):
+    ResultStore(tmp_path / "out", spec)
+    other = load_sweep(write_tiny(tmp_path, seed=99, name="other.toml"))
+    with pytest.raises(InputError, match="holds the results of another sweep"):
+        ResultStore(tmp_path / "out", other)
+
+
+def test_more_scenes_of_the_same_sweep_keep_the_folder(tmp_path, spec):
+    ResultStore(tmp_path / "out", spec)
+    more = load_sweep(write_tiny(tmp_path, scenes=5, name="more.toml"))
+    assert more.digest == spec.digest
+    ResultStore(tmp_path / "out", more)
+    assert json.loads((tmp_path / "out" / MANIFEST).read_text())["scenes"] == 5
+
+
+@pytest.mark.parametrize("make", ["file", "full", "no-parent"])
+def test_a_bad_results_folder_is_an_input_error(tmp_path, spec, make):
+    target = tmp_path / "out"
+    if make == "file":
+        target.write_text("x")
+    elif make == "full":
+        target.mkdir()
+        (target / "notes.txt").write_text("mine")
+    else:
+        target = tmp_path / "missing" / "out"
+    with pytest.raises(InputError, match="--out"):
+        ResultStore(target, spec)
+
+
+def test_a_folder_without_manifest_is_not_results(tmp_path):
+    with pytest.raises(InputError, match="not a sweep's results folder"):
+        read_results(tmp_path)
+
+
+def test_csv_has_every_row(tmp_path, spec, rows):
+    import csv
+
+    store = ResultStore(tmp_path / "out", spec)
+    store.write(rows)
+    path = read_results(tmp_path / "out").to_csv(tmp_path / "rows.csv")
+    with open(path, newline="") as fh:
+        table = list(csv.DictReader(fh))
+    assert [int(r["run"]) for r in table] == list(range(spec.total))
+    assert "problem" not in table[0] and {"metric", "collided", "min_clearance"} <= set(table[0])
