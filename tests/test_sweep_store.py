@@ -114,3 +114,17 @@ def test_csv_has_every_row(tmp_path, spec, rows):
         table = list(csv.DictReader(fh))
     assert [int(r["run"]) for r in table] == list(range(spec.total))
     assert "problem" not in table[0] and {"metric", "collided", "min_clearance"} <= set(table[0])
+
+
+def test_a_compacted_folder_has_the_same_rows_in_one_file(tmp_path, spec, rows):
+    from planner.sweep.store import compact
+
+    store = ResultStore(tmp_path / "out", spec)
+    store.write(rows[:1])
+    store.write(rows[1:])
+    compact(tmp_path / "out", tmp_path / "one")
+    assert len(list((tmp_path / "one").glob("runs-*.parquet"))) == 1
+    a, b = read_results(tmp_path / "out"), read_results(tmp_path / "one")
+    assert [stable(r) for r in a.table.to_pylist()] == [stable(r) for r in b.table.to_pylist()]
+    assert a.manifest == b.manifest
+    assert ResultStore(tmp_path / "one", spec).done_runs() == set(range(spec.total))

@@ -27,7 +27,8 @@ from planner.errors import InputError, PlannerError
 from planner.sweep.runs import columns
 from planner.sweep.spec import SweepSpec
 
-__all__ = ["MANIFEST", "ResultStore", "Results", "read_results", "require_pyarrow"]
+__all__ = ["MANIFEST", "ResultStore", "Results", "chunk_name", "compact", "read_results",
+           "require_pyarrow"]
 
 MANIFEST = "sweep.json"
 _GLOB = "runs-*.parquet"
@@ -49,6 +50,13 @@ def _schema(cols: Sequence[Sequence[str]]):
     types = {"int64": pa.int64(), "double": pa.float64(), "string": pa.string(),
              "bool": pa.bool_()}
     return pa.schema([(name, types[kind]) for name, kind in cols])
+
+
+def chunk_name(digest: str, runs: Sequence[int]) -> str:
+    """A chunk's file name: its first run, its size and a hash of the sweep's digest and its
+    runs, so that the same chunk always gets the same name."""
+    h = hashlib.sha256(f"{digest}:{','.join(map(str, runs))}".encode()).hexdigest()[:12]
+    return f"runs-{runs[0]:07d}-{len(runs):05d}-{h}.parquet"
 
 
 class ResultStore:
@@ -104,8 +112,7 @@ class ResultStore:
 
     def chunk_path(self, runs: Sequence[int]) -> Path:
         """The file of a chunk: named by its first run, its size and a hash of its content."""
-        h = hashlib.sha256(f"{self.spec.digest}:{','.join(map(str, runs))}".encode())
-        return self.folder / f"runs-{runs[0]:07d}-{len(runs):05d}-{h.hexdigest()[:12]}.parquet"
+        return self.folder / chunk_name(self.spec.digest, runs)
 
     def done_runs(self) -> set[int]:
         """Run indices already on disk."""
@@ -199,3 +206,27 @@ def read_results(folder: str | Path) -> Results:
         dup = int(runs[1:][np.diff(runs) == 0][0])
         raise PlannerError(f"results: run {dup} appears twice in {str(folder)!r}")
     return Results(folder=folder, manifest=meta, table=table)
+
+
+def compact(source: str | Path, target: str | Path) -> Path:
+    """Copy a results folder into ``target`` (a new folder) as one chunk file: the same rows
+    and manifest, a valid results folder (e.g. to commit or to send), which a sweep can also
+    resume into. Returns the chunk file."""
+    _, pq = require_pyarrow()
+    results = read_results(source)
+    target = Path(target)
+    if target.exists():
+        raise InputError(f"target: {str(target)!r} exists; give a new folder")
+    if not target.parent.is_dir():
+        raise InputError(f"target: folder {str(target.parent)!r} does not exist")
+    target.mkdir()
+    text = json.dumps(results.manifest, indent=2) + "\n"
+    atomic_write(target / MANIFEST, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"),
+                 "target")
+    runs = results.table.column("run").to_pylist()
+    if not runs:
+        return target / MANIFEST
+    path = target / chunk_name(results.manifest["digest"], runs)
+    atomic_write(path, lambda tmp: pq.write_table(results.table, tmp, compression="zstd"),
+                 "target")
+    return path
