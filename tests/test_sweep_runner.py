@@ -150,3 +150,56 @@ def test_bad_arguments_are_named(tmp_path, kw, name):
     with pytest.raises(InputError, match=name):
         run_sweep(spec, tmp_path / "out", **kw)
     assert not (tmp_path / "out").exists()
+
+
+class _DieOnRun(distributed.WorkerPlugin):
+    """A worker plugin: the worker process exits (as a segfault would) when it reaches run
+    ``run``."""
+
+    name = "die-on-run"
+
+    def __init__(self, run: int) -> None:
+        super().__init__()
+        self.run = run
+
+    def setup(self, worker) -> None:
+        import os
+
+        from planner.sweep import runs
+
+        original, poison = runs.run_one, self.run
+
+        def run_one(spec, run):
+            if run == poison:
+                os._exit(3)
+            return original(spec, run)
+
+        runs.run_one = run_one
+
+
+def test_a_scene_that_kills_its_worker_becomes_a_failed_row(tmp_path, monkeypatch):
+    import contextlib
+
+    import dask
+
+    from planner.sweep import runner
+
+    spec = load_sweep(write_tiny(tmp_path, scenes=2))
+    real_cluster = runner._cluster
+
+    @contextlib.contextmanager
+    def cluster_with_poison(workers, scheduler):
+        with real_cluster(workers, scheduler) as (client, cluster):
+            client.register_plugin(_DieOnRun(2))
+            yield client, cluster
+
+    monkeypatch.setattr(runner, "_cluster", cluster_with_poison)
+    # One death makes a task a killer (the default, 3, only makes this slower). That also
+    # blames the innocent runs waiting on the dying worker: the runner retries those alone.
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        done = run_sweep(spec, tmp_path / "out", workers=1, chunk=4)
+    assert done.complete and done.split == 1, done
+    rows = _rows(tmp_path / "out")
+    assert [r["run"] for r in rows] == list(range(spec.total))
+    bad = [r for r in rows if r["status"] != "completed"]
+    assert [(r["run"], r["error_type"]) for r in bad] == [(2, "KilledWorker")]

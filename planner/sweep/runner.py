@@ -4,11 +4,12 @@
 submits one Dask task per chunk and writes each chunk's rows as soon as it comes back (on the
 client: workers need no shared file system). Dask re-runs the tasks of a worker that dies
 (``distributed.scheduler.allowed-failures`` times, 3 by default); a chunk that still kills its
-workers is split into single runs, and a single run that does is recorded as a failed row
-(``KilledWorker``), so one bad scene does not stop the sweep. A chunk whose task fails for a
-reason that is not the scene's (e.g. a worker that cannot import planner) is not recorded:
-the same command runs it again. Ctrl-C cancels the tasks, stops an embedded cluster and keeps
-every finished chunk; the same command resumes.
+workers is split into single runs, a single run that does is tried once more alone (tasks
+merely waiting on a dying worker are blamed too), and if it kills that worker too it is
+recorded as a failed row (``KilledWorker``), so one bad scene does not stop the sweep. A
+chunk whose task fails for a reason that is not the scene's (e.g. a worker that cannot
+import planner) is not recorded: the same command runs it again. Ctrl-C cancels the tasks,
+stops an embedded cluster and keeps every finished chunk; the same command resumes.
 
 Chunk size: per task Dask costs ~13 ms here and a Fig. 4 run 0.2-0.6 s, so even one run a task
 would cost a few percent; chunks of several runs make that < 1%, and about four chunks per
@@ -203,36 +204,62 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
                 pending[fut.key] = part
                 futures.append(fut)
             queue = distributed.as_completed(futures)
+            suspects: list[int] = []
+
+            def record(rows: list[dict]) -> None:
+                nonlocal written, ran, failed
+                store.write(rows)
+                written += 1
+                ran += len(rows)
+                failed += sum(r["status"] != "completed" for r in rows)
+                if bar is not None:
+                    bar.update(len(rows))
+                    bar.set_postfix(done=skipped + ran, failed=failed, refresh=False)
+                if callback is not None:
+                    callback(skipped + ran, total)
+
+            def outcome(fut) -> list[dict] | None:
+                """The rows of a finished task; None when it must not be recorded."""
+                nonlocal lost
+                try:
+                    return fut.result()
+                except distributed.KilledWorker:
+                    raise
+                except Exception as exc:
+                    if type(exc).__name__ == "RunInterrupted":
+                        raise KeyboardInterrupt from None
+                    lost += 1
+                    errors.append(f"{type(exc).__name__}: {exc}")
+                    return None
+
             try:
                 for fut in queue:
                     part = pending.pop(fut.key)
                     try:
-                        rows = fut.result()
-                    except distributed.KilledWorker as exc:
+                        rows = outcome(fut)
+                    except distributed.KilledWorker:
                         if len(part) > 1:  # find the run that kills workers: one run a task
                             split += 1
                             for r in part:
                                 f = client.submit(run_chunk, spec, (r,), pure=False)
                                 pending[f.key] = (r,)
                                 queue.add(f)
-                            continue
-                        rows = [failed_row(spec, part[0], "KilledWorker",
-                                           f"its worker died every time it ran it ({exc})")]
-                    except Exception as exc:
-                        if type(exc).__name__ == "RunInterrupted":
-                            raise KeyboardInterrupt from None
-                        lost += 1
-                        errors.append(f"{type(exc).__name__}: {exc}")
+                        else:  # maybe only waiting on a dying worker: try it alone, below
+                            suspects.append(part[0])
                         continue
-                    store.write(rows)
-                    written += 1
-                    ran += len(rows)
-                    failed += sum(r["status"] != "completed" for r in rows)
-                    if bar is not None:
-                        bar.update(len(rows))
-                        bar.set_postfix(done=skipped + ran, failed=failed, refresh=False)
-                    if callback is not None:
-                        callback(skipped + ran, total)
+                    if rows is not None:
+                        record(rows)
+                # One at a time, so that no other task shares a worker with a suspect: a run
+                # that still kills its worker is the killer, and becomes a failed row.
+                for r in sorted(suspects):
+                    fut = client.submit(run_chunk, spec, (r,), pure=False)
+                    try:
+                        rows = outcome(fut)
+                    except distributed.KilledWorker as exc:
+                        rows = [failed_row(spec, r, "KilledWorker", "its worker died every "
+                                           f"time it ran this scene ({exc})")]
+                    if rows is not None:
+                        record(rows)
             except KeyboardInterrupt:
                 interrupted = True
                 with contextlib.suppress(Exception):
