@@ -52,6 +52,36 @@ def _schema(cols: Sequence[Sequence[str]]):
     return pa.schema([(name, types[kind]) for name, kind in cols])
 
 
+def provenance() -> dict[str, str]:
+    """What the rows depend on besides the sweep: the machine, the versions, the package's
+    commit (and whether files differ from it), so that a study can be re-run."""
+    import importlib.metadata
+    import os
+    import platform
+    import subprocess
+
+    info = {"platform": platform.platform(), "cpu_count": str(os.cpu_count()),
+            "python": platform.python_version()}
+    for dist in ("planner", "numpy", "scipy", "casadi", "daqp", "dask", "distributed",
+                 "pyarrow"):
+        try:
+            info[dist] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            info[dist] = "not installed"
+    root = Path(__file__).resolve().parent.parent.parent
+    env = {**os.environ, "GIT_OPTIONAL_LOCKS": "0"}  # read-only: never touch the index
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, env=env, text=True,
+                             capture_output=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=root, env=env, text=True, capture_output=True, timeout=10,
+                               check=True).stdout.splitlines()
+        info["commit"] = sha + (f" + {len(dirty)} modified files" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        info["commit"] = "unknown (not a git checkout)"
+    return info
+
+
 def chunk_name(digest: str, runs: Sequence[int]) -> str:
     """A chunk's file name: its first run, its size and a hash of the sweep's digest and its
     runs, so that the same chunk always gets the same name."""
@@ -94,15 +124,13 @@ class ResultStore:
         self._write_manifest()
 
     def _write_manifest(self) -> None:
-        from planner.bench import machine
-
         spec = self.spec
         data = {"name": spec.name, "description": spec.description, "digest": spec.digest,
                 "source": spec.source, "base": spec.base_name, "seed": spec.seed,
                 "scenes": spec.scenes, "grid_points": len(spec.grid),
                 "factors": list(spec.factors), "engine": spec.engine,
                 "length_unit": spec.base().get("length_unit", "m"),
-                "columns": [list(c) for c in self.columns], "machine": machine(),
+                "columns": [list(c) for c in self.columns], "machine": provenance(),
                 "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
 
         def write(tmp: str) -> None:
