@@ -37,7 +37,7 @@ def test_the_report_says_what_ran_and_what_failed(results):
     assert "6 of 6 scene-runs" in text and "1 failed" in text
     assert "SolverError: no optimum" in text
     assert "metric=describing" in text and "[" in text
-    assert "per-run setup" in text
+    assert "per-run setup" in text and "engine fused" in text
 
 
 def test_write_report_writes_text_tables_and_figures(results, tmp_path):

@@ -120,13 +120,15 @@ def format_report(results: Results) -> str:
                          f"{_q(row.wall):18s}")
     ok = status == "completed"
     if np.any(ok):
-        setup = np.asarray(cols["setup"], dtype=float)[ok]
-        wall = np.asarray(cols["wall"], dtype=float)[ok]
-        engines = sorted({str(e) for e in cols["engine"][ok]})
-        lines += ["", f"per-run setup (building the problem's Functions; every random scene is "
-                  f"a new problem): median {np.median(setup):.3g} s of a median run of "
-                  f"{np.median(wall):.3g} s ({np.median(setup) / np.median(wall):.0%}); "
-                  f"engines {', '.join(engines)}"]
+        setup = np.asarray(cols["setup"], dtype=float)
+        wall = np.asarray(cols["wall"], dtype=float)
+        lines += ["", "per-run setup (arm, controller and the problem's Functions, built for "
+                  "every new problem; every random scene is one):"]
+        for engine in sorted({str(e) for e in cols["engine"][ok]}):
+            sel = ok & (cols["engine"] == engine)
+            s_, w_ = float(np.median(setup[sel])), float(np.median(wall[sel]))
+            lines.append(f"  engine {engine:9s} median {s_:.3g} s of a median run of {w_:.3g} s "
+                         f"({s_ / w_:.0%}), {int(sel.sum())} runs")
     return "\n".join(lines)
 
 
