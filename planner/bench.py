@@ -956,7 +956,10 @@ def bench_sweep(quick: bool) -> list[Row]:
                     loop_s.append((time.perf_counter() - t0) / spec.total)
                     continue
                 out = folder / f"b{b}-w{c}"
-                run_sweep(spec, out, scheduler=clusters[c].scheduler_address, workers=c)
+                done = run_sweep(spec, out, scheduler=clusters[c].scheduler_address,
+                                 workers=c)
+                if done.interrupted:  # run_sweep keeps Ctrl-C to itself; the bench stops
+                    raise KeyboardInterrupt
                 sweep_s[c].append((time.perf_counter() - t0) / spec.total)
                 cols = read_results(out).columns()
                 setups += list(cols["setup"])
