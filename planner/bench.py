@@ -1006,22 +1006,45 @@ def bench_sweep(quick: bool) -> list[Row]:
 def _sweep_engines() -> list[Row]:
     """The compiled engine against the default one on new random scenes, per scene: today a
     new problem is a new C library (compiled once per scene)."""
-    from planner.rollout import rollout
-    from planner.sweep.scenes import run_problem
+    import shutil
+    import tempfile
 
     spec = _sweep_spec(77, 3, None)
     times: dict[str, list[float]] = {"fused": [], "compiled": []}
     failed = ""
+    # A fresh library cache: a scene compiled by an earlier bench run would load in 0.02 s.
+    cache, saved = tempfile.mkdtemp(prefix="planner-bench-cache-"), os.environ.get(
+        "PLANNER_CACHE_DIR")
+    os.environ["PLANNER_CACHE_DIR"] = cache
+    try:
+        _time_engines(spec, times)
+    except Exception as exc:  # e.g. no C compiler
+        failed = f"{type(exc).__name__}: {exc}"
+    finally:
+        if saved is None:
+            os.environ.pop("PLANNER_CACHE_DIR", None)
+        else:
+            os.environ["PLANNER_CACHE_DIR"] = saved
+        shutil.rmtree(cache, ignore_errors=True)
+    return _engine_rows(times, failed)
+
+
+def _time_engines(spec, times: dict[str, list[float]]) -> None:
+    from planner.rollout import rollout
+    from planner.sweep.scenes import run_problem
+
     for r in range(spec.total):
         problem = run_problem(spec, r)[2]
         for engine in times:
             t0 = time.perf_counter()
-            try:
-                rollout(problem, engine=engine)
-            except Exception as exc:  # e.g. no C compiler
-                failed = f"{type(exc).__name__}: {exc}"
-                continue
+            rollout(problem, engine=engine)
             times[engine].append(time.perf_counter() - t0)
+
+
+def _engine_rows(times: dict[str, list[float]], failed: str) -> list[Row]:
+    if not times["fused"]:
+        return [Row("sweep", "  engines on new scenes: not measured", 0.0, 0.0, 0.0, "", None,
+                    None, failed)]
     fused = _row("sweep", "  default engine (fused), a new random scene, per scene",
                  np.asarray(times["fused"]) * 1e9, unit="s", note="in-process, first run of "
                  "each problem")
@@ -1029,7 +1052,8 @@ def _sweep_engines() -> list[Row]:
     if times["compiled"]:
         rows.append(_row("sweep", "  compiled engine, a new random scene (compiles its C), per "
                          "scene", np.asarray(times["compiled"]) * 1e9, unit="s", ref=fused,
-                         note="a scene's numbers are baked into its C code today"))
+                         note="a fresh library cache; a scene's numbers are baked into its C "
+                         "code today"))
     else:
         rows[0] = dataclasses.replace(fused, note=f"{fused.note}; compiled failed: {failed}")
     return rows
