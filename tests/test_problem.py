@@ -150,7 +150,7 @@ def test_a_wheel_carries_the_bundled_problems(tmp_path):
     src.mkdir()
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(root / name, src / name)
-    for name in ("planner", "problems"):
+    for name in ("planner", "problems", "sweeps"):
         shutil.copytree(root / name, src / name,
                         ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
     res = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps",
@@ -161,3 +161,7 @@ def test_a_wheel_carries_the_bundled_problems(tmp_path):
     names = set(zipfile.ZipFile(wheel).namelist())
     for path in bundled_problems().values():
         assert f"planner/problems/{path.name}" in names
+    from planner.sweep.spec import bundled_sweeps
+
+    for path in bundled_sweeps().values():  # sweeps/ installs as planner.sweeps
+        assert f"planner/sweeps/{path.name}" in names

@@ -142,6 +142,12 @@ def test_a_run_applies_its_grid_point_and_hashes_it(tmp_path):
 
 
 def test_fig4_jmin_runs_the_first_scenes_of_fig4_metrics():
+    # The same seed and draws: the same scenes, whose problems differ only by the sweep's name
+    # (which the scene hash includes).
     metrics, jmin = load_sweep("fig4-metrics"), load_sweep("fig4-jmin")
     for i in (0, 1, 2):
-        assert draw_scene(metrics, i).hash == draw_scene(jmin, i).hash
+        a, b = draw_scene(metrics, i), draw_scene(jmin, i)
+        assert a.values == b.values and a.redraws == b.redraws
+        pa, pb = json.loads(a.problem_json), json.loads(b.problem_json)
+        assert (pa.pop("name"), pb.pop("name")) == ("fig4-metrics", "fig4-jmin")
+        assert pa == pb

@@ -9,7 +9,9 @@ desired line closer than ``random.line.clearance`` to an obstacle's swept area) 
 with the same generator, and the count is kept with the scene.
 
 A scene's hash is the SHA-256 of the canonical JSON of its problem dict (the problem file's
-layout), before the grid point is applied; a run's hash adds the grid point and the engine.
+layout, named after the sweep), before the grid point is applied; a run's hash adds the grid
+point and the engine. Two sweeps with the same base, draws and seed draw the same scenes
+(``fig4-jmin`` runs the first scenes of ``fig4-metrics``), with hashes that differ by the name.
 """
 
 from __future__ import annotations
