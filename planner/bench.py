@@ -18,6 +18,9 @@ Each item is one function returning :class:`Row` objects, registered in :data:`I
 * ``rollout``: wall time and real-time factor of the Fig. 4 rollout, its fixed cost and (full
   mode) each engine; peak memory and real-time factor of a 10 s rollout at 1 kHz in a fresh
   process (peak = the process's own VmHWM: on Linux ru_maxrss is inherited across fork/exec).
+* ``sweep``: :mod:`planner.sweep` on a LocalCluster of 1 and 2 workers against a plain loop of
+  rollout() calls on the same 200 random Fig. 4-shaped scenes; the per-scene setup; (full
+  mode) the compiled engine's per-scene time on new scenes against the default engine's.
 
 The machine is shared and noisy, so every number is a median over many timed calls (each call
 timed alone with :func:`time.perf_counter_ns`, after a warm-up, with the garbage collector
@@ -28,6 +31,7 @@ ratio is always this row's median over the median of the row named in ``ratio_to
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import gc
@@ -1330,7 +1334,7 @@ def bench_spatial(quick: bool) -> list[Row]:
     pairs = ctl0.clearance.pairs
     dt = 1.0 / p.control.rate_hz
     reference = rollout(p, engine="fused")
-    stride = 4 if quick else 2
+    stride = 20 if quick else 2
     states = list(zip(reference.t.tolist()[::stride], reference.q[::stride],
                       reference.dq[::stride], strict=True))
     contenders: dict[str, Callable[[float, Any, Any], object]] = {}
@@ -1339,11 +1343,13 @@ def bench_spatial(quick: bool) -> list[Row]:
     contenders["plain"] = lambda t, q, qd: plain.step(t, q, qd, dt)
     vm = FusedController(arm, build_controller(p, arm))
     contenders["fused"] = lambda t, q, qd: vm.step(t, q, qd, dt)
-    try:
+    try:  # quick mode (the test suite) compiles nothing
+        if quick:
+            raise RuntimeError("not compiled in quick mode")
         compiled = FusedController(arm, build_controller(p, arm), compiled=True)
         contenders["compiled"] = lambda t, q, qd, f=compiled: f.step(t, q, qd, dt)
     except Exception as exc:  # no C compiler
-        notes["compiled"] = f"skipped: {type(exc).__name__}: {exc}"
+        notes["compiled"] = f"compiled controller skipped: {type(exc).__name__}: {exc}"
     pink_pairs = {}
     if importlib.util.find_spec("pink") is not None:
         for key, closest in (("pink", None), ("pink4", 4)):
@@ -1405,7 +1411,7 @@ def _spatial_rollout_rows(p, arm, quick: bool, verdict) -> list[Row]:
     from planner.rollout import rollout
 
     runs = 1 if quick else 3
-    engines = ("fused", "compiled", "horizon")
+    engines = ("fused",) if quick else ("fused", "compiled", "horizon")
     walls: dict[str, list[int]] = {e: [] for e in engines}
     failed: dict[str, str] = {}
     for e in engines:  # first runs build and compile (cached per problem and process/disk)
@@ -1458,6 +1464,186 @@ def _spatial_rollout_rows(p, arm, quick: bool, verdict) -> list[Row]:
     return rows
 
 
+# --------------------------------------------------------------------------- item: sweep
+
+
+def _sweep_spec(seed: int, scenes: int, duration: float | None, engine: str = "auto"):
+    """The fig4-metrics sweep's random Fig. 4-like scenes at one grid point (the paper's J,
+    J_min = 0.05): ``scenes`` of them, drawn with ``seed``."""
+    import tomllib
+
+    from planner.sweep.spec import bundled_sweeps, sweep_from_dict
+
+    path = bundled_sweeps()["fig4-metrics"]
+    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    data.update(seed=seed, scenes=scenes, engine=engine, grid={})
+    if duration is not None:
+        # Shorter runs, inside the approach (a line start away from the end effector needs it)
+        data["set"] = {**data.get("set", {}), "simulation.duration": duration}
+    return sweep_from_dict(data, source=str(path), folder=path.parent)
+
+
+def _warm_worker() -> None:
+    """Imports and a one-sample rollout in a fresh worker (what a loop's process has done)."""
+    from planner.rollout import rollout
+
+    rollout(_fig4(1e-3))
+
+
+def bench_sweep(quick: bool) -> list[Row]:
+    """Sweep throughput: a plain loop of rollout() calls against planner.sweep on a LocalCluster
+    with 1 and 2 workers, on the same random Fig. 4-shaped scenes, block by block (the order
+    rotating), the clusters started beforehand (their start-up is its own row); the per-scene
+    setup (building the Functions of a new problem) in those runs; and (full mode) the
+    compiled engine's per-scene time in a sweep against the default engine's."""
+    import shutil
+    import tempfile
+
+    try:
+        import distributed
+    except ImportError as exc:  # pragma: no cover - the dev extra has it
+        return [Row("sweep", "sweep: not measured", 0.0, 0.0, 0.0, "", None, None,
+                    f"needs dask[distributed] and pyarrow (pip install planner[sweep]): {exc}")]
+    from planner.rollout import rollout
+    from planner.sweep.runner import run_sweep
+    from planner.sweep.scenes import run_problem
+    from planner.sweep.store import read_results
+
+    blocks, per_block = (2, 3) if quick else (4, 50)
+    duration = 0.05 if quick else None
+    sizes = (1,) if quick else (1, 2)
+    folder = Path(tempfile.mkdtemp(prefix="planner-bench-sweep-"))
+    clusters: dict[int, Any] = {}
+    starts: dict[int, float] = {}
+    loop_s: list[float] = []
+    sweep_s: dict[int, list[float]] = {n: [] for n in sizes}
+    setups: list[float] = []
+    walls: list[float] = []
+    try:
+        for n in sizes:
+            t0 = time.perf_counter()
+            cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1,
+                                               processes=True, dashboard_address=":0",
+                                               silence_logs=40)
+            with distributed.Client(cluster, set_as_default=False) as client:
+                client.run(_warm_worker)
+            starts[n] = time.perf_counter() - t0
+            clusters[n] = cluster
+        for b in range(blocks):
+            spec = _sweep_spec(1000 + b, per_block, duration)
+            problems = [run_problem(spec, r)[2] for r in range(spec.total)]
+            contenders = ["loop", *sizes]
+            for c in contenders[b % len(contenders):] + contenders[:b % len(contenders)]:
+                t0 = time.perf_counter()
+                if c == "loop":
+                    for p in problems:
+                        rollout(p)
+                    loop_s.append((time.perf_counter() - t0) / spec.total)
+                    continue
+                out = folder / f"b{b}-w{c}"
+                done = run_sweep(spec, out, scheduler=clusters[c].scheduler_address,
+                                 workers=c)
+                if done.interrupted:  # run_sweep keeps Ctrl-C to itself; the bench stops
+                    raise KeyboardInterrupt
+                sweep_s[c].append((time.perf_counter() - t0) / spec.total)
+                cols = read_results(out).columns()
+                setups += list(cols["setup"])
+                walls += list(cols["wall"])
+    finally:
+        for cluster in clusters.values():
+            with contextlib.suppress(Exception):
+                cluster.close()
+        shutil.rmtree(folder, ignore_errors=True)
+    scenes = blocks * per_block
+    sim = "0.05 s simulated" if quick else "2.0 s simulated each (0.3 s approach + the line)"
+    loop = _row("sweep", f"plain loop of rollout() over {scenes} random Fig. 4-shaped scenes, "
+                "per scene", np.asarray(loop_s) * 1e9, unit="s",
+                note=f"{blocks} blocks of {per_block} scenes, {sim}; the median over blocks")
+    rows = [loop]
+    for n in sizes:
+        r = _row("sweep", f"  planner.sweep on a LocalCluster of {n} worker{'s' * (n > 1)}, "
+                 "per scene", np.asarray(sweep_s[n]) * 1e9, unit="s", ref=loop)
+        if n == 1:
+            over = r.ratio - 1.0
+            note = (f"sweep machinery (tasks, drawing and validating scenes, Parquet, "
+                    f"run_sweep's set-up) {over:+.1%} of a rollout; "
+                    + _target(over * 100, "<=", 10, "%", "target overhead"))
+        else:
+            speed = 1.0 / r.ratio
+            note = (f"throughput {speed:.2f}x the loop; "
+                    + _target(speed, ">=", 1.7, "x", "target"))
+        rows.append(dataclasses.replace(r, note=f"{r.note}; {note}"))
+    for n in sizes:
+        rows.append(Row("sweep", f"  cluster start-up, {n} worker{'s' * (n > 1)} (LocalCluster "
+                        "+ imports + a first rollout in each worker)", starts[n], starts[n],
+                        starts[n], "s", None, None, "n=1; paid once per `planner sweep`"))
+    setup, wall = float(np.median(setups)), float(np.median(walls))
+    rows.append(Row("sweep", "  per-run setup inside those sweeps (arm, controller, the "
+                    "problem's Functions: every random scene is a new problem)", setup,
+                    float(np.min(setups)), float(np.max(setups)), "s", None, None,
+                    f"n={len(setups)}; {setup / wall:.0%} of the median run ({wall:.3g} s): "
+                    "what one library per problem shape (issue 12, deliverable 3) would save"))
+    if not quick:
+        rows += _sweep_engines()
+    return rows
+
+
+def _sweep_engines() -> list[Row]:
+    """The compiled engine against the default one on new random scenes, per scene: today a
+    new problem is a new C library (compiled once per scene)."""
+    import shutil
+    import tempfile
+
+    spec = _sweep_spec(77, 3, None)
+    times: dict[str, list[float]] = {"fused": [], "compiled": []}
+    failed = ""
+    # A fresh library cache: a scene compiled by an earlier bench run would load in 0.02 s.
+    cache, saved = tempfile.mkdtemp(prefix="planner-bench-cache-"), os.environ.get(
+        "PLANNER_CACHE_DIR")
+    os.environ["PLANNER_CACHE_DIR"] = cache
+    try:
+        _time_engines(spec, times)
+    except Exception as exc:  # e.g. no C compiler
+        failed = f"{type(exc).__name__}: {exc}"
+    finally:
+        if saved is None:
+            os.environ.pop("PLANNER_CACHE_DIR", None)
+        else:
+            os.environ["PLANNER_CACHE_DIR"] = saved
+        shutil.rmtree(cache, ignore_errors=True)
+    return _engine_rows(times, failed)
+
+
+def _time_engines(spec, times: dict[str, list[float]]) -> None:
+    from planner.rollout import rollout
+    from planner.sweep.scenes import run_problem
+
+    for r in range(spec.total):
+        problem = run_problem(spec, r)[2]
+        for engine in times:
+            t0 = time.perf_counter()
+            rollout(problem, engine=engine)
+            times[engine].append(time.perf_counter() - t0)
+
+
+def _engine_rows(times: dict[str, list[float]], failed: str) -> list[Row]:
+    if not times["fused"]:
+        return [Row("sweep", "  engines on new scenes: not measured", 0.0, 0.0, 0.0, "", None,
+                    None, failed)]
+    fused = _row("sweep", "  default engine (fused), a new random scene, per scene",
+                 np.asarray(times["fused"]) * 1e9, unit="s", note="in-process, first run of "
+                 "each problem")
+    rows = [fused]
+    if times["compiled"]:
+        rows.append(_row("sweep", "  compiled engine, a new random scene (compiles its C), per "
+                         "scene", np.asarray(times["compiled"]) * 1e9, unit="s", ref=fused,
+                         note="a fresh library cache; a scene's numbers are baked into its C "
+                         "code today"))
+    else:
+        rows[0] = dataclasses.replace(fused, note=f"{fused.note}; compiled failed: {failed}")
+    return rows
+
+
 # --------------------------------------------------------------------------- API
 
 
@@ -1472,6 +1658,7 @@ ITEMS: dict[str, Callable[[bool], list[Row]]] = {
     "rollout": bench_rollout,
     "geometry3d": bench_geometry3d,
     "spatial": bench_spatial,
+    "sweep": bench_sweep,
 }
 """Bench items by name, in the order ``run(None)`` runs them."""
 

@@ -1,4 +1,4 @@
-"""The ``planner`` command line: ``j``, ``run``, ``problems``, ``bench`` and ``figures``.
+"""The ``planner`` command line: ``j``, ``run``, ``problems``, ``bench``, ``figures``, ``sweep``.
 
 Exit codes: 0 success; 2 bad input (a file, key or argument, named in one line, before any
 work); 3 a link touched an obstacle and ``--fail-on-collision`` was given; 1 anything else (a
@@ -354,6 +354,13 @@ def _cmd_figures(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    """``planner sweep SWEEP --out RESULTS``, ``planner sweep report RESULTS``, ``--list``."""
+    from planner.sweep import cli as sweep_cli  # lazily: Dask and pyarrow load only here
+
+    return sweep_cli.main(args)
+
+
 # --------------------------------------------------------------------------- parser
 
 
@@ -442,6 +449,25 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", metavar="FILE", help="also write the table as JSON")
     bench.add_argument("--quick", action="store_true", help="fewer repeats")
     bench.set_defaults(func=_cmd_bench)
+
+    sw = _sub(sub, "sweep", "run a sweep of scenes on Dask, or report its results",
+              "planner sweep SWEEP.toml --out RESULTS: run every scene-run of a sweep (a file or "
+              "a bundled\nname) on an embedded Dask cluster or --scheduler, results as Parquet; "
+              "the same command\nresumes. planner sweep report RESULTS [--out DIR]: tables and "
+              "figures.\nplanner sweep --list: the bundled sweeps.")
+    sw.add_argument("target", nargs="*", metavar="SWEEP | report RESULTS",
+                    help="a sweep file or bundled sweep; or the word report and a results "
+                         "folder (write ./report for a sweep file named report)")
+    sw.add_argument("--out", help="the results folder (run) or the report's folder (report)")
+    sw.add_argument("--workers", type=int, help="workers (default: one per core)")
+    sw.add_argument("--scheduler", help="address of a running Dask scheduler "
+                    "(tcp://host:8786) instead of an embedded cluster")
+    sw.add_argument("--limit", type=int, help="only the first N scene-runs")
+    sw.add_argument("--chunk", type=int, help="scene-runs per Dask task (default automatic)")
+    sw.add_argument("--csv", help="also write every row as CSV")
+    sw.add_argument("--list", action="store_true", help="list the bundled sweeps")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(func=_cmd_sweep)
 
     figs = _sub(sub, "figures", "regenerate the README's figures",
                 "Draw every figure of the README (the paper's Fig. 1, 3 and 4 reproduced, "

@@ -33,6 +33,7 @@ NAMES = [
     "02_obstacle_avoidance_fig3.ipynb",
     "03_rectangular_obstacle_fig4.ipynb",
     "04_your_own_problem.ipynb",
+    "06_sweeps.ipynb",
 ]
 # s of wall time per cell, against a hung kernel: the suite's wall bound (pyproject.toml). Each
 # notebook, one test, also stays within the suite's 30 s of CPU per test (tests/conftest.py;
