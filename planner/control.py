@@ -743,9 +743,12 @@ class ClearanceEvaluator:
         self.v = vertices_per_link
         verts = [np.asarray(v, dtype=float) for v, _ in obstacles]
         self.form = "paper" if metric == "describing" else "l1"
-        self.workspace = (DescribingWorkspace(self.form)
+        # A spatial arm's answers are exact LP vertices also where daqp renewed a basis, as
+        # the fused step's (planner.rigid_lp) are: the engines then agree to rounding.
+        exact = len(verts[0][0]) == 3 if verts else bool(self.self_pairs)
+        self.workspace = (DescribingWorkspace(self.form, exact=exact)
                           if metric != "distance" and verts else None)
-        self.self_workspace = (DescribingWorkspace(self.form)
+        self.self_workspace = (DescribingWorkspace(self.form, exact=exact)
                                if metric != "distance" and self.self_pairs else None)
         self.own_sizes = ((vertices_per_link,) * links, (vertices_per_link,) * links)
         if not verts:

@@ -471,6 +471,10 @@ class DescribingWorkspace:
     an all-zero pair has no basis and goes to daqp."""
     stats: dict[str, int] = field(default_factory=lambda: {"vertex": 0, "daqp": 0}, repr=False)
     """Pair solves settled by the basis re-solve ("vertex") and by daqp, since creation."""
+    exact: bool = False
+    """Where daqp renewed a basis, answer with the exact vertex of the new basis (re-solved
+    as the warm path does) instead of daqp's regularised solution: every answer is then an
+    exact LP vertex (the spatial fused step, :mod:`planner.rigid_lp`, answers so too)."""
 
     def reset(self, key: tuple[Any, ...], pairs: int, n: int, rows: int) -> None:
         """Forget everything if the problem shape changed (``key``)."""
@@ -1070,6 +1074,13 @@ class _Batch:
                 x, info = np.full(self.p + 2, np.nan), {"lam": np.full(self.lam.shape[1], np.nan)}
             self.z[pair] = x
             self.lam[pair] = info["lam"]
+        if workspace is not None and workspace.exact and len(todo):
+            vertex = self.vertex
+            vertex.args[2].reshape(-1)[:] = workspace.basis.reshape(-1)
+            ok, z, lam, _ = vertex()
+            renewed = [pair for pair in todo if np.ravel(ok)[pair] > 0.5]
+            self.z[renewed] = z.reshape(self.pairs, nz)[renewed]
+            self.lam[renewed] = lam.reshape(self.pairs, nz + m)[renewed]
         for target, v in zip(self.inputs, self.unpack(), strict=True):
             target.reshape(-1)[:] = v.reshape(-1)
 

@@ -343,6 +343,10 @@ class FusedStep:
         self._codes = [np.zeros((g.count, nz, b.width)) for g, b in zip(self.groups,
                                                                         self.batches,
                                                                         strict=True)]
+        clr = controller.clearance
+        self._scale, self._form, self._v = controller.scale, clr.form, arm.vertices_per_link
+        self._vertices = arm.functions.link_vertices
+        self._obstacles_at = clr.obstacles_at
         self._encoded: list[np.ndarray | None] = [None] * len(self.groups)
 
     def _build_rigid(self, arm, controller, compiled: bool, block: int
@@ -376,8 +380,8 @@ class FusedStep:
         out_names = ["x_next", "state_next", "tau", "desired", "active", "values", "score", "ee",
                      "vertices"]
         names = ["x", "t", "dt", "state", *[f"code{i}" for i in range(len(codes))]]
-        warm = ca.Function("warm_loop", [x, t, dt, state, *codes], [*outs, accepted], names,
-                           [*out_names, "accepted"])
+        warm = ca.Function("warm_loop", [x, t, dt, state, *codes], [*outs, accepted, ok],
+                           names, [*out_names, "accepted", "ok"])
         functions = [warm]
         if block:
             acc = warm.mapaccum("horizon_samples", block, [0, 3], [0, 1])
@@ -403,17 +407,57 @@ class FusedStep:
         return True
 
     def _rigid_call(self, x, t, dt, state):
+        """The warm sample; where some pairs' bases went stale, daqp renews them (on the
+        plain path's own LP data, in the shared workspace) and the sample is evaluated
+        again on the new bases. None where a group has no bases yet."""
         args = self._warm.args
         args[0][:], args[1][...], args[2][...], args[3][:] = x, t, dt, state
-        if not self._sync_codes():
-            return None
-        for i, code in enumerate(self._codes):
-            args[4 + i].reshape(-1)[:] = code.reshape(-1)
-        out = self._warm()
+        for attempt in range(2):
+            if not self._sync_codes():
+                return None
+            for i, code in enumerate(self._codes):
+                args[4 + i].reshape(-1)[:] = code.reshape(-1)
+            out = self._warm()
+            if out[9][()] > 0.5 or attempt == 1:
+                break
+            ok = np.ravel(out[10]) > 0.5
+            if not self._renew(x[: self.n], t, ok):
+                break
         if out[9][()] > 0.5:
             for g in self.groups:
                 g.workspace.stats["vertex"] += g.count
         return out[:9]
+
+    def _renew(self, q: np.ndarray, t: float, ok: np.ndarray) -> bool:
+        """daqp on the pairs that are not ``ok``: the plain path's LP data of their batch
+        (:func:`planner.describing._batch`, from the world vertices), its bases renewed in the
+        shared workspace. False where a solve failed (the plain path then redoes the sample)."""
+        from planner.describing import _batch
+
+        scale = self._scale
+        verts = np.asarray(self._vertices(q)).T.reshape(-1, self._v, self.p) / scale
+        start = 0
+        for g in self.groups:
+            stale = np.flatnonzero(~ok[start : start + g.count])
+            start += g.count
+            if not stale.size:
+                continue
+            if g.kind == "obstacles":
+                hp, fp = verts[list(g.bodies)], self._obstacles_at(t)
+            else:
+                hp = fp = verts
+            batch = _batch(g.n, g.nk, g.s, g.k, self.p, self._form, g.sizes, g.pairs)
+            batch.data.args[0][:] = hp.reshape(-1, self.p)
+            batch.data.args[1][:] = fp.reshape(-1, self.p)
+            a, bu, bl, _ = batch.data()
+            m = g.m
+            for pair in stale:
+                _, _, flag, _ = g.workspace.solve(int(pair), batch.hess, batch.g,
+                                                  a[pair * m : (pair + 1) * m], bu, bl,
+                                                  batch.key)
+                if flag < 1:
+                    return False
+        return True
 
     def _rigid_block(self, x, k0, dt, state):
         if self._horizon is None or not self._sync_codes():
