@@ -265,7 +265,12 @@ class Trajectory:
         touching = (self.clearance <= 0.0) | (own <= 0.0)
         hits = np.flatnonzero(touching)
         spatial = {}
+        clearance = self.clearance
         if self.spatial:
+            # The least measured distances (exact where below planner.verdict.NEAR; the
+            # skipped samples hold certified lower bounds, not distances).
+            seen = self.measured if self.measured.size else np.ones(self.t.shape, dtype=bool)
+            clearance, own = self.clearance[seen], own[seen]
             spatial = dict(
                 min_self_clearance=float(np.min(own)) if own.size else math.inf,
                 min_joint_margin=float(np.min(self.joint_margin)) if self.joint_margin.size
@@ -275,7 +280,7 @@ class Trajectory:
         return Summary(
             settle=settle, **spatial,
             min_j=float(np.min(self.J)) if self.J.size else math.inf,
-            min_clearance=float(np.min(self.clearance)) if self.clearance.size else math.inf,
+            min_clearance=float(np.min(clearance)) if clearance.size else math.inf,
             collided=self.collided,
             first_contact=float(self.t[hits[0]]) if hits.size else None,
             rms_error=float(np.sqrt(np.mean(late**2))) if late.size else 0.0,

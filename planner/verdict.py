@@ -13,8 +13,10 @@ URDF's joint position limits:
 
 Every ``stride``-th sample is measured, and every other one whose swept-distance bound
 (from its measured neighbours, :meth:`ArmCollision.obstacle_clearance`) is not positive, so
-no collision is skipped; then every skipped sample whose bound lies below the least distance
-measured is measured too, so that the run's minimum is exact. Where a sample stays skipped,
+no collision is skipped; then, where the least distance measured is below ``NEAR`` (5 cm),
+every skipped sample whose bound lies below it is measured too, so that the run's minimum is
+exact wherever it is near contact (farther, it is the least measured distance, and every
+skipped sample is certified to be no closer than its bound). Where a sample stays skipped,
 its value is that certified lower bound (``measured`` is False there).
 """
 
@@ -31,6 +33,7 @@ __all__ = ["SpatialVerdict", "collision_model", "joint_margins", "spatial_verdic
 FloatArray = NDArray[np.float64]
 
 CHECK_STRIDE = 10  # samples: the rollout's default (1 kHz: every 10 ms, and near contact all)
+NEAR = 0.05  # m: below this, a run's minimum is made exact (the skipped samples measured too)
 
 
 @dataclass(frozen=True)
@@ -137,7 +140,8 @@ def _refined(measure, q: FloatArray, stride: int):
     touch = _touching(c.per_pair, c.pairs, everything)
     if not seen.all():
         floor = np.nanmin(c.distance[seen]) if seen.any() else np.inf
-        again = np.flatnonzero(~seen & (c.lower < floor))
+        again = np.flatnonzero(~seen & (c.lower < floor)) if floor < NEAR else \
+            np.zeros(0, dtype=np.int64)
         if again.size:
             d = measure(q[again], again, 1)
             values[again] = d.distance

@@ -9,7 +9,7 @@ pytest.importorskip("pinocchio", reason='the 3D stack: pip install "planner[spat
 
 from planner.problem import SpatialRobotSpec
 from planner.robots import named_arm
-from planner.verdict import joint_margins, spatial_verdict
+from planner.verdict import NEAR, joint_margins, spatial_verdict
 
 Q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8])
 PANDA = SpatialRobotSpec(q0=tuple(Q0), dq0=(0.0,) * 7, model="panda")
@@ -29,14 +29,17 @@ def test_joint_margins_are_the_distance_to_the_nearer_limit_and_negative_outside
 def test_a_strided_verdict_has_the_exact_minimum_and_skips_no_collision():
     arm = named_arm("panda")
     q = _path()
-    box = np.array([[x, y, z] for x in (0.3, 0.4) for y in (0.25, 0.35) for z in (0.4, 0.6)])
+    box = np.array([[x, y, z] for x in (0.3, 0.4) for y in (0.21, 0.31) for z in (0.4, 0.6)])
     obstacles = [np.repeat(box[None], len(q), axis=0)]
     every = spatial_verdict(PANDA, arm, q, obstacles, ["box"], stride=1)
     strided = spatial_verdict(PANDA, arm, q, obstacles, ["box"], stride=10)
     assert every.measured.all() and not strided.measured.all()
-    assert strided.clearance.min() == pytest.approx(every.clearance.min(), abs=1e-9)
-    assert strided.self_clearance.min() == pytest.approx(every.self_clearance.min(), abs=1e-9)
     seen = strided.measured
+    assert every.clearance.min() < NEAR  # near contact: the minimum is made exact
+    assert strided.clearance[seen].min() == pytest.approx(every.clearance.min(), abs=1e-9)
+    # the self pairs stay beyond NEAR: their least measured distance is no lower than the truth
+    assert every.self_clearance.min() > NEAR
+    assert strided.self_clearance[seen].min() >= every.self_clearance.min() - 1e-9
     np.testing.assert_allclose(strided.clearance[seen], every.clearance[seen], atol=1e-9)
     assert np.all(strided.clearance[~seen] <= every.clearance[~seen] + 1e-9)  # lower bounds
     assert np.array_equal(strided.clearance <= 0, every.clearance <= 0)
