@@ -472,6 +472,8 @@ class DescribingWorkspace:
     stats: dict[str, int] = field(default_factory=lambda: {"vertex": 0, "daqp": 0}, repr=False)
     """Pair solves settled by the basis re-solve ("vertex") and by daqp, since creation."""
     exact: bool = False
+    version: int = field(default=0, repr=False)
+    """Counts the calls that may have changed ``basis`` (reset, daqp solves)."""
     """Where daqp renewed a basis, answer with the exact vertex of the new basis (re-solved
     as the warm path does) instead of daqp's regularised solution: every answer is then an
     exact LP vertex (the spatial fused step, :mod:`planner.rigid_lp`, answers so too)."""
@@ -482,9 +484,11 @@ class DescribingWorkspace:
             self._models.clear()
             self._key = key
             self.basis = np.zeros((pairs, n, n + rows))
+            self.version += 1
 
     def solve(self, pair, hess, g, a, bu, bl, key):
         """daqp on one pair's dual, warm started from its last solve; updates the basis."""
+        self.version += 1
         if self._key != key:  # a caller that did not reset(): no bases kept
             self._models.clear()
             self._key, self.basis = key, None

@@ -34,6 +34,7 @@ polish and exact fallback repair it.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import platform
@@ -82,11 +83,16 @@ class _Group:
 
     @property
     def count(self) -> int:
-        return len(_pair_list(self.n, self.nk, self.pairs))
+        return _count(self.n, self.nk, self.pairs)
 
     @property
     def m(self) -> int:
         return self.s + self.k
+
+
+@functools.lru_cache(maxsize=64)
+def _count(n: int, nk: int, pairs) -> int:
+    return len(_pair_list(n, nk, pairs))
 
 
 def _groups(arm, controller: ConfigurationController, p: int) -> list[_Group]:
@@ -347,7 +353,7 @@ class FusedStep:
         self._scale, self._form, self._v = controller.scale, clr.form, arm.vertices_per_link
         self._vertices = arm.functions.link_vertices
         self._obstacles_at = clr.obstacles_at
-        self._encoded: list[np.ndarray | None] = [None] * len(self.groups)
+        self._encoded: list[tuple | None] = [None] * len(self.groups)
 
     def _build_rigid(self, arm, controller, compiled: bool, block: int
                      ) -> tuple[ca.Function, ...]:
@@ -400,10 +406,10 @@ class FusedStep:
             ws = g.workspace
             if ws._key != g.key or ws.basis is None:
                 return False
-            last = self._encoded[i]
-            if last is None or not np.array_equal(last, ws.basis):
+            version = (id(ws.basis), ws.version)
+            if self._encoded[i] != version:
                 self._encode(self.batches[i], ws.basis, self._codes[i])
-                self._encoded[i] = ws.basis.copy()
+                self._encoded[i] = version
         return True
 
     def _rigid_call(self, x, t, dt, state):
