@@ -57,8 +57,11 @@ from planner.describing import DescribingWorkspace, solve_padded
 from planner.errors import InputError
 
 __all__ = [
+    "LAWS",
     "AvoidanceChannels",
+    "AvoidancePolicy",
     "Clearance",
+    "ClearanceFloor",
     "ConfigurationController",
     "ControlOutput",
     "Gains",
@@ -68,6 +71,7 @@ __all__ = [
     "TrackingTask",
     "adaptive_update",
     "control_law",
+    "damped_pseudo_inverse_rows",
     "kinematics_function",
     "planar_point_jacobian",
     "smoothstep_weight",
@@ -207,7 +211,11 @@ class Gains:
     its bound kj_max; adaptation signal r = w_p e + de [m/s] with w_p [1/s]; integral rates d1
     (df/dt = d1 r), a1, b1, g1 (dKp/dt = a1 r e, ...). Avoidance (eq. 30): kp_c [N/m on the
     length-scaled error], kv_c [N s/m], d1_c; ``length`` l_c [m]; ``leak`` [s]. Self-motion:
-    ``null`` B [N m s]; ``regularisation`` lambda [m] of the damped pseudo-inverse.
+    ``null`` B [N m s]; ``regularisation`` lambda [m] of the damped pseudo-inverse. Clearance
+    floor (:class:`ClearanceFloor`): damping ``kb`` [N s/m], time constant ``floor_time`` tau
+    [s] of the allowed approach, ``floor_speed`` [m/s] the largest speed excess it acts on,
+    ``floor_integral`` [1/s] the rate of its integral. Self-motion clearance
+    (:class:`SelfMotionClearance`): damping ``kn`` [N s/m].
     """
 
     kp: float
@@ -226,6 +234,11 @@ class Gains:
     leak: float
     null: float
     regularisation: float
+    kb: float = 0.0
+    floor_time: float = 0.05
+    floor_speed: float = 1.0
+    floor_integral: float = 0.0
+    kn: float = 0.0
 
     @classmethod
     def for_arm(cls, total_mass: float, reach: float, spec, n_links: int = 1) -> Gains:
@@ -240,7 +253,12 @@ class Gains:
         model; the gain adaptations double Kp, Kv or Kj in about one second of a persistent
         error of 1% of the reach (e_ref), scaled by ``spec.adaptation``. Avoidance: the
         tracking stiffness times ``avoidance_gain`` on the error scaled to l_c = R / 10.
-        Self-motion damping: B = null_damping m l^2.
+        Self-motion damping: B = null_damping m l^2. Clearance floor: K_b = floor_damping
+        Kv(0); tau = 2 / w, so the measure may close the rest of its margin no faster than
+        e^(-w t / 2), slower than the tracking loop settles; excesses up to l_c w; its integral
+        grows at 3 w K_b per m/s of excess (doubling the force in about 1 / (3 w)). Self-motion
+        clearance: K_n = clearance_damping Kv(0), a gentle brake from far away, in the null
+        space only.
         """
         m, r = float(total_mass) / n_links, float(reach)
         w, z = spec.frequency, spec.damping_ratio
@@ -257,6 +275,8 @@ class Gains:
             kp_c=spec.avoidance_gain * kp, kv_c=spec.avoidance_damping * kv,
             d1_c=rate * spec.avoidance_gain * m * w**3 / (8 * wp), length=0.1 * r, leak=0.05,
             null=spec.null_damping * m * (r / n_links) ** 2, regularisation=1e-3 * r,
+            kb=spec.floor_damping * kv, floor_time=2.0 / w, floor_speed=0.1 * r * w,
+            floor_integral=3.0 * w, kn=spec.clearance_damping * kv,
         )
 
 
@@ -303,6 +323,7 @@ class LawSymbols:
     points: ca.SX  # (nK, 2) link critical points, m
     directions: ca.SX  # (nK, 2) unit "away" directions, 0 where unknown
     located: ca.SX  # (nK, 1) 1 where the pair's critical points exist
+    slopes: ca.SX  # (nK, 1) |d value / d x|: the measure's rate per m the link point moves
 
     @property
     def end_effector(self) -> ca.SX:
@@ -321,34 +342,52 @@ class TaskTerm:
 class TrackingTask:
     """End-effector tracking of X_d(t) with the adaptive law of eq. 9; torque Je^T F (eq. 6).
 
-    States: (f, Kp, Kv, Kj) for x, then for y.
+    States: (f, Kp, Kv, Kj) for each of the m task coordinates (x, then y).
+
+    With a ``policy`` of the "nullspace" law and the pairs' ``links`` (the link of each pair)
+    and ``velocities`` (m/s), the task gives way where a pair holds its floor (its yield
+    weight sigma > 0, computed from the measured clearance as :class:`ClearanceFloor` does):
+    the integral adaptation is held (it would wind up against the floor), and the part of
+    the torque that pushes that pair's critical point towards the obstacle is taken out
+    (:meth:`AvoidancePolicy.relieve`); the task goes on along the obstacle.
     """
 
     name = "tracking"
 
-    def __init__(self, path: LinePath, gains: Gains) -> None:
-        self.path, self.gains = path, gains
+    def __init__(self, path: LinePath, gains: Gains, policy: AvoidancePolicy | None = None,
+                 *, dimension: int = 2, links: Sequence[int] = (),
+                 velocities: Sequence = (), point_jacobian=None) -> None:
+        self.path, self.gains, self.policy, self.dimension = path, gains, policy, dimension
+        self.links, self.velocities = list(links), list(velocities)
+        self.point_jacobian = point_jacobian or planar_point_jacobian
 
     def initial_state(self) -> FloatArray:
         g = self.gains
-        return np.array([0.0, g.kp, g.kv, g.kj] * 2)
+        return np.array([0.0, g.kp, g.kv, g.kj] * self.dimension)
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
         g = self.gains
         x_d, v_d, a_d = self.path.expressions(s.t)
         e = x_d - s.end_effector
         de = v_d - s.jacobian @ s.qd
+        yielding = self.policy is not None and self.policy.law != "paper" and bool(self.links)
+        hold = 1.0
+        if yielding:
+            hold = 1.0 - ca.mmax(self.policy.yield_weight(s.values) * s.located)
         forces, nxt = [], []
-        for c in range(2):
+        for c in range(self.dimension):
             force, new = adaptive_update(
-                [state[4 * c + k] for k in range(4)], e[c], de[c], a_d[c], 1.0, s.dt,
+                [state[4 * c + k] for k in range(4)], e[c], de[c], a_d[c], hold, s.dt,
                 kp0=g.kp, kv0=g.kv, kj0=g.kj, kj_max=g.kj_max, wp=g.wp, d1=g.d1, a1=g.a1,
                 b1=g.b1, g1=g.g1)
             forces.append(force)
             nxt.extend(new)
         force = ca.vertcat(*forces)
-        return TaskTerm(s.jacobian.T @ force, ca.vertcat(*nxt),
-                        {"desired": x_d, "tracking_force": force})
+        torque = s.jacobian.T @ force
+        if yielding:
+            torque = self.policy.relieve(s, torque, self.links, self.velocities,
+                                         self.point_jacobian)
+        return TaskTerm(torque, ca.vertcat(*nxt), {"desired": x_d, "tracking_force": force})
 
 
 class SelfMotionDamping:
@@ -363,115 +402,396 @@ class SelfMotionDamping:
         return np.zeros(0)
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
-        je = s.jacobian
-        lam2 = self.gains.regularisation**2
-        ee_rate = je @ s.qd
-        pinv_rate = je.T @ ca.solve(je @ je.T + lam2 * ca.DM.eye(2), ee_rate)
+        k = damped_pseudo_inverse_rows(s.jacobian, self.gains.regularisation)
+        pinv_rate = k.T @ (s.jacobian @ s.qd)  # Je^+ Je qd, the part the end effector sees
         return TaskTerm(-self.gains.null * (s.qd - pinv_rate), ca.SX(0, 1))
 
 
-class AvoidanceChannels:
-    """One avoidance channel per link-obstacle pair, active while J_ij < J_min (eq. 26-30).
+LAWS = ("nullspace", "paper")
 
-    States per pair: (f, Kp, Kv) of its adaptive law and the last direction used (2).
-    ``obstacles``: per obstacle (centroid at t = 0 [m], velocity [m/s]).
+
+def damped_pseudo_inverse_rows(jacobian, regularisation: float):
+    """K = (Je Je^T + lambda^2 I)^-1 Je (m, n), so that Je^+ = K^T is the damped pseudo-inverse
+    and I - Je^T K the (kinematic) null-space projector of torques.
+
+    ``jacobian`` (m, n) in m/rad, lambda in m; any task dimension m; bounded at singular poses.
+    """
+    m = jacobian.shape[0]
+    return ca.solve(jacobian @ jacobian.T + regularisation**2 * ca.DM.eye(m), jacobian)
+
+
+def _unit_step(u):
+    """The C1 smoothstep of u clipped to [0, 1]."""
+    u = ca.fmin(ca.fmax(u, 0.0), 1.0)
+    return u * u * (3.0 - 2.0 * u)
+
+
+@dataclass(frozen=True)
+class AvoidancePolicy:
+    """How the avoidance reaches the joints, and the floor it keeps (section 3.3, eq. 12, 26).
+
+    Args:
+        law: "paper" is eq. 12 as printed, T = Je^T F + Jc^T Fc: every avoidance force is
+            summed as it is, so it also pushes the end effector. "nullspace" (the default)
+            puts the end-effector task first where the redundancy allows it and the floor
+            first where it does not: the avoidance torques go through the null space of Je,
+            (I - Je^T Je^+T) Jc^T Fc with the damped pseudo-inverse Je^+ (a kinematic
+            projector: the law reads no inertia, so it is not dynamically consistent and a
+            little leaks; the tracking loop takes that up), and the clearance floor
+            (:class:`ClearanceFloor`) is released from the projection pair by pair, where
+            the measure falls past the middle of its margin or approaches faster than
+            allowed (:meth:`pair_yield`): then the end effector gives way.
+        j_min: the threshold J_min of eq. 26, in the metric's unit.
+        margin: the stated floor: the measure may fall to (1 - margin) J_min and no lower.
+            The law holds it at the ``wall``, (1 - 3/4 margin) J_min; the last quarter is the
+            allowance for a damper's overshoot.
+        regularisation: lambda (m) of the damped pseudo-inverse.
+        floor_time: tau (s): below ``influence`` the measure may fall no faster than
+            (v - wall) / tau, and is pushed back ten times faster below the wall.
     """
 
-    name = "avoidance"
+    law: str
+    j_min: float
+    margin: float
+    regularisation: float
+    floor_time: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.law not in LAWS:
+            raise InputError(f"law: must be one of {', '.join(LAWS)}, got {self.law!r}")
+        if not self.j_min > 0:
+            raise InputError(f"j_min: must be positive, got {self.j_min}")
+        if not 0 < self.margin < 1:
+            raise InputError(f"margin: must be in (0, 1), got {self.margin}")
+
+    @property
+    def floor(self) -> float:
+        """(1 - margin) J_min: the lowest value the measure may take (the stated floor)."""
+        return (1.0 - self.margin) * self.j_min
+
+    @property
+    def wall(self) -> float:
+        """(1 - 3/4 margin) J_min: where the clearance floor holds the measure."""
+        return (1.0 - 0.75 * self.margin) * self.j_min
+
+    @property
+    def influence(self) -> float:
+        """2 J_min: where the clearance floor starts to watch a pair's approach."""
+        return 2.0 * self.j_min
+
+    @property
+    def self_motion_influence(self) -> float:
+        """12 J_min: where the self-motion starts to brake a pair's approach."""
+        return 12.0 * self.j_min
+
+    @property
+    def contact(self) -> float:
+        """Below this value a pair is in contact: its LP's dual is degenerate (a face of
+        optimal w, J = 0), so the direction it returns is not used; the pair's last is."""
+        return 1e-9 * self.j_min
+
+    def yield_weight(self, value):
+        """sigma from the depth: 0 down to the middle of the margin, 1 at the wall (C1)."""
+        return _unit_step(((self.j_min - value) / (self.j_min - self.wall) - 0.5) / 0.5)
+
+    def allowed_speed(self, value, slope):
+        """r (m/s): how fast a pair's critical point may approach (negative: must retreat).
+
+        dv/dt >= -(v - wall) / tau above the wall and -(v - wall) / (tau / 10) below it, with
+        dv/dt = |dv/dx| s (``slope`` per m, s the point's speed away from the obstacle)."""
+        tau = self.floor_time
+        rate = ca.if_else(value >= self.wall, tau, 0.1 * tau)
+        return (value - self.wall) / (ca.fmax(slope, 1e-12) * rate)
+
+    def pair_yield(self, value, slope, speed):
+        """sigma_p: the depth's yield weight, or more where the point approaches faster than
+        allowed (``speed`` away from the obstacle, m/s): at twice the allowed speed the floor
+        is released from the projection entirely, for the null space is not stopping it."""
+        allowed = self.allowed_speed(value, slope)
+        over = (-speed - allowed) / ca.fmax(allowed, 1e-12)
+        return ca.fmax(self.yield_weight(value), _unit_step(over))
+
+    def relieve(self, s: LawSymbols, torque, links: Sequence[int], velocities: Sequence,
+                point_jacobian):
+        """``torque`` less, for each pair p giving way, sigma_p times its push inwards.
+
+        With a_p = n_p^T Jc_p the pair's row, the torque's generalised force on the pair's
+        coordinate is F_p = a_p T / (a_p a_p^T); where it is negative (towards the obstacle)
+        sigma_p a_p^T F_p is removed, pair after pair. Kinematic, like :meth:`route`.
+        """
+        lam2 = self.regularisation**2
+        for p, link in enumerate(links):
+            value, d = s.values[p], s.directions[p, :].T
+            valid = ca.logic_and(ca.logic_and(ca.norm_2(d) > 0, value > self.contact),
+                                 s.located[p] > 0)
+            row = point_jacobian(s.joints, link, s.points[p, :].T).T @ d  # a_p^T (n, 1)
+            speed = ca.dot(row, s.qd) - ca.dot(d, ca.DM(velocities[p]))
+            sigma = ca.if_else(valid, self.pair_yield(value, s.slopes[p], speed), 0.0)
+            push = ca.dot(row, torque) / (ca.dot(row, row) + lam2)
+            torque = torque - sigma * ca.fmin(push, 0.0) * row
+        return torque
+
+    def route(self, s: LawSymbols, torques: Sequence, sigmas: Sequence):
+        """The joint torque of per-pair avoidance torques t_p = Jc_p^T n_p F_p (n, 1 each).
+
+        paper: sum t_p (eq. 12). nullspace: sum t_p - Je^T K sum (1 - sigma_p) t_p, i.e. each
+        t_p projected into the null space of Je as far as its pair's sigma_p allows.
+        """
+        n = s.q.shape[0]
+        total = sum(torques, ca.SX.zeros(n, 1))
+        if self.law == "paper" or not torques:
+            return total
+        kept = sum(((1.0 - sg) * t for sg, t in zip(sigmas, torques, strict=True)),
+                   ca.SX.zeros(n, 1))
+        k = damped_pseudo_inverse_rows(s.jacobian, self.regularisation)
+        return total - s.jacobian.T @ (k @ kept)
+
+
+@dataclass(frozen=True)
+class _Pair:
+    """One pair's geometry at a sample, as the avoidance tasks read it (world frame, SI)."""
+
+    value: ca.SX  # the measure
+    direction: ca.SX  # (p, 1) unit n, away from the obstacle
+    row: ca.SX  # (n, 1) a^T = Jc^T n: the critical point's Jacobian along n
+    speed: ca.SX  # n . (Jc qd - v_obstacle), m/s away from the obstacle (eq. 29: -de_c)
+    kept: list  # the direction to remember for the next sample
+
+
+def _pair(s: LawSymbols, policy: AvoidancePolicy, p: int, link: int, memory, centroid,
+          velocity, point_jacobian) -> _Pair:
+    """Pair p's direction n (the LP's where the pair is clear of contact, else the last one
+    kept in ``memory``, else from the obstacle's centroid), Jacobian row and speed."""
+    dim = s.points.shape[1]
+    x_c = s.points[p, :].T
+    d = s.directions[p, :].T
+    away = x_c - (ca.DM(centroid) + s.t * ca.DM(velocity))
+    away = away / ca.fmax(ca.norm_2(away), 1e-12)
+    has_d = ca.logic_and(ca.norm_2(d) > 0, s.values[p] > policy.contact)
+    has_mem = ca.norm_2(memory) > 0
+    n_dir = ca.if_else(has_d, d, ca.if_else(has_mem, memory, away))
+    kept = ca.if_else(has_d, d, memory)
+    jc = point_jacobian(s.joints, link, x_c)
+    return _Pair(s.values[p], n_dir, jc.T @ n_dir, ca.dot(n_dir, jc @ s.qd - ca.DM(velocity)),
+                 [kept[k] for k in range(dim)])
+
+
+class _PairTask:
+    """Shared set-up of the tasks that act per link-obstacle pair (pairs numbered i K + j)."""
 
     def __init__(self, n: int, obstacles: Sequence[tuple[FloatArray, FloatArray]],
-                 j_min: float, band: float, gains: Gains) -> None:
-        if not j_min > 0:
-            raise InputError(f"j_min: must be positive, got {j_min}")
-        if not 0 < band <= 1:
-            raise InputError(f"band: must be in (0, 1], got {band}")
-        self.n, self.obstacles = n, list(obstacles)
-        self.j_min, self.band, self.gains = j_min, band, gains
+                 policy: AvoidancePolicy, gains: Gains, point_jacobian=None) -> None:
+        self.n, self.obstacles, self.policy, self.gains = n, list(obstacles), policy, gains
+        self.dim = int(np.asarray(obstacles[0][0]).size) if obstacles else 2
+        self.point_jacobian = point_jacobian or planar_point_jacobian
+        self.j_min = policy.j_min
 
     @property
     def pairs(self) -> int:
         return self.n * len(self.obstacles)
 
-    def initial_state(self) -> FloatArray:
-        g = self.gains
-        return np.tile([0.0, g.kp_c, g.kv_c, 0.0, 0.0], self.pairs)
-
-    def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
-        g = self.gains
+    def _pairs(self):
+        """(pair index, link, centroid, velocity) of every pair."""
         nk = len(self.obstacles)
-        leak = ca.exp(-s.dt / g.leak)
-        torque = ca.SX.zeros(self.n, 1)
-        nxt, forces, active = [], [], []
         for i in range(self.n):
             for j, (centroid, velocity) in enumerate(self.obstacles):
-                p = i * nk + j
-                st = [state[5 * p + k] for k in range(5)]
-                value = s.values[p]
-                x_c = s.points[p, :].T
-                d, mem = s.directions[p, :].T, ca.vertcat(st[3], st[4])
-                away = x_c - (ca.DM(centroid) + s.t * ca.DM(velocity))
-                away = away / ca.fmax(ca.norm_2(away), 1e-12)
-                has_d, has_mem = ca.norm_2(d) > 0, ca.norm_2(mem) > 0
-                n_dir = ca.if_else(has_d, d, ca.if_else(has_mem, mem, away))
-                w = smoothstep_weight(value, self.j_min, self.band)
-                on = ca.logic_and(w > 0, s.located[p] > 0)
-                jc = planar_point_jacobian(s.joints, i, x_c)
-                e = (self.j_min - value) / self.j_min * g.length
-                de = -ca.dot(n_dir, jc @ s.qd - ca.DM(velocity))  # eq. 29
-                law, adapted = adaptive_update(
-                    st[:3] + [0.0], e, de, 0.0, w, s.dt, kp0=g.kp_c, kv0=g.kv_c, kj0=0.0,
-                    kj_max=0.0, wp=g.wp, d1=g.d1_c, a1=0.0, b1=0.0, g1=0.0)
-                force = ca.if_else(on, ca.fmax(0.0, w * law), 0.0)
-                torque += jc.T @ (n_dir * force)
-                decayed = (st[0] * leak, g.kp_c + (st[1] - g.kp_c) * leak,
-                           g.kv_c + (st[2] - g.kv_c) * leak)
-                nxt += [ca.if_else(on, a, b) for a, b in zip(adapted[:3], decayed, strict=True)]
-                nxt += [ca.if_else(has_d, d, mem)[k] for k in range(2)]
-                forces.append(force)
-                active.append(ca.if_else(on, 1.0, 0.0))
-        return TaskTerm(torque, ca.vertcat(*nxt),
-                        {"avoidance_forces": ca.vertcat(*forces),
-                         "active": ca.sum1(ca.vertcat(*active))})
+                yield i * nk + j, i, centroid, velocity
+
+
+class AvoidanceChannels(_PairTask):
+    """One avoidance channel per link-obstacle pair, active while J_ij < J_min (eq. 26-30).
+
+    Each channel's force F_c = d + Kp e_c + Kv de_c (eq. 30) pushes its critical point along
+    n, away from the obstacle, towards J_min; ``policy`` says how its torque Jc^T n F_c
+    reaches the joints: summed as it is (eq. 12) or, under the "nullspace" law, through the
+    null space of Je only (the channel asks for J_min, softly; what the end effector gives
+    way to is the floor). States per pair: (f, Kp, Kv) of its adaptive law and the last
+    direction used (p). ``obstacles``: per obstacle (centroid at t = 0 [m], velocity [m/s]).
+    """
+
+    name = "avoidance"
+
+    def __init__(self, n: int, obstacles: Sequence[tuple[FloatArray, FloatArray]],
+                 policy: AvoidancePolicy, band: float, gains: Gains, *,
+                 point_jacobian=None) -> None:
+        if not 0 < band <= 1:
+            raise InputError(f"band: must be in (0, 1], got {band}")
+        super().__init__(n, obstacles, policy, gains, point_jacobian)
+        self.band = band
+
+    def initial_state(self) -> FloatArray:
+        g = self.gains
+        return np.tile([0.0, g.kp_c, g.kv_c] + [0.0] * self.dim, self.pairs)
+
+    def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
+        g, pol, width = self.gains, self.policy, 3 + self.dim
+        leak = ca.exp(-s.dt / g.leak)
+        nxt, forces, active, torques = [], [], [], []
+        for p, link, centroid, velocity in self._pairs():
+            st = [state[width * p + k] for k in range(width)]
+            pair = _pair(s, pol, p, link, ca.vertcat(*st[3:]), centroid, velocity,
+                         self.point_jacobian)
+            w = smoothstep_weight(pair.value, self.j_min, self.band)
+            on = ca.logic_and(w > 0, s.located[p] > 0)
+            e = (self.j_min - pair.value) / self.j_min * g.length
+            law, adapted = adaptive_update(  # eq. 29-30, de_c = -n . (Jc qd - v_obstacle)
+                st[:3] + [0.0], e, -pair.speed, 0.0, w, s.dt, kp0=g.kp_c, kv0=g.kv_c, kj0=0.0,
+                kj_max=0.0, wp=g.wp, d1=g.d1_c, a1=0.0, b1=0.0, g1=0.0)
+            force = ca.if_else(on, ca.fmax(0.0, w * law), 0.0)
+            torques.append(pair.row * force)
+            decayed = (st[0] * leak, g.kp_c + (st[1] - g.kp_c) * leak,
+                       g.kv_c + (st[2] - g.kv_c) * leak)
+            nxt += [ca.if_else(on, a, b) for a, b in zip(adapted[:3], decayed, strict=True)]
+            nxt += pair.kept
+            forces.append(force)
+            active.append(ca.if_else(on, 1.0, 0.0))
+        on_any = ca.mmax(ca.vertcat(*active)) if active else ca.DM(0.0)
+        outputs = {"avoidance_forces": ca.vertcat(*forces), "active": ca.sum1(ca.vertcat(*active))}
+        if pol.law == "paper":  # eq. 12: an active channel's whole force reaches the end effector
+            outputs["yielding"] = on_any
+        return TaskTerm(pol.route(s, torques, [0.0] * len(torques)), ca.vertcat(*nxt), outputs)
+
+
+class SelfMotionClearance(_PairTask):
+    """The homogeneous solution used for clearance (section 3.3, step 4): a velocity damper
+    on each pair's approach, acting through the null space of Je only ("nullspace" law).
+
+    Within ``policy.self_motion_influence`` (12 J_min, fading in down to 9 J_min) the
+    self-motion brakes every approach: where a pair's critical point approaches at speed
+    E = -s > 0 (m/s), the torque is K_n E N a^T / (rho + eps^2), N = I - Je^T K the
+    null-space projector, a = n^T Jc the pair's row and rho = a N a^T / a a^T (0..1) how much
+    of it the null space reaches. A gentle brake (K_n = 3% of the tracking damping) that
+    starts far away, so that the redundancy has time to turn the links aside. Dividing by
+    rho makes the push along a (kinematically) K_n E wherever the null space reaches the point
+    at all, rather than weak where it reaches it through a long lever; eps = 0.1 bounds that
+    gain at 100. No end-effector force (up to the projector's leak); it cannot make the end
+    effector give way, so it never holds a floor: :class:`ClearanceFloor` does. States per
+    pair: the last direction used (p).
+    """
+
+    name = "self-motion clearance"
+    EPS = 0.1
+
+    def initial_state(self) -> FloatArray:
+        return np.zeros(self.dim * self.pairs)
+
+    def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
+        g, pol, dim = self.gains, self.policy, self.dim
+        k = damped_pseudo_inverse_rows(s.jacobian, pol.regularisation)
+        torque = ca.SX.zeros(self.n, 1)
+        nxt = []
+        for p, link, centroid, velocity in self._pairs():
+            pair = _pair(s, pol, p, link, state[dim * p : dim * (p + 1)], centroid, velocity,
+                         self.point_jacobian)
+            nxt += pair.kept
+            excess = ca.fmin(ca.fmax(-pair.speed, 0.0), g.floor_speed)
+            w = smoothstep_weight(pair.value, pol.self_motion_influence, 0.25)
+            on = ca.logic_and(w > 0, s.located[p] > 0)
+            reach = pair.row - s.jacobian.T @ (k @ pair.row)  # N a^T
+            rho = ca.dot(pair.row, reach) / ca.fmax(ca.dot(pair.row, pair.row), 1e-30)
+            push = g.kn * excess / (rho + self.EPS**2)
+            torque += ca.if_else(on, w * push, 0.0) * reach
+        return TaskTerm(torque, ca.vertcat(*nxt))
+
+
+class ClearanceFloor(_PairTask):
+    """The stated floor of every pair's measure: a velocity damper (a limit, not in the paper).
+
+    Faverjon-Tournassoud's and NEO's velocity damper in the measure's own rate: below
+    ``policy.influence`` (2 J_min) the measure v of a pair may fall no faster than
+
+        dv/dt >= -(v - wall) / tau,        wall = (1 - 3/4 margin) J_min,
+
+    so that, held exactly, v approaches the wall exponentially and never crosses it; below
+    the wall it must rise, ten times faster. With dv/dt = |dv/dx| s, s the critical point's
+    speed away from the obstacle (the same n and Jc as the channel), the allowed speed is
+    r = (v - wall) / (|dv/dx| tau) (:meth:`AvoidancePolicy.allowed_speed`) and the force along
+    n is F_b = K_b E + f_b for an excess E = clip(-r - s, 0, s_max), with f_b its integral
+    (rate 3 w K_b E; it leaks back once E = 0), which brakes an inertia the law does not know.
+    Torque, not velocity, control: the measure overshoots the wall by the damper's settling;
+    the last quarter of the margin is kept for that, and the tests measure how much is used.
+
+    Its torque goes through the null space while the pair's yield weight sigma_p is 0 and
+    reaches the end effector as sigma_p rises to 1 (:meth:`AvoidancePolicy.pair_yield`):
+    where the redundancy cannot hold the floor, the end effector gives way. ``yielding``
+    reports the largest sigma_p of a pair the floor pushes. States per pair: the last
+    direction used (p) and f_b.
+    """
+
+    name = "clearance floor"
+
+    def initial_state(self) -> FloatArray:
+        return np.zeros((self.dim + 1) * self.pairs)
+
+    def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
+        g, pol, dim = self.gains, self.policy, self.dim
+        width = dim + 1
+        leak = ca.exp(-s.dt / g.leak)
+        nxt, torques, sigmas, forces, yields = [], [], [], [], []
+        for p, link, centroid, velocity in self._pairs():
+            integral = state[width * p + dim]
+            pair = _pair(s, pol, p, link, state[width * p : width * p + dim], centroid,
+                         velocity, self.point_jacobian)
+            allowed = pol.allowed_speed(pair.value, s.slopes[p])
+            excess = ca.fmin(ca.fmax(-allowed - pair.speed, 0.0), g.floor_speed)
+            w = smoothstep_weight(pair.value, pol.influence, 0.25)
+            on = ca.logic_and(w > 0, s.located[p] > 0)
+            grown = integral + s.dt * g.floor_integral * g.kb * excess
+            force = ca.if_else(on, w * (g.kb * excess + integral), 0.0)
+            sigma = pol.pair_yield(pair.value, s.slopes[p], pair.speed)
+            torques.append(pair.row * force)
+            sigmas.append(sigma)
+            yields.append(ca.if_else(force > 0, sigma, 0.0))
+            forces.append(force)
+            nxt += [*pair.kept, ca.if_else(ca.logic_and(on, excess > 0), grown, integral * leak)]
+        return TaskTerm(pol.route(s, torques, sigmas), ca.vertcat(*nxt),
+                        {"floor_forces": ca.vertcat(*forces),
+                         "yielding": ca.mmax(ca.vertcat(*yields)) if yields else ca.DM(0.0)})
 
 
 # --------------------------------------------------------------------------- the law
 
 
-LAW_INPUTS = ["q", "qd", "t", "dt", "state", "values", "points", "directions", "located"]
+LAW_INPUTS = ["q", "qd", "t", "dt", "state", "values", "points", "directions", "located",
+              "slopes"]
 
 
 def control_law(arm, tasks: Sequence, pairs: int) -> ca.Function:
     """The whole law of eq. 12 as one Function: every task's torque, summed.
 
     Inputs: q (n), qd (n), t, dt, state (all tasks' states, concatenated), and the clearance of
-    ``pairs`` link-obstacle pairs: values (pairs), points (pairs x 2), directions (pairs x 2),
-    located (pairs). Outputs: tau (n), state_next, desired (2), active (1), avoidance_forces
-    (pairs), and one torque output per task (``torque_<name>``).
+    ``pairs`` link-obstacle pairs: values (pairs), points (pairs x p), directions (pairs x
+    p), located (pairs), slopes (pairs). Outputs: tau (n), state_next, desired (m), active
+    (1), avoidance_forces (pairs), yielding (1: how far the avoidance may move the end
+    effector now, 0 to 1, see :class:`AvoidancePolicy`), and one torque output per task
+    (``torque_<name>``).
     """
     n = arm.n
     q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
     t, dt = ca.SX.sym("t"), ca.SX.sym("dt")
     sizes = [task.initial_state().size for task in tasks]
     state = ca.SX.sym("state", sum(sizes))
-    pts, dirs = ca.SX.sym("points", pairs, 2), ca.SX.sym("directions", pairs, 2)
-    values, located = ca.SX.sym("values", pairs), ca.SX.sym("located", pairs)
     f = arm.functions
-    sym = LawSymbols(q, qd, t, dt, f.joint_positions(q).T, f.jacobian(q), values, pts, dirs,
-                     located)
+    joints, jacobian = f.joint_positions(q).T, f.jacobian(q)
+    m, dim = jacobian.shape[0], joints.shape[1]
+    pts, dirs = ca.SX.sym("points", pairs, dim), ca.SX.sym("directions", pairs, dim)
+    values, located = ca.SX.sym("values", pairs), ca.SX.sym("located", pairs)
+    slopes = ca.SX.sym("slopes", pairs)
+    sym = LawSymbols(q, qd, t, dt, joints, jacobian, values, pts, dirs, located, slopes)
     terms, offset = [], 0
     for task, size in zip(tasks, sizes, strict=True):
         terms.append(task.term(sym, state[offset : offset + size]))
         offset += size
-    extra = {"desired": ca.DM.zeros(2), "active": ca.DM(0.0),
-             "avoidance_forces": ca.DM.zeros(pairs)}
+    extra = {"desired": ca.DM.zeros(m), "active": ca.DM(0.0),
+             "avoidance_forces": ca.DM.zeros(pairs), "yielding": ca.DM(0.0)}
     for term in terms:
         extra.update({k: v for k, v in term.outputs.items() if k in extra})
     tau = sum((term.torque for term in terms), ca.SX.zeros(n))
     names_out = ["tau", "state_next", *extra, *(f"torque_{_slug(t.name)}" for t in tasks)]
     outs = [tau, ca.vertcat(*(term.next_state for term in terms)), *extra.values(),
             *(term.torque for term in terms)]
-    return ca.Function("control_law", [q, qd, t, dt, state, values, pts, dirs, located], outs,
-                       LAW_INPUTS, names_out, {"cse": True})
+    return ca.Function("control_law", [q, qd, t, dt, state, values, pts, dirs, located, slopes],
+                       outs, LAW_INPUTS, names_out, {"cse": True})
 
 
 def _slug(name: str) -> str:
@@ -490,6 +810,7 @@ class Clearance:
     obstacle_points: FloatArray  # (n, K, 2) m
     located: NDArray[np.bool_]
     directions: FloatArray  # (n, K, 2) unit vectors along which the link point raises J; 0: none
+    slopes: FloatArray  # (n, K) |dJ/dx| along them, measure units per metre
 
 
 @dataclass(frozen=True)
@@ -503,6 +824,7 @@ class ControlOutput:
     active: int  # number of active avoidance channels
     avoidance_forces: FloatArray  # (n, K) N
     kinematics: Kinematics
+    yielding: float = 0.0  # 0..1: how far the avoidance may move the end effector now
 
 
 class ClearanceEvaluator:
@@ -546,21 +868,28 @@ class ClearanceEvaluator:
             located, gradient = m.located, m.gradient
         norm = np.linalg.norm(gradient, axis=-1, keepdims=True)
         directions = np.where(norm > 0, gradient / np.where(norm > 0, norm, 1.0), 0.0)
+        # Per metre of the link point's motion: the LP's sensitivity is per problem unit; D
+        # grows at 1 unit per unit along the closest points' direction.
+        slopes = (np.ones(m.values.shape) if self.metric == "distance" else norm[..., 0]
+                  ) / self.scale
         return Clearance(m.values, m.link_points * self.scale, m.obstacle_points * self.scale,
-                         located, directions)
+                         located, directions, slopes)
 
 
 class ConfigurationController:
-    """The law of eq. 12 with its states: tracking, avoidance channels, self-motion damping.
+    """The configuration controller with its states: the tracking task (eq. 9), self-motion
+    damping, the avoidance channels (eq. 26-30) and, under the "nullspace" law, the
+    self-motion clearance and the clearance floor; the law sums their torques (eq. 12).
 
     Args:
         arm: a :class:`planner.robots.PlanarArm`; only its kinematic Functions are used.
         path: the desired end-effector path (m).
         gains: resolved gains.
         obstacles: per obstacle (vertices (k, 2), velocity (2,)) in the problem's unit.
-        metric, j_min, band: the clearance measure and threshold (see
-            :class:`planner.problem.AvoidanceSpec`); ``avoid=False`` disables the channels
-            (the clearance is still computed, for the record).
+        metric, j_min, band, law, margin: the clearance measure, its threshold, and how the
+            avoidance acts (see :class:`planner.problem.AvoidanceSpec` and
+            :class:`AvoidancePolicy`); ``avoid=False`` disables the channels (the clearance
+            is still computed, for the record).
         scale: metres per problem length unit.
         functions: optional replacements for the (kinematics, law) Functions, e.g. compiled
             ones (:mod:`planner.compiled`); they must have the same signatures.
@@ -569,18 +898,29 @@ class ConfigurationController:
     def __init__(self, arm, path: LinePath, gains: Gains, *,
                  obstacles: Sequence[tuple[FloatArray, FloatArray]] = (),
                  metric: str = "describing", j_min: float = 0.05, band: float = 0.25,
-                 avoid: bool = True, scale: float = 1.0,
+                 law: str = "nullspace", margin: float = 0.2, avoid: bool = True,
+                 scale: float = 1.0,
                  functions: tuple[ca.Function, ca.Function] | None = None) -> None:
         self.n, self.k = arm.n, len(obstacles)
         self.scale = scale
         self.clearance = (ClearanceEvaluator(obstacles, metric, scale, arm.n,
                                              arm.vertices_per_link) if obstacles else None)
-        self.tasks = [TrackingTask(path, gains), SelfMotionDamping(gains)]
-        if avoid and obstacles:
+        self.policy = AvoidancePolicy(law, j_min, margin, gains.regularisation,
+                                      gains.floor_time)
+        avoiding = bool(avoid and obstacles)
+        links = [i for i in range(arm.n) for _ in range(self.k)]
+        velocities = [np.asarray(u, float) * scale for _ in range(arm.n) for _, u in obstacles]
+        self.tasks = [TrackingTask(path, gains, self.policy if avoiding else None,
+                                   links=links if avoiding else (), velocities=velocities),
+                      SelfMotionDamping(gains)]
+        if avoiding:
             centroids = [np.mean(np.asarray(v, float), axis=0) * scale for v, _ in obstacles]
             motion = [(c, np.asarray(u, float) * scale)
                       for c, (_, u) in zip(centroids, obstacles, strict=True)]
-            self.tasks.append(AvoidanceChannels(arm.n, motion, j_min, band, gains))
+            self.tasks.append(AvoidanceChannels(arm.n, motion, self.policy, band, gains))
+            if law != "paper":
+                self.tasks += [SelfMotionClearance(arm.n, motion, self.policy, gains),
+                               ClearanceFloor(arm.n, motion, self.policy, gains)]
         self.pairs = max(self.n * self.k, 1)
         kin_f, law_f = functions or (kinematics_function(arm),
                                      control_law(arm, self.tasks, self.pairs))
@@ -603,10 +943,12 @@ class ConfigurationController:
             args[6][:] = clearance.link_points.reshape(-1, 2).T  # column-major (pairs x 2)
             args[7][:] = clearance.directions.reshape(-1, 2).T
             args[8][:] = clearance.located.ravel()
+            args[9][:] = clearance.slopes.ravel()
         res = dict(zip(self._outputs, self._law(), strict=True))
         self.state = res["state_next"].copy()
         parts = {name.removeprefix("torque_"): res[name].copy() for name in self._outputs
                  if name.startswith("torque_")}
         forces = res["avoidance_forces"].copy()[: self.n * self.k].reshape(self.n, self.k)
         return ControlOutput(res["tau"].copy(), parts, clearance, res["desired"].copy(),
-                             round(float(res["active"][0])), forces, kin)
+                             round(float(res["active"][0])), forces, kin,
+                             float(res["yielding"][0]))

@@ -48,6 +48,7 @@ __all__ = [
 
 UNITS: dict[str, float] = {"m": 1.0, "mm": 1e-3}
 METRICS = ("describing", "l1", "distance")
+LAWS = ("nullspace", "paper")  # planner.control.LAWS
 PROFILES = ("linear", "quintic")
 
 
@@ -103,12 +104,20 @@ class AvoidanceSpec:
     "l1" (the repaired LP, a length) or "distance" (Euclidean D of eq. 23, a length).
     ``band``: the channel's force fades in over the last ``band * j_min`` below j_min, so the
     torque is continuous when a pair crosses J = j_min (no chatter).
+    ``law``: "nullspace" (default) sends the avoidance through the null space of Je, so the
+    redundancy, not the end effector, gives way, and keeps the measure above its floor;
+    "paper" is eq. 12 as printed, T = Je^T F + Jc^T Fc (see
+    :class:`planner.control.AvoidancePolicy`).
+    ``margin``: the stated floor, (1 - margin) j_min: how far below j_min the "nullspace" law
+    lets the measure fall (the "paper" law has no floor).
     """
 
     enabled: bool = True
     metric: str = "describing"
     j_min: float = 0.05
     band: float = 0.25
+    law: str = "nullspace"
+    margin: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -128,6 +137,8 @@ class ControlSpec:
     null_damping: float = 20.0  # 1/s: self-motion damping B = null_damping * m * l^2
     avoidance_gain: float = 2.0  # Kp_c(0) = avoidance_gain * M * w^2 * R / 10 (N at J = 0)
     avoidance_damping: float = 1.0  # Kv_c(0) = avoidance_damping * 2 M w (N s/m)
+    floor_damping: float = 2.0  # K_b = floor_damping * Kv(0): the clearance floor's damper
+    clearance_damping: float = 0.03  # K_n = clearance_damping * Kv(0): the self-motion's brake
 
 
 @dataclass(frozen=True)
@@ -353,7 +364,11 @@ def _avoidance(r: _Reader) -> AvoidanceSpec:
         metric=r.string("metric", "describing", choices=METRICS),
         j_min=r.number("j_min", AvoidanceSpec.j_min, low=0.0, strict=True),
         band=r.number("band", AvoidanceSpec.band, low=0.0, strict=True),
+        law=r.string("law", AvoidanceSpec.law, choices=LAWS),
+        margin=r.number("margin", AvoidanceSpec.margin, low=0.0, strict=True),
     )
+    if spec.margin >= 1.0:
+        raise r.fail("margin", f"must be in (0, 1), got {spec.margin:g}")
     if spec.metric == "describing" and spec.j_min >= 2.0:
         raise r.fail("j_min", "the paper's J never exceeds 2: j_min must be < 2")
     if spec.band > 1.0:

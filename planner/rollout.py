@@ -75,7 +75,7 @@ def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = N
     return ConfigurationController(
         arm, path, gains,
         obstacles=[(np.asarray(o.vertices), np.asarray(o.velocity)) for o in problem.obstacles],
-        metric=av.metric, j_min=av.j_min, band=av.band,
+        metric=av.metric, j_min=av.j_min, band=av.band, law=av.law, margin=av.margin,
         avoid=av.enabled if avoid is None else avoid, scale=s, functions=functions,
     )
 
@@ -95,6 +95,10 @@ class Summary:
     setup: float  # s of wall before the first sample (arm, controller, engine Functions)
     status: str
     engine: str  # the engine that ran ("auto" resolved)
+    gave_way: float = 0.0  # s during which the avoidance moved the end effector (yielding > 0)
+    gave_way_from: float | None = None  # s, the first such sample
+    min_ratio: float = math.inf  # min J / J_min
+    floor: float = 0.0  # the law's stated floor of min J (0: the paper's law states none)
 
 
 @dataclass(frozen=True)
@@ -106,6 +110,10 @@ class Trajectory:
     never: without obstacles it is +inf). ``clearance`` is the geometric minimum Euclidean
     distance between any link and obstacle, ``active`` the number of active avoidance channels.
     ``status`` is "completed", "diverged" or "interrupted", with ``message`` saying where.
+    ``yielding`` (0 to 1) says, per sample, how far the avoidance was allowed to move the end
+    effector: 0 while the "nullspace" law leaves the task alone, rising to 1 where it gives the
+    task up to keep the floor (under the "paper" law, 1 whenever a channel is active: eq. 12
+    lets every avoidance force reach the end effector).
     ``wall_time`` is the whole :func:`rollout` call (s), ``setup_time`` the part of it before
     the first sample (building arm, controller and the engine's Functions: cached per problem
     and process, so mostly a first run's cost), ``engine`` the engine that ran.
@@ -127,6 +135,7 @@ class Trajectory:
     setup_time: float = 0.0
     engine: str = "plain"
     link_vertices: FloatArray = field(default_factory=lambda: np.zeros(0), repr=False)
+    yielding: FloatArray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def n(self) -> int:
@@ -150,6 +159,10 @@ class Trajectory:
         err = self.error
         late = err[self.t >= settle] if np.any(self.t >= settle) else err
         hits = np.flatnonzero(self.clearance <= 0.0)
+        av = self.problem.avoidance
+        on = av.enabled and bool(self.problem.obstacles)
+        gave = np.flatnonzero(self.yielding > 0.0) if self.yielding.size else np.zeros(0, int)
+        dt = float(self.t[1] - self.t[0]) if self.t.size > 1 else 0.0
         return Summary(
             min_j=float(np.min(self.J)) if self.J.size else math.inf,
             min_clearance=float(np.min(self.clearance)) if self.clearance.size else math.inf,
@@ -159,17 +172,20 @@ class Trajectory:
             max_error=float(np.max(late)) if late.size else 0.0,
             simulated=float(self.t[-1]) if self.t.size else 0.0,
             wall=self.wall_time, setup=self.setup_time, status=self.status, engine=self.engine,
+            gave_way=gave.size * dt, gave_way_from=float(self.t[gave[0]]) if gave.size else None,
+            min_ratio=float(np.min(self.J)) / av.j_min if self.J.size else math.inf,
+            floor=(1.0 - av.margin) if on and av.law != "paper" else 0.0,
         )
 
     def columns(self) -> list[str]:
         n = self.n
         return (["t"] + [f"q{i + 1}" for i in range(n)] + [f"dq{i + 1}" for i in range(n)]
                 + [f"tau{i + 1}" for i in range(n)]
-                + ["x", "y", "x_d", "y_d", "J", "clearance", "active"])
+                + ["x", "y", "x_d", "y_d", "J", "clearance", "yielding", "active"])
 
     def rows(self) -> FloatArray:
         return np.column_stack([self.t, self.q, self.dq, self.tau, self.x, self.x_d, self.J,
-                                self.clearance, self.active])
+                                self.clearance, self.yielding, self.active])
 
     def to_csv(self, path: str | Path) -> Path:
         """Write the CSV atomically (a temporary file moved into place); returns the path."""
@@ -285,13 +301,15 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                 break
             out = fused(x, t, dt, controller.state) if fused is not None else None
             if out is not None and np.all(out[6] <= 1.0):
-                x_next, state_next, tau, desired, active, values, _, ee, verts = out
+                x_next, state_next, tau, desired, active, values, _, ee, verts, yld = out
+                yld = float(yld[()]) if np.ndim(yld) == 0 else float(np.ravel(yld)[0])
                 controller.state = state_next.copy()
                 j_min, vertices = float(values.min()), verts.reshape(n, -1, 2)
             else:  # the plain path; also redoes a fused sample whose certificate failed
                 step = controller.step(t, x[:n], x[n:], dt)
                 tau, desired, active, ee = step.torque, step.desired, step.active, \
                     step.kinematics.end_effector
+                yld = step.yielding
                 vertices = step.kinematics.vertices
                 j_min = float(np.min(step.clearance.values)) if step.clearance is not None \
                     else math.inf
@@ -300,7 +318,8 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                 status = "diverged"
                 message = f"the torque became non-finite at t = {t:.4f} s (sample {k})"
                 break
-            rec.add(t, x, tau, ee / s, np.asarray(desired) / s, j_min, active, vertices / s)
+            rec.add(t, x, tau, ee / s, np.asarray(desired) / s, j_min, active, vertices / s,
+                    yld)
             if k < total:
                 x = np.array(x_next, dtype=float)
             k += 1
@@ -313,11 +332,12 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
 
 def _record_block(rec, outs, x, count, k, dt, s, n, controller):
     """Record ``count`` accepted samples of a horizon call; returns (state, next sample)."""
-    x_next, state_next, tau, desired, active, values, _, ee, verts = outs
+    x_next, state_next, tau, desired, active, values, _, ee, verts, yld = outs
     states = np.vstack([x[None], x_next[: count - 1]])
     rec.add_block(np.arange(k, k + count) * dt, states, tau[:count], ee[:count] / s,
                   desired[:count] / s, values[:count].min(axis=1), active[:count],
-                  verts.reshape(-1, n, verts.shape[0] // (n * x_next.shape[0]), 2)[:count] / s)
+                  verts.reshape(-1, n, verts.shape[0] // (n * x_next.shape[0]), 2)[:count] / s,
+                  np.reshape(yld, (-1,))[:count])
     controller.state = state_next[count - 1].copy()
     return x_next[count - 1].copy(), k + count
 
@@ -336,10 +356,12 @@ class _Recorder:
         self.j = np.zeros(rows)
         self.active = np.zeros(rows, dtype=np.int64)
         self.vertices = np.zeros((rows, n, v, 2))
+        self.yielding = np.zeros(rows)
 
-    def add(self, t, x, tau, ee, xd, j, active, vertices) -> None:
+    def add(self, t, x, tau, ee, xd, j, active, vertices, yielding) -> None:
         k = self.count
         self.t[k], self.x[k], self.tau[k], self.ee[k], self.xd[k] = t, x, tau, ee, xd
+        self.yielding[k] = yielding
         self.j[k], self.active[k], self.vertices[k] = j, round(float(np.ravel(active)[0])), \
             vertices
         self.count += 1
@@ -347,10 +369,11 @@ class _Recorder:
     def setup(self, engine: str, seconds: float) -> None:
         self.engine, self.setup_time = engine, seconds
 
-    def add_block(self, t, x, tau, ee, xd, j, active, vertices) -> None:
+    def add_block(self, t, x, tau, ee, xd, j, active, vertices, yielding) -> None:
         k, c = self.count, t.shape[0]
         sl = slice(k, k + c)
         self.t[sl], self.x[sl], self.tau[sl], self.ee[sl], self.xd[sl] = t, x, tau, ee, xd
+        self.yielding[sl] = yielding
         self.j[sl], self.vertices[sl] = j, vertices
         self.active[sl] = np.rint(np.reshape(active, (c, -1))[:, 0]).astype(np.int64)
         self.count += c
@@ -369,6 +392,7 @@ class _Recorder:
             J=self.j[:k].copy(), clearance=clearance, active=self.active[:k].copy(),
             status=status, message=message, wall_time=time.perf_counter() - start_wall,
             setup_time=self.setup_time, engine=self.engine, link_vertices=verts,
+            yielding=self.yielding[:k].copy(),
         )
 
 

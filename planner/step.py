@@ -84,12 +84,18 @@ class FusedStep:
         self._warm = Buffered(self.warm_loop)
         self.block = self.functions[3].size_in(1)[1] if len(self.functions) > 3 else 0
         self._horizon = Buffered(self.functions[3]) if self.block else None
-        self.workspace = DescribingWorkspace(clr.form)
+        # The controller's own workspace, under the key its plain path uses: a sample this
+        # step cannot certify is redone by that path (the rollout calls controller.step), which
+        # then starts from the same bases and daqp states as the plain engine would have, so
+        # that the engines stay one trajectory (they parted by 0.3 rad when the redo ran on a
+        # cold workspace of its own).
+        self.workspace = clr.workspace if clr.workspace is not None else \
+            DescribingWorkspace(clr.form)
         self._hess = _REG * np.eye(4)
         self._g = np.array([0.0, 0.0, -1.0, -1.0])
         self._z = self._loop.args[4].reshape(self.pairs, 4)
         self._lam = self._loop.args[5].reshape(self.pairs, 4 + self.m)
-        self._key = ("fused", self.pairs, self.m)
+        self._key = (n, nk, v, kmax, 2, clr.form)  # planner.describing._Batch.key
 
     def _build(self, arm, controller, compiled: bool, block: int) -> tuple[ca.Function, ...]:
         clr = controller.clearance
@@ -120,12 +126,12 @@ class FusedStep:
                                                                                    1)
             law = controller.law(q=q, qd=qd, t=t, dt=dt, state=state, values=values,
                                  points=(link * scale).T, directions=directions.T,
-                                 located=located)
+                                 located=located, slopes=norm.T / scale)
             # Without the plant (a controller for a real robot) x_next is x itself.
             x_next = arm.functions.step(x, law["tau"], dt) if self.plant else x
             return [x_next, law["state_next"], law["tau"], law["desired"], law["active"],
                     values, score, arm.functions.joint_positions(q)[:, -1],
-                    arm.functions.link_vertices(q)]
+                    arm.functions.link_vertices(q), law["yielding"]]
 
         z = ca.SX.sym("z", 4, self.pairs)
         lam = ca.SX.sym("lam", 4 + self.m, self.pairs)
@@ -134,7 +140,7 @@ class FusedStep:
             "closed_loop", [x, t, dt, state, z, lam, sc], sample_outputs(z, lam, sc, finish),
             ["x", "t", "dt", "state", "z", "lam", "scale"],
             ["x_next", "state_next", "tau", "desired", "active", "values", "score", "ee",
-             "vertices"], {"cse": True})
+             "vertices", "yielding"], {"cse": True})
 
         # The warm sample: every pair's LP re-solved on its last basis inside the Function;
         # its multipliers are exact, so the certificate needs no one-weight stand-ins.
@@ -159,7 +165,7 @@ class FusedStep:
             finite = all_finite(outs[0], outs[2])
             sample = ca.Function(
                 "warm_sample", [x, t, dt, state, basis],
-                [*outs[:9], ca.logic_and(accepted, finite)],
+                [*outs[:10], ca.logic_and(accepted, finite)],
                 ["x", "t", "dt", "state", "basis"], [*closed_loop.name_out(), "accepted"],
                 {"cse": True})
             acc = sample.mapaccum("horizon_samples", block, [0, 3], [0, 1])
@@ -184,10 +190,10 @@ class FusedStep:
             args[0][:], args[1][...], args[2][...], args[3][:] = x, t, dt, state
             args[4].reshape(-1)[:] = ws.basis.reshape(-1)
             out = self._warm()
-            if out[9][()] > 0.5:
+            if out[10][()] > 0.5:
                 ws.stats["vertex"] += self.pairs
-                return out[:9]
-            ok, z, lam = out[10:]
+                return out[:10]
+            ok, z, lam = out[11:]
             todo = np.flatnonzero(np.ravel(ok) < 0.5)
             self._z[:] = z.reshape(self.pairs, 4)
             self._lam[:] = lam.reshape(self.pairs, 4 + self.m)
@@ -216,10 +222,10 @@ class FusedStep:
         args[1].reshape(-1)[:] = np.arange(k0, k0 + self.block) * dt  # k dt, as the loop
         args[4].reshape(-1)[:] = ws.basis.reshape(-1)
         out = self._horizon()
-        bad = np.flatnonzero(out[9] < 0.5)
+        bad = np.flatnonzero(out[10] < 0.5)
         count = int(bad[0]) if bad.size else self.block
         ws.stats["vertex"] += count * self.pairs
-        return count, out[:9]
+        return count, out[:10]
 
     def solve(self, x: np.ndarray, t: float, dt: float, state: np.ndarray, todo) -> list:
         """The sample with the pairs ``todo`` solved by daqp (the rest keep ``_z``, ``_lam``)."""
