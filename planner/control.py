@@ -555,25 +555,45 @@ class _Pair:
     direction: ca.SX  # (p, 1) unit n, away from the obstacle
     row: ca.SX  # (n, 1) a^T = Jc^T n: the critical point's Jacobian along n
     speed: ca.SX  # n . (Jc qd - v_obstacle), m/s away from the obstacle (eq. 29: -de_c)
-    kept: list  # the direction to remember for the next sample
+    kept: list  # what to remember for the next sample (``_PairTask.memory`` numbers)
 
 
 def _pair(s: LawSymbols, policy: AvoidancePolicy, p: int, link: int, memory, centroid,
           velocity, point_jacobian) -> _Pair:
-    """Pair p's direction n (the LP's where the pair is clear of contact, else the last one
-    kept in ``memory``, else from the obstacle's centroid), Jacobian row and speed."""
+    """Pair p's critical point, direction n, Jacobian row and speed.
+
+    Clear of contact they are the LP's. In contact (J = 0) the LP's optimum is a whole face
+    (every point of the overlap is a critical point, every w of a cone a direction), so which
+    one a solver returns depends on rounding and on its warm start, and two engines would
+    part there: the pair then keeps its last direction and its last critical point, held in
+    the link's frame (``memory``: direction, then the point's fraction along the link axis
+    and, in the plane, its offset across it). With no memory, the direction points from the
+    obstacle's centroid.
+    """
     dim = s.points.shape[1]
-    x_c = s.points[p, :].T
+    mem_dir, alpha, offset = memory[:dim], memory[dim], memory[dim + 1]
+    start, end = s.joints[link, :].T, s.joints[link + 1, :].T
+    axis = end - start
+    length2 = ca.fmax(ca.dot(axis, axis), 1e-30)
+    across = ca.vertcat(-axis[1], axis[0]) / ca.sqrt(length2) if dim == 2 else ca.DM.zeros(dim)
+    lp_point = s.points[p, :].T
+    clear = ca.logic_and(s.values[p] > policy.contact, s.located[p] > 0)
+    has_mem = ca.norm_2(mem_dir) > 0
+    held = start + alpha * axis + offset * across
+    x_c = ca.if_else(ca.logic_or(clear, ca.logic_not(has_mem)), lp_point, held)
     d = s.directions[p, :].T
     away = x_c - (ca.DM(centroid) + s.t * ca.DM(velocity))
     away = away / ca.fmax(ca.norm_2(away), 1e-12)
-    has_d = ca.logic_and(ca.norm_2(d) > 0, s.values[p] > policy.contact)
-    has_mem = ca.norm_2(memory) > 0
-    n_dir = ca.if_else(has_d, d, ca.if_else(has_mem, memory, away))
-    kept = ca.if_else(has_d, d, memory)
+    has_d = ca.logic_and(ca.norm_2(d) > 0, clear)
+    n_dir = ca.if_else(has_d, d, ca.if_else(has_mem, mem_dir, away))
+    rel = lp_point - start
+    kept_dir = ca.if_else(has_d, d, mem_dir)
+    kept = [kept_dir[k] for k in range(dim)] + [
+        ca.if_else(has_d, ca.dot(rel, axis) / length2, alpha),
+        ca.if_else(has_d, ca.dot(rel, across), offset)]
     jc = point_jacobian(s.joints, link, x_c)
     return _Pair(s.values[p], n_dir, jc.T @ n_dir, ca.dot(n_dir, jc @ s.qd - ca.DM(velocity)),
-                 [kept[k] for k in range(dim)])
+                 kept)
 
 
 class _PairTask:
@@ -585,6 +605,7 @@ class _PairTask:
         self.dim = int(np.asarray(obstacles[0][0]).size) if obstacles else 2
         self.point_jacobian = point_jacobian or planar_point_jacobian
         self.j_min = policy.j_min
+        self.memory = self.dim + 2  # per pair: last direction, last critical point (_pair)
 
     @property
     def pairs(self) -> int:
@@ -605,8 +626,9 @@ class AvoidanceChannels(_PairTask):
     n, away from the obstacle, towards J_min; ``policy`` says how its torque Jc^T n F_c
     reaches the joints: summed as it is (eq. 12) or, under the "nullspace" law, through the
     null space of Je only (the channel asks for J_min, softly; what the end effector gives
-    way to is the floor). States per pair: (f, Kp, Kv) of its adaptive law and the last
-    direction used (p). ``obstacles``: per obstacle (centroid at t = 0 [m], velocity [m/s]).
+    way to is the floor). States per pair: (f, Kp, Kv) of its adaptive law and the pair's
+    memory (its last direction and critical point, see ``_pair``). ``obstacles``: per
+    obstacle (centroid at t = 0 [m], velocity [m/s]).
     """
 
     name = "avoidance"
@@ -621,10 +643,10 @@ class AvoidanceChannels(_PairTask):
 
     def initial_state(self) -> FloatArray:
         g = self.gains
-        return np.tile([0.0, g.kp_c, g.kv_c] + [0.0] * self.dim, self.pairs)
+        return np.tile([0.0, g.kp_c, g.kv_c] + [0.0] * self.memory, self.pairs)
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
-        g, pol, width = self.gains, self.policy, 3 + self.dim
+        g, pol, width = self.gains, self.policy, 3 + self.memory
         leak = ca.exp(-s.dt / g.leak)
         nxt, forces, active, torques = [], [], [], []
         for p, link, centroid, velocity in self._pairs():
@@ -656,27 +678,28 @@ class SelfMotionClearance(_PairTask):
     """The homogeneous solution used for clearance (section 3.3, step 4): a velocity damper
     on each pair's approach, acting through the null space of Je only ("nullspace" law).
 
-    Within ``policy.self_motion_influence`` (12 J_min, fading in down to 9 J_min) the
-    self-motion brakes every approach: where a pair's critical point approaches at speed
-    E = -s > 0 (m/s), the torque is K_n E N a^T / (rho + eps^2), N = I - Je^T K the
-    null-space projector, a = n^T Jc the pair's row and rho = a N a^T / a a^T (0..1) how much
-    of it the null space reaches. A gentle brake (K_n = 3% of the tracking damping) that
-    starts far away, so that the redundancy has time to turn the links aside. Dividing by
+    Within ``policy.self_motion_influence`` (12 J_min; the weight rises smoothly from 0 there
+    to 1 at J_min) the self-motion brakes every approach: where a pair's critical point
+    approaches at speed E = -s > 0 (m/s), the torque is K_n E N a^T / (rho + eps^2), with
+    N = I - Je^T K the null-space projector, a = n^T Jc the pair's row and rho = a N a^T /
+    a a^T (0..1) how much of it the null space reaches. A gentle brake (K_n = 3% of the
+    tracking damping) that starts far away, so that the redundancy has time to turn the links
+    aside. Dividing by
     rho makes the push along a (kinematically) K_n E wherever the null space reaches the point
     at all, rather than weak where it reaches it through a long lever; eps = 0.1 bounds that
     gain at 100. No end-effector force (up to the projector's leak); it cannot make the end
     effector give way, so it never holds a floor: :class:`ClearanceFloor` does. States per
-    pair: the last direction used (p).
+    pair: its memory (``_pair``).
     """
 
     name = "self-motion clearance"
     EPS = 0.1
 
     def initial_state(self) -> FloatArray:
-        return np.zeros(self.dim * self.pairs)
+        return np.zeros(self.memory * self.pairs)
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
-        g, pol, dim = self.gains, self.policy, self.dim
+        g, pol, dim = self.gains, self.policy, self.memory
         k = damped_pseudo_inverse_rows(s.jacobian, pol.regularisation)
         torque = ca.SX.zeros(self.n, 1)
         nxt = []
@@ -685,7 +708,9 @@ class SelfMotionClearance(_PairTask):
                          self.point_jacobian)
             nxt += pair.kept
             excess = ca.fmin(ca.fmax(-pair.speed, 0.0), g.floor_speed)
-            w = smoothstep_weight(pair.value, pol.self_motion_influence, 0.25)
+            # From 0 at 12 J_min to 1 at J_min: weak far away, where a tie moves the critical
+            # point along a link (the l1 LP has them on links at 45 degrees) and would chatter.
+            w = smoothstep_weight(pair.value, pol.self_motion_influence, 11.0 / 12.0)
             on = ca.logic_and(w > 0, s.located[p] > 0)
             reach = pair.row - s.jacobian.T @ (k @ pair.row)  # N a^T
             rho = ca.dot(pair.row, reach) / ca.fmax(ca.dot(pair.row, pair.row), 1e-30)
@@ -714,17 +739,17 @@ class ClearanceFloor(_PairTask):
     Its torque goes through the null space while the pair's yield weight sigma_p is 0 and
     reaches the end effector as sigma_p rises to 1 (:meth:`AvoidancePolicy.pair_yield`):
     where the redundancy cannot hold the floor, the end effector gives way. ``yielding``
-    reports the largest sigma_p of a pair the floor pushes. States per pair: the last
-    direction used (p) and f_b.
+    reports the largest sigma_p of a pair the floor pushes. States per pair: its memory
+    (``_pair``) and f_b.
     """
 
     name = "clearance floor"
 
     def initial_state(self) -> FloatArray:
-        return np.zeros((self.dim + 1) * self.pairs)
+        return np.zeros((self.memory + 1) * self.pairs)
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
-        g, pol, dim = self.gains, self.policy, self.dim
+        g, pol, dim = self.gains, self.policy, self.memory
         width = dim + 1
         leak = ca.exp(-s.dt / g.leak)
         nxt, torques, sigmas, forces, yields = [], [], [], [], []

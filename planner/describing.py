@@ -461,6 +461,7 @@ class DescribingWorkspace:
 
     form: str = "paper"
     _models: dict[int, Any] = field(default_factory=dict, repr=False)
+    _last: dict[int, Any] = field(default_factory=dict, repr=False)
     _key: tuple[Any, ...] | None = field(default=None, repr=False)
     basis: NDArray[np.float64] | None = field(default=None, repr=False)
     """(pairs, p + 2, p + 2 + m) signed one-hot basis rows (see :func:`basis_from_solution`);
@@ -472,14 +473,29 @@ class DescribingWorkspace:
         """Forget everything if the problem shape changed (``key``)."""
         if self._key != key:
             self._models.clear()
+            self._last.clear()
             self._key = key
             self.basis = np.zeros((pairs, n, n + rows))
 
     def solve(self, pair, hess, g, a, bu, bl, key):
-        """daqp on one pair's dual, warm started from its last solve; updates the basis."""
+        """daqp on one pair's dual, warm started from its last solve; updates the basis.
+
+        The same pair asked again with bit-identical data gets the same answer back without a
+        second solve: a sample that one engine could not certify and another path redoes
+        must see what the first saw, not a re-solve from a warm start the other engines never
+        had (at a degenerate optimum, a contact, the two differ and the engines would part).
+        """
         if self._key != key:  # a caller that did not reset(): no bases kept
             self._models.clear()
+            self._last.clear()
             self._key, self.basis = key, None
+        data = (a.tobytes(), bu.tobytes(), bl.tobytes())
+        last = self._last.get(pair)
+        if last is not None and last[0] == data:
+            if self.basis is not None and pair < self.basis.shape[0]:
+                self.basis[pair] = last[2]
+            x, f, flag, info = last[1]
+            return x.copy(), f, flag, {**info, "lam": info["lam"].copy()}
         model = self._models.get(pair)
         if model is None:
             model = daqp.Model()
@@ -494,6 +510,10 @@ class DescribingWorkspace:
             ok = out[2] >= 1
             basis_from_solution(out[0] if ok else None, out[3]["lam"] if ok else None, a, bu,
                                 bl, self.basis[pair])
+        kept = (np.array(out[0], copy=True), out[1], out[2],
+                {**out[3], "lam": np.array(out[3]["lam"], copy=True)})
+        self._last[pair] = (data, kept, None if self.basis is None or pair >= self.basis.shape[0]
+                            else self.basis[pair].copy())
         return out
 
 
