@@ -47,6 +47,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import casadi as ca
 import numpy as np
@@ -363,7 +364,11 @@ class TrackingTask:
 
     def initial_state(self) -> FloatArray:
         g = self.gains
-        return np.array([0.0, g.kp, g.kv, g.kj] * self.dimension)
+        return np.r_[[0.0, g.kp, g.kv, g.kj] * self.dimension, np.zeros(self._held())]
+
+    def _held(self) -> int:
+        """How many held yield weights the task keeps (one per pair, nullspace law)."""
+        return len(self.links) if self.policy is not None and self.policy.law != "paper" else 0
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
         g = self.gains
@@ -385,8 +390,11 @@ class TrackingTask:
         force = ca.vertcat(*forces)
         torque = s.jacobian.T @ force
         if yielding:
-            torque = self.policy.relieve(s, torque, self.links, self.velocities,
-                                         self.point_jacobian)
+            base = 4 * self.dimension
+            torque, held = self.policy.relieve(
+                s, torque, self.links, self.velocities, self.point_jacobian,
+                [state[base + p] for p in range(len(self.links))])
+            nxt.extend(held)
         return TaskTerm(torque, ca.vertcat(*nxt), {"desired": x_d, "tracking_force": force})
 
 
@@ -455,6 +463,7 @@ class AvoidancePolicy:
     margin: float
     regularisation: float
     floor_time: float = 0.05
+    HOLD: ClassVar[float] = 0.05  # s, see pair_yield
 
     def __post_init__(self) -> None:
         if self.law not in LAWS:
@@ -503,33 +512,45 @@ class AvoidancePolicy:
         rate = ca.if_else(value >= self.wall, tau, 0.1 * tau)
         return (value - self.wall) / (ca.fmax(slope, 1e-12) * rate)
 
-    def pair_yield(self, value, slope, speed):
-        """sigma_p: the depth's yield weight, or more where the point approaches faster than
-        allowed (``speed`` away from the obstacle, m/s): at twice the allowed speed the floor
-        is released from the projection entirely, for the null space is not stopping it."""
+    def pair_yield(self, value, slope, speed, held, dt):
+        """(sigma_p, held'): the depth's yield weight, or more where the point approaches
+        faster than allowed (``speed`` away from the obstacle, m/s), by as much as the speed
+        allowed at J_min: then the floor is released from the projection, for the null space
+        is not stopping the point. That second part is held (``held``, a state of the task
+        that uses it): it rises at once and decays with time constant ``HOLD`` s, because a
+        weight that followed the speed from sample to sample switched the projection on and
+        off at 1 kHz, a limit cycle that grew to 10^4 N m on a light last link (measured).
+        """
         allowed = self.allowed_speed(value, slope)
-        over = (-speed - allowed) / ca.fmax(allowed, 1e-12)
-        return ca.fmax(self.yield_weight(value), _unit_step(over))
+        reference = (self.j_min - self.wall) / (ca.fmax(slope, 1e-12) * self.floor_time)
+        rate = _unit_step((-speed - allowed) / reference)
+        decayed = held * ca.exp(-dt / self.HOLD)
+        held = ca.fmax(rate, ca.if_else(decayed > 0.01, decayed, 0.0))  # ends, not fades
+        return ca.fmax(self.yield_weight(value), held), held
 
     def relieve(self, s: LawSymbols, torque, links: Sequence[int], velocities: Sequence,
-                point_jacobian):
-        """``torque`` less, for each pair p giving way, sigma_p times its push inwards.
+                point_jacobian, held):
+        """(``torque`` less, for each pair p giving way, sigma_p times its push inwards;
+        the pairs' next held yield weights, see :meth:`pair_yield`).
 
         With a_p = n_p^T Jc_p the pair's row, the torque's generalised force on the pair's
         coordinate is F_p = a_p T / (a_p a_p^T); where it is negative (towards the obstacle)
         sigma_p a_p^T F_p is removed, pair after pair. Kinematic, like :meth:`route`.
         """
         lam2 = self.regularisation**2
+        held_next = []
         for p, link in enumerate(links):
             value, d = s.values[p], s.directions[p, :].T
             valid = ca.logic_and(ca.logic_and(ca.norm_2(d) > 0, value > self.contact),
                                  s.located[p] > 0)
             row = point_jacobian(s.joints, link, s.points[p, :].T).T @ d  # a_p^T (n, 1)
             speed = ca.dot(row, s.qd) - ca.dot(d, ca.DM(velocities[p]))
-            sigma = ca.if_else(valid, self.pair_yield(value, s.slopes[p], speed), 0.0)
+            sigma, kept = self.pair_yield(value, s.slopes[p], speed, held[p], s.dt)
+            sigma = ca.if_else(valid, sigma, 0.0)
+            held_next.append(ca.if_else(valid, kept, held[p]))
             push = ca.dot(row, torque) / (ca.dot(row, row) + lam2)
             torque = torque - sigma * ca.fmin(push, 0.0) * row
-        return torque
+        return torque, held_next
 
     def route(self, s: LawSymbols, torques: Sequence, sigmas: Sequence):
         """The joint torque of per-pair avoidance torques t_p = Jc_p^T n_p F_p (n, 1 each).
@@ -555,6 +576,7 @@ class _Pair:
     direction: ca.SX  # (p, 1) unit n, away from the obstacle
     row: ca.SX  # (n, 1) a^T = Jc^T n: the critical point's Jacobian along n
     speed: ca.SX  # n . (Jc qd - v_obstacle), m/s away from the obstacle (eq. 29: -de_c)
+    slope: ca.SX  # |dv/dx| along n, the measure's units per m
     kept: list  # what to remember for the next sample (``_PairTask.memory`` numbers)
 
 
@@ -565,13 +587,14 @@ def _pair(s: LawSymbols, policy: AvoidancePolicy, p: int, link: int, memory, cen
     Clear of contact they are the LP's. In contact (J = 0) the LP's optimum is a whole face
     (every point of the overlap is a critical point, every w of a cone a direction), so which
     one a solver returns depends on rounding and on its warm start, and two engines would
-    part there: the pair then keeps its last direction and its last critical point, held in
-    the link's frame (``memory``: direction, then the point's fraction along the link axis
-    and, in the plane, its offset across it). With no memory, the direction points from the
-    obstacle's centroid.
+    part there: the pair then keeps its last direction, slope and critical point, held in the
+    link's frame (``memory``: direction, then the point's fraction along the link axis and, in
+    the plane, its offset across it, then the slope). With no memory, the direction points
+    from the obstacle's centroid.
     """
     dim = s.points.shape[1]
     mem_dir, alpha, offset = memory[:dim], memory[dim], memory[dim + 1]
+    mem_slope = memory[dim + 2]
     start, end = s.joints[link, :].T, s.joints[link + 1, :].T
     axis = end - start
     length2 = ca.fmax(ca.dot(axis, axis), 1e-30)
@@ -588,12 +611,13 @@ def _pair(s: LawSymbols, policy: AvoidancePolicy, p: int, link: int, memory, cen
     n_dir = ca.if_else(has_d, d, ca.if_else(has_mem, mem_dir, away))
     rel = lp_point - start
     kept_dir = ca.if_else(has_d, d, mem_dir)
+    slope = ca.if_else(has_d, s.slopes[p], mem_slope)
     kept = [kept_dir[k] for k in range(dim)] + [
         ca.if_else(has_d, ca.dot(rel, axis) / length2, alpha),
-        ca.if_else(has_d, ca.dot(rel, across), offset)]
+        ca.if_else(has_d, ca.dot(rel, across), offset), slope]
     jc = point_jacobian(s.joints, link, x_c)
     return _Pair(s.values[p], n_dir, jc.T @ n_dir, ca.dot(n_dir, jc @ s.qd - ca.DM(velocity)),
-                 kept)
+                 slope, kept)
 
 
 class _PairTask:
@@ -605,7 +629,7 @@ class _PairTask:
         self.dim = int(np.asarray(obstacles[0][0]).size) if obstacles else 2
         self.point_jacobian = point_jacobian or planar_point_jacobian
         self.j_min = policy.j_min
-        self.memory = self.dim + 2  # per pair: last direction, last critical point (_pair)
+        self.memory = self.dim + 3  # per pair: last direction, critical point, slope (_pair)
 
     @property
     def pairs(self) -> int:
@@ -740,35 +764,37 @@ class ClearanceFloor(_PairTask):
     reaches the end effector as sigma_p rises to 1 (:meth:`AvoidancePolicy.pair_yield`):
     where the redundancy cannot hold the floor, the end effector gives way. ``yielding``
     reports the largest sigma_p of a pair the floor pushes. States per pair: its memory
-    (``_pair``) and f_b.
+    (``_pair``), f_b and the held part of sigma_p.
     """
 
     name = "clearance floor"
 
     def initial_state(self) -> FloatArray:
-        return np.zeros((self.memory + 1) * self.pairs)
+        return np.zeros((self.memory + 2) * self.pairs)
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
         g, pol, dim = self.gains, self.policy, self.memory
-        width = dim + 1
+        width = dim + 2
         leak = ca.exp(-s.dt / g.leak)
         nxt, torques, sigmas, forces, yields = [], [], [], [], []
         for p, link, centroid, velocity in self._pairs():
             integral = state[width * p + dim]
             pair = _pair(s, pol, p, link, state[width * p : width * p + dim], centroid,
                          velocity, self.point_jacobian)
-            allowed = pol.allowed_speed(pair.value, s.slopes[p])
+            allowed = pol.allowed_speed(pair.value, pair.slope)
             excess = ca.fmin(ca.fmax(-allowed - pair.speed, 0.0), g.floor_speed)
             w = smoothstep_weight(pair.value, pol.influence, 0.25)
             on = ca.logic_and(w > 0, s.located[p] > 0)
             grown = integral + s.dt * g.floor_integral * g.kb * excess
             force = ca.if_else(on, w * (g.kb * excess + integral), 0.0)
-            sigma = pol.pair_yield(pair.value, s.slopes[p], pair.speed)
+            sigma, held = pol.pair_yield(pair.value, pair.slope, pair.speed,
+                                         state[width * p + dim + 1], s.dt)
             torques.append(pair.row * force)
             sigmas.append(sigma)
             yields.append(ca.if_else(force > 0, sigma, 0.0))
             forces.append(force)
-            nxt += [*pair.kept, ca.if_else(ca.logic_and(on, excess > 0), grown, integral * leak)]
+            nxt += [*pair.kept, ca.if_else(ca.logic_and(on, excess > 0), grown, integral * leak),
+                    held]
         return TaskTerm(pol.route(s, torques, sigmas), ca.vertcat(*nxt),
                         {"floor_forces": ca.vertcat(*forces),
                          "yielding": ca.mmax(ca.vertcat(*yields)) if yields else ca.DM(0.0)})

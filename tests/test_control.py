@@ -10,6 +10,7 @@ import pytest
 
 import planner.control as control
 from planner.control import (
+    AvoidancePolicy,
     ConfigurationController,
     Gains,
     LinePath,
@@ -18,6 +19,7 @@ from planner.control import (
     smoothstep_weight,
 )
 from planner.describing import describing_matrix
+from planner.errors import InputError
 from planner.problem import ControlSpec
 from planner.robots import PlanarArm
 
@@ -142,6 +144,12 @@ def test_contributions_sum_to_the_torque():
     ctl = ConfigurationController(ARM, path, GAINS, obstacles=[(box, np.zeros(2))],
                                   metric="l1", j_min=30.0, scale=1e-3)
     out = ctl.step(0.3, q, RNG.normal(size=4), 1e-3)
+    assert set(out.contributions) == {"tracking", "self_motion_damping", "avoidance",
+                                      "self_motion_clearance", "clearance_floor"}
+    assert np.allclose(sum(out.contributions.values()), out.torque, atol=1e-12)
+    paper = ConfigurationController(ARM, path, GAINS, obstacles=[(box, np.zeros(2))],
+                                    metric="l1", j_min=30.0, scale=1e-3, law="paper")
+    out = paper.step(0.3, q, RNG.normal(size=4), 1e-3)
     assert set(out.contributions) == {"tracking", "self_motion_damping", "avoidance"}
     assert np.allclose(sum(out.contributions.values()), out.torque, atol=1e-12)
 
@@ -152,3 +160,161 @@ def test_gains_scale_with_the_arms_mass_and_reach():
     long = Gains.for_arm(4.0, 4.0, ControlSpec(), 4)
     assert heavy.kp == pytest.approx(10 * light.kp) and heavy.null == pytest.approx(10 * light.null)
     assert long.kp == pytest.approx(light.kp) and long.length == pytest.approx(10 * light.length)
+
+
+# --------------------------------------------------------------------------- the two laws
+
+
+def law_inputs(ctl, q, qd, t=0.0):
+    """The law's inputs at (q, qd), as ConfigurationController.step builds them."""
+    kin = ctl.kinematics(q, qd)
+    c = ctl.clearance(kin.vertices, t)
+    return dict(q=q, qd=qd, t=t, dt=1e-3, state=ctl.state, values=c.values.ravel(),
+                points=c.link_points.reshape(-1, 2), directions=c.directions.reshape(-1, 2),
+                located=c.located.ravel().astype(float), slopes=c.slopes.ravel())
+
+
+def near_scene(law: str, gap: float):
+    """Fig. 4's pose with a box ``gap`` mm (l1) beside link 1's middle, on its outer side."""
+    q = np.array([np.pi / 4, -np.pi / 2, np.pi / 2, -np.pi / 2])
+    mid = ARM.joint_positions(q)[0:2].mean(axis=0) * 1e3
+    corner = mid + np.array([-gap / 2, gap / 2])  # link 1 runs at 45 degrees: l1 = sqrt(2) D
+    box = corner + np.array([[0.0, 0.0], [0.0, 30.0], [-30.0, 30.0], [-30.0, 0.0]])
+    path = LinePath(ARM.end_effector(q), ARM.end_effector(q), 1.0)
+    ctl = ConfigurationController(ARM, path, GAINS, obstacles=[(box, np.zeros(2))],
+                                  metric="l1", j_min=20.0, scale=1e-3, law=law)
+    return ctl, q
+
+
+TOWARDS = np.array([0.5, -0.3, 0.2, -0.4])  # link 1 turning towards the box
+
+
+@pytest.mark.parametrize("part", ["avoidance", "self_motion_clearance"])
+def test_nullspace_avoidance_leaves_the_end_effector_alone_until_the_floor(part):
+    # 19 mm l1 from the box with J_min = 20 mm: inside the threshold, above the point where
+    # the floor may start to yield (18.5 mm, halfway to the wall at 17 mm): the channel and the
+    # self-motion brake act in the null space only (they never yield).
+    ctl, q = near_scene("nullspace", 19.0)
+    out = ctl.step(0.0, q, 0.1 * TOWARDS, 1e-3)  # slowly: the floor watches, does not push
+    assert 18.5 < out.clearance.values.min() < 20.0 and out.yielding == 0.0
+    tau = out.contributions[part]
+    assert np.linalg.norm(tau) > 1e-6
+    assert np.linalg.norm(ARM.jacobian(q) @ tau) < 1e-4 * np.linalg.norm(tau)
+
+
+def test_the_floors_share_at_the_end_effector_is_its_yield_weight():
+    # Approaching 10% faster than allowed: the floor pushes, and the rate part of its yield
+    # weight releases a few percent of the projection; Je tau_b = sigma F_b Je Jc^T n.
+    ctl, q = near_scene("nullspace", 19.0)
+    out = ctl.step(0.0, q, np.zeros(4), 1e-3)
+    c = out.clearance
+    jc = ARM.link_point_jacobian(q, 0, c.link_points[0, 0])
+    row = jc.T @ c.directions[0, 0]
+    allowed = float(ctl.policy.allowed_speed(c.values[0, 0], c.slopes[0, 0]))
+    qd = -1.1 * allowed * row / (row @ row)  # the critical point approaches at 1.1 r
+    ctl, q = near_scene("nullspace", 19.0)
+    out = ctl.step(0.0, q, qd, 1e-3)
+    tau = out.contributions["clearance_floor"]
+    je = ARM.jacobian(q)
+    null_row = row - np.linalg.pinv(je) @ (je @ row)
+    force = tau @ null_row / (row @ null_row)
+    sigma = (je @ tau) @ (je @ row) / (force * (je @ row) @ (je @ row))
+    assert force > 0 and 0.0 < out.yielding < 0.1
+    assert sigma == pytest.approx(out.yielding, rel=1e-3)
+
+
+def test_the_papers_law_lets_the_avoidance_force_reach_the_end_effector():
+    ctl, q = near_scene("paper", 18.0)
+    out = ctl.step(0.0, q, TOWARDS, 1e-3)
+    tau = out.contributions["avoidance"]
+    assert out.active == 1 and out.yielding == 1.0  # eq. 12: all of it reaches the tip
+    assert np.linalg.norm(ARM.jacobian(q) @ tau) > 0.1 * np.linalg.norm(tau)
+    assert "clearance_floor" not in out.contributions
+
+
+def test_below_the_wall_the_floor_pushes_the_end_effector_too():
+    # 14.5 mm from the box: below the wall (1 - 3/4 margin) J_min = 17 mm, so the floor is
+    # released from the projection (sigma = 1): its torque is Jc^T n F_b as printed.
+    ctl, q = near_scene("nullspace", 14.5)
+    out = ctl.step(0.0, q, np.zeros(4), 1e-3)
+    assert out.clearance.values.min() < ctl.policy.wall and out.yielding == 1.0
+    tau = out.contributions["clearance_floor"]
+    assert np.linalg.norm(ARM.jacobian(q) @ tau) > 0.1 * np.linalg.norm(tau)
+    c = out.clearance
+    jc = ARM.link_point_jacobian(q, 0, c.link_points[0, 0])
+    row = jc.T @ c.directions[0, 0]
+    assert np.allclose(tau, row * (row @ tau) / (row @ row), atol=1e-9)  # along Jc^T n only
+
+
+def test_yield_weight_starts_halfway_down_the_margin_and_is_whole_at_the_wall():
+    pol = AvoidancePolicy("nullspace", 0.05, 0.2, 1e-3)
+    assert pol.floor == pytest.approx(0.04) and pol.wall == pytest.approx(0.0425)
+    j = np.linspace(0.03, 0.06, 301)
+    s = np.array([float(pol.yield_weight(v)) for v in j])
+    assert np.all(s[j >= 0.05 - 0.5 * 0.0075 + 1e-12] == 0.0) and np.all(s[j <= 0.0425] == 1.0)
+    assert np.all(np.diff(s) <= 1e-15) and np.max(np.abs(np.diff(s))) < 0.05
+
+
+def test_allowed_approach_speed_falls_to_zero_at_the_wall_and_asks_for_a_retreat_below():
+    pol = AvoidancePolicy("nullspace", 30.0, 0.2, 1e-3, floor_time=0.05)
+    slope = 1000.0  # a distance in mm: 1000 units per metre
+    above = float(pol.allowed_speed(pol.wall + 3.0, slope))
+    assert above == pytest.approx(3e-3 / 0.05)  # m/s: the rest of the margin per tau
+    assert float(pol.allowed_speed(pol.wall, slope)) == 0.0
+    assert float(pol.allowed_speed(pol.wall - 1.0, slope)) == pytest.approx(-1e-3 / 0.005)
+    # faster than twice the allowed speed: the projection is released whatever the depth
+    assert float(pol.pair_yield(pol.j_min, slope, -2.0 * float(pol.allowed_speed(
+        pol.j_min, slope)))) == 1.0
+
+
+def test_the_law_and_its_margin_are_checked():
+    with pytest.raises(InputError, match="law"):
+        AvoidancePolicy("transpose", 0.05, 0.2, 1e-3)
+    with pytest.raises(InputError, match="margin"):
+        AvoidancePolicy("nullspace", 0.05, 1.0, 1e-3)
+
+
+def test_relief_takes_out_only_the_tasks_push_towards_the_obstacle():
+    ctl, q = near_scene("nullspace", 14.5)  # below the wall: sigma = 1
+    out = ctl.step(0.0, q, np.zeros(4), 1e-3)
+    c = out.clearance
+    row = ARM.link_point_jacobian(q, 0, c.link_points[0, 0]).T @ c.directions[0, 0]
+    sym = law_inputs(ctl, q, np.zeros(4))
+    import casadi as ca
+
+    from planner.control import LawSymbols
+
+    args = {k: ca.DM(np.atleast_1d(v)) for k, v in sym.items()}
+    s = LawSymbols(args["q"], args["qd"], args["t"], args["dt"],
+                   ca.DM(ARM.joint_positions(q)), ca.DM(ARM.jacobian(q)), args["values"],
+                   ca.DM(sym["points"]), ca.DM(sym["directions"]), args["located"],
+                   args["slopes"])
+    inward, outward = -row, row + np.array([0.0, -0.2, 0.1, 0.05])  # a_p . outward > 0
+    links, vel = [0, 1, 2, 3], [np.zeros(2)] * 4
+    relieved = np.array(ctl.policy.relieve(s, ca.DM(inward), links, vel,
+                                           planar_point_jacobian)).ravel()
+    # no push inwards left, up to the damping lambda^2 / |a|^2 (1e-4 here) of the division
+    assert abs(row @ relieved) < 1e-3 * np.linalg.norm(row) ** 2
+    kept = np.array(ctl.policy.relieve(s, ca.DM(outward), links, vel,
+                                       planar_point_jacobian)).ravel()
+    assert np.allclose(kept, outward)  # pushing away: untouched
+
+
+def test_a_pair_in_contact_keeps_its_last_direction_and_critical_point():
+    # At J = 0 the LP's optimum is a face: its critical point and direction depend on how the
+    # solver got there, so two engines may return different ones. The law must not use them.
+    ctl, q = near_scene("nullspace", 18.0)
+    qd = TOWARDS
+    ctl.step(0.0, q, qd, 1e-3)  # clear of contact: the pair's memory is set
+    args = law_inputs(ctl, q, qd, 1e-3)
+    args["values"] = np.zeros_like(args["values"])
+    outs = []
+    for trial in range(2):
+        a = dict(args)
+        a["points"] = args["points"] + RNG.normal(scale=1e-3, size=args["points"].shape)
+        a["directions"] = RNG.normal(size=args["directions"].shape) * (trial + 1)
+        a["slopes"] = args["slopes"] * (1.0 + trial)
+        outs.append(ctl.law(**a))
+    for name in ("tau", "state_next"):
+        np.testing.assert_allclose(np.array(outs[0][name]), np.array(outs[1][name]),
+                                   rtol=0, atol=1e-12)

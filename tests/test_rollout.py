@@ -1,35 +1,58 @@
 """planner.rollout: the paper's scenarios end to end, checked geometrically from the CSV.
 
 Collision-freeness is judged by forward kinematics typed here (eq. 31) and the geometric
-hull tests of planner.geometry, never by the J or D that the controller used.
+hull tests of planner.geometry, never by the J or D that the controller used. Every bundled
+problem runs with both laws (the default "nullspace" one and eq. 12 as printed, "paper") and
+without avoidance; random scenes (tests/scenes.py, drawn the way a new user would write them)
+check the same properties on problems nobody tuned the defaults for.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
+import itertools
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
+from scenes import random_scene, scene_seeds
 
 from planner.errors import InputError
 from planner.geometry import convex_hulls_intersect, polygon_distance
-from planner.problem import load
+from planner.problem import bundled_problems, from_dict, load
 from planner.rollout import rollout, write_csv
 
-SCENES = ["paper-fig3", "paper-fig4", "five-link-two-obstacles"]
+SCENES = list(bundled_problems())
+README = Path(__file__).resolve().parent.parent / "README.md"
+
+
+@functools.cache
+def _run(name: str, law: str | None):
+    """(problem, trajectory) of a bundled problem: law None = avoidance off."""
+    p = load(name)
+    if law is None:
+        return p, rollout(p, avoidance=False)
+    return p, rollout(p.replace(avoidance=dataclasses.replace(p.avoidance, law=law)))
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    out = {}
+    """name -> (problem, default-law run, run without avoidance, CSV of the default run),
+    rolled out on first use, so that each test pays only for the problems it reads."""
     folder = tmp_path_factory.mktemp("runs")
-    for name in SCENES:
-        p = load(name)
-        on, off = rollout(p), rollout(p, avoidance=False)
-        out[name] = (p, on, off, write_csv(on, folder / f"{name}.csv"))
-    return out
+
+    class Runs(dict):
+        def __missing__(self, name):
+            p, on = _run(name, "nullspace")
+            _, off = _run(name, None)
+            self[name] = (p, on, off, write_csv(on, folder / f"{name}.csv"))
+            return self[name]
+
+    return Runs()
 
 
 def read_csv(path):
@@ -45,22 +68,35 @@ def typed_joints(lengths, q):
     return np.vstack([[0.0, 0.0], np.cumsum(steps, axis=0)])
 
 
-def geometric_check(problem, header, data):
+def typed_links(problem, joints):
+    """Each link as a point set: its segment, or the rectangle of ``link_width`` around it."""
+    half = problem.robot.link_width / 2
+    links = []
+    for a, b in itertools.pairwise(joints):
+        if half == 0:
+            links.append(np.array([a, b]))
+            continue
+        u = (b - a) / np.linalg.norm(b - a)
+        v = np.array([-u[1], u[0]]) * half
+        links.append(np.array([a - v, b - v, b + v, a + v]))
+    return links
+
+
+def geometric_check(problem, header, data, every: int = 5):
     """(collided, min clearance) recomputed from the CSV's t and joint angles alone."""
     n = problem.robot.n
     t = data[:, header.index("t")]
     q = data[:, [header.index(f"q{i + 1}") for i in range(n)]]
     lengths = np.asarray(problem.robot.lengths)
     hit, best = False, math.inf
-    for k in range(0, len(t), 5):
-        joints = typed_joints(lengths, q[k])
+    for k in range(0, len(t), every):
+        links = typed_links(problem, typed_joints(lengths, q[k]))
         for obs in problem.obstacles:
             verts = obs.vertices_at(t[k])
-            for i in range(n):
-                seg = joints[i : i + 2]
-                if convex_hulls_intersect(seg, verts, tol=0.0):
+            for link in links:
+                if convex_hulls_intersect(link, verts, tol=0.0):
                     hit = True
-                best = min(best, polygon_distance(seg, verts))
+                best = min(best, polygon_distance(link, verts))
     return hit, best
 
 
@@ -81,11 +117,31 @@ def test_without_avoidance_the_same_problem_collides(runs, name):
     assert hit
 
 
-@pytest.mark.parametrize("name", ["paper-fig3", "paper-fig4"])
-def test_paper_scenes_track_the_line_within_one_millimetre_rms(runs, name):
-    _, on, off, _ = runs[name]
-    assert on.summary().rms_error < 1.0  # mm, after the first 0.2 s
-    assert off.summary().rms_error < 1.0
+@pytest.mark.parametrize("name", SCENES)
+def test_every_bundled_problem_tracks_within_one_millimetre_rms_and_three_max(runs, name):
+    # The issue's acceptance: the default law, after the first 0.2 s, whatever the unit.
+    problem, on, _, _ = runs[name]
+    s = on.summary()
+    mm = 1e3 * problem.scale
+    assert s.rms_error * mm < 1.0 and s.max_error * mm < 3.0, (s.rms_error, s.max_error)
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_every_bundled_problem_keeps_its_measure_above_the_stated_floor(runs, name):
+    problem, on, _, _ = runs[name]
+    s = on.summary()
+    assert s.floor == pytest.approx(1.0 - problem.avoidance.margin)
+    assert s.min_ratio >= s.floor, (s.min_ratio, s.floor)
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_the_papers_law_is_kept_and_also_avoids(name):
+    _, paper = _run(name, "paper")
+    assert paper.problem.avoidance.law == "paper" and not paper.collided
+    s = paper.summary()
+    assert s.floor == 0.0  # eq. 12 states no floor
+    # eq. 12 lets the avoidance reach the end effector whenever a channel is active
+    assert np.array_equal(paper.yielding > 0, paper.active > 0)
 
 
 def test_csv_has_the_documented_columns_and_matches_forward_kinematics(runs):
@@ -95,8 +151,8 @@ def test_csv_has_the_documented_columns_and_matches_forward_kinematics(runs):
     assert header == (["t"] + [f"q{i}" for i in range(1, n + 1)]
                       + [f"dq{i}" for i in range(1, n + 1)]
                       + [f"tau{i}" for i in range(1, n + 1)]
-                      + ["x", "y", "x_d", "y_d", "J", "clearance", "active"])
-    assert data.shape == (len(on.t), len(header)) == (1701, 3 * n + 8)
+                      + ["x", "y", "x_d", "y_d", "J", "clearance", "yielding", "active"])
+    assert data.shape == (len(on.t), len(header)) == (1701, 3 * n + 9)
     assert np.allclose(np.diff(data[:, 0]), 1e-3)
     q = data[:, 1 : n + 1]
     ee = np.array([typed_joints(np.asarray(problem.robot.lengths), qk)[-1] for qk in q])
@@ -204,3 +260,121 @@ def test_outputs_get_the_permissions_of_a_plain_open(runs, tmp_path):
     finally:
         os.umask(old)
     assert stat.S_IMODE(out.stat().st_mode) == stat.S_IMODE(plain.stat().st_mode) == 0o644
+
+
+# --------------------------------------------------------------------------- giving way
+
+
+def test_the_csv_marks_the_samples_where_the_end_effector_gave_way(tmp_path):
+    # A 3-link arm whose path sweeps link 1 through a block beside it: no pose follows the
+    # path and keeps the block off, so the end effector has to give way, and says so.
+    problem = from_dict(BASE_BLOCK)
+    traj = rollout(problem)
+    s = traj.summary()
+    header, data = read_csv(traj.to_csv(tmp_path / "gave.csv"))
+    marked = data[:, header.index("yielding")] > 0
+    assert marked.any() and np.allclose(data[:, header.index("yielding")], traj.yielding,
+                                        atol=1e-9)
+    assert s.gave_way == pytest.approx(marked.sum() * 1e-3)
+    assert s.gave_way_from == pytest.approx(data[np.argmax(marked), 0])
+    hit, _ = geometric_check(problem, header, data, every=1)
+    assert not hit and s.min_ratio >= s.floor  # safety won
+    assert s.max_error > 3.0  # mm: and the task was given up, not followed
+    off = rollout(problem, avoidance=False)
+    assert off.collided and off.summary().gave_way == 0.0
+
+
+BASE_BLOCK = {
+    "name": "base-block", "length_unit": "mm",
+    "robot": {"lengths": [100.0, 100.0, 100.0], "masses": [1.0, 1.0, 1.0],
+              "q0": ["pi/6", "-pi/3", "-pi/6"]},
+    "trajectory": {"start": [223.205, -86.603], "end": [163.205, -236.603], "duration": 2.0},
+    "obstacles": [{"vertices": [[40.0, -60.0], [80.0, -60.0], [80.0, -30.0], [40.0, -30.0]]}],
+    "avoidance": {"metric": "l1", "j_min": 8.0},
+}
+
+
+# --------------------------------------------------------------------------- the README
+
+
+def results_rows():
+    """The README's results table from the code: every bundled problem, both laws, off."""
+    rows = []
+    for name in SCENES:
+        p = load(name)
+        for law in ("nullspace", "paper", None):
+            _, tr = _run(name, law)
+            s = tr.summary()
+            scale = 1e3 * p.scale  # mm per unit
+            collides = f"yes, at {s.first_contact:.2f} s" if s.collided else "no"
+            ratio = "—" if law is None else f"{s.min_ratio:.2f}"
+            gave = "—" if law is None else f"{s.gave_way:.2f} s"
+            rows.append([f"`{name}`" if law == "nullspace" else "",
+                         {"nullspace": "nullspace (default)", "paper": "paper (eq. 12)",
+                          None: "off"}[law], collides, f"{s.min_clearance * scale:.3g} mm",
+                         ratio, f"{s.rms_error * scale:.2g} / {s.max_error * scale:.2g} mm",
+                         gave])
+    return rows
+
+
+def _numbers(cell: str) -> list[float]:
+    return [float(v) for v in re.findall(r"-?\d+(?:\.\d+)?(?:e-?\d+)?", cell)]
+
+
+def test_the_readmes_results_table_is_what_the_code_gives():
+    text = README.read_text(encoding="utf-8")
+    start = text.index("| problem | law |")
+    table = [line for line in text[start:].splitlines() if line.startswith("|")][2:]
+    expected = results_rows()
+    shown = "\n".join("| " + " | ".join(r) + " |" for r in expected)
+    assert len(table) == len(expected), f"README table out of date; the code gives:\n{shown}"
+    for line, row in zip(table, expected, strict=True):
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        for got, want in zip(cells, row, strict=True):
+            g, w = _numbers(got), _numbers(want)
+            assert len(g) == len(w) and np.allclose(g, w, rtol=0.02, atol=0.011), \
+                f"README: {got!r}, the code: {want!r}; the table the code gives:\n{shown}"
+
+
+# --------------------------------------------------------------------------- random scenes
+
+
+def _random(seed: int, metric: str):
+    """A random scene (3-6 links, 1.0-1.6 s) and its runs with and without avoidance."""
+    problem = from_dict(random_scene(seed, metric=metric, links=(3, 6), duration=(1.0, 1.6)))
+    return problem, _random_runs(problem)
+
+
+@functools.cache
+def _random_runs(problem):
+    return rollout(problem), rollout(problem, avoidance=False)
+
+
+RANDOM = [(seed, ("l1", "distance")[seed % 2]) for seed in scene_seeds(6)]
+
+
+@pytest.mark.parametrize(("seed", "metric"), RANDOM)
+def test_random_scenes_are_collision_free_and_keep_the_stated_floor(seed, metric):
+    problem, (on, _) = _random(seed, metric)
+    header, data = on.columns(), on.rows()
+    hit, best = geometric_check(problem, header, data, every=2)
+    s = on.summary()
+    assert on.ok and not hit and best > 0.0
+    assert s.min_ratio >= 1.0 - problem.avoidance.margin, (seed, s.min_ratio)
+
+
+@pytest.mark.parametrize(("seed", "metric"), RANDOM)
+def test_random_scenes_track_as_without_obstacles_where_the_law_does_not_give_way(seed,
+                                                                                  metric):
+    # Away from where it gave way (0.3 s either side), the end effector follows its line as
+    # well as the same arm does with no obstacle at all, to 1 mm: the redundancy did the work.
+    problem, (on, off) = _random(seed, metric)
+    gave = on.yielding > 0
+    near = np.convolve(gave, np.ones(601), mode="same") > 0
+    keep = (on.t >= 0.2) & ~near
+    if not keep.any():
+        pytest.skip("gave way throughout")
+    mm = 1e3 * problem.scale
+    free = float(np.max(on.error[keep])) * mm
+    alone = float(np.max(off.error[off.t >= 0.2])) * mm
+    assert free <= alone + 1.0, (seed, free, alone)
