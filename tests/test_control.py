@@ -262,9 +262,16 @@ def test_allowed_approach_speed_falls_to_zero_at_the_wall_and_asks_for_a_retreat
     assert above == pytest.approx(3e-3 / 0.05)  # m/s: the rest of the margin per tau
     assert float(pol.allowed_speed(pol.wall, slope)) == 0.0
     assert float(pol.allowed_speed(pol.wall - 1.0, slope)) == pytest.approx(-1e-3 / 0.005)
-    # faster than twice the allowed speed: the projection is released whatever the depth
-    assert float(pol.pair_yield(pol.j_min, slope, -2.0 * float(pol.allowed_speed(
-        pol.j_min, slope)))) == 1.0
+    # approaching faster than allowed by the speed allowed at J_min: the projection is
+    # released whatever the depth, and the release is held, decaying, once the speed is back
+    at_j_min = float(pol.allowed_speed(pol.j_min, slope))
+    sigma, held = pol.pair_yield(pol.j_min, slope, -2.0 * at_j_min, 0.0, 1e-3)
+    assert float(sigma) == 1.0 and float(held) == 1.0
+    sigma, held = pol.pair_yield(pol.j_min, slope, 0.0, held, 1e-3)
+    assert float(sigma) == pytest.approx(np.exp(-1e-3 / pol.HOLD))
+    for _ in range(300):  # 0.3 s = 6 HOLD: below 1%, and then exactly 0
+        sigma, held = pol.pair_yield(pol.j_min, slope, 0.0, held, 1e-3)
+    assert float(sigma) == 0.0
 
 
 def test_the_law_and_its_margin_are_checked():
@@ -291,12 +298,13 @@ def test_relief_takes_out_only_the_tasks_push_towards_the_obstacle():
                    args["slopes"])
     inward, outward = -row, row + np.array([0.0, -0.2, 0.1, 0.05])  # a_p . outward > 0
     links, vel = [0, 1, 2, 3], [np.zeros(2)] * 4
+    held = [0.0] * 4
     relieved = np.array(ctl.policy.relieve(s, ca.DM(inward), links, vel,
-                                           planar_point_jacobian)).ravel()
+                                           planar_point_jacobian, held)[0]).ravel()
     # no push inwards left, up to the damping lambda^2 / |a|^2 (1e-4 here) of the division
     assert abs(row @ relieved) < 1e-3 * np.linalg.norm(row) ** 2
     kept = np.array(ctl.policy.relieve(s, ca.DM(outward), links, vel,
-                                       planar_point_jacobian)).ravel()
+                                       planar_point_jacobian, held)[0]).ravel()
     assert np.allclose(kept, outward)  # pushing away: untouched
 
 
