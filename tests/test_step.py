@@ -101,8 +101,13 @@ def test_fused_step_certifies_its_lps_and_matches_the_controller(plain):
     assert np.all(score <= 1.0)  # certified (a failure would send the rollout to ctl.step)
     assert np.allclose(values, ref.clearance.values.ravel(), atol=1e-9)
     assert np.allclose(out[2], ref.torque, atol=1e-9)
-    again = step(x, plain.t[k], 1e-3, state)  # now on the bases the first call left
-    assert step.workspace.stats["vertex"] == step.pairs
+    # The fused step shares the controller's workspace (a redo on the plain path must see
+    # the same bases), so the plain step above left its bases there too.
+    assert step.workspace is ctl.clearance.workspace
+    before = dict(step.workspace.stats)
+    again = step(x, plain.t[k], 1e-3, state)  # now on the bases the first calls left
+    assert step.workspace.stats["vertex"] == before["vertex"] + step.pairs
+    assert step.workspace.stats["daqp"] == before["daqp"]
     np.testing.assert_allclose(again[2], out[2], rtol=0, atol=1e-9)
 
 
@@ -317,3 +322,61 @@ def test_the_compiled_cache_keeps_the_newest_libraries(tmp_path, monkeypatch):
     step._evict(tmp_path, keep=tmp_path / "step_0.so")  # the one just made stays
     assert sorted(f.name for f in tmp_path.glob("*.so")) == ["step_0.so", "step_3.so",
                                                             "step_4.so", "step_5.so"]
+
+
+# --------------------------------------------------------------------------- one trajectory
+
+
+def _random_problem(seed: int, metric: str, links=(3, 5)):
+    from scenes import random_scene
+
+    from planner.problem import from_dict
+
+    return from_dict(random_scene(seed, metric=metric, links=links, duration=(1.0, 1.4)))
+
+
+@pytest.mark.parametrize(("seed", "metric"), [(s, ("l1", "describing")[s % 2])
+                                              for s in range(10, 14)])
+def test_the_fused_engine_gives_the_plain_trajectory_on_random_scenes(seed, metric):
+    # Scenes nobody tuned for, some of them forcing the arm to give way or to touch: the
+    # engines parted there by up to 0.32 rad before (a cold workspace for the redo, noise
+    # normalised into a direction at contact, degenerate multipliers at J = 0).
+    problem = _random_problem(seed, metric)
+    plain, fused = rollout(problem, engine="plain"), rollout(problem, engine="fused")
+    assert plain.ok and fused.ok and len(plain.t) == len(fused.t)
+    assert np.max(np.abs(fused.q - plain.q)) <= 1e-9
+    assert np.max(np.abs(fused.tau - plain.tau)) <= 1e-9
+    np.testing.assert_array_equal(fused.yielding > 0, plain.yielding > 0)
+
+
+BASE_OBSTACLE = {  # the issue's kind of scene: 3 links in mm, the paper's J, a block by link 2
+    "name": "base-obstacle", "length_unit": "mm",
+    "robot": {"lengths": [120.0, 100.0, 80.0], "masses": [1.0, 1.0, 1.0],
+              "q0": ["pi/3", "-pi/2", "-pi/4"]},
+    "trajectory": {"start": [167.308, -23.351], "end": [167.308, -123.351], "duration": 2.0},
+    "obstacles": [{"vertices": [[75.0, 40.0], [110.0, 40.0], [110.0, 70.0], [75.0, 70.0]]}],
+    "avoidance": {"metric": "describing", "j_min": 0.05},
+}
+
+
+@pytest.mark.parametrize("law", ["nullspace", "paper"])
+def test_an_obstacle_by_the_base_is_one_trajectory_in_both_engines(law):
+    # With eq. 12 the arm is pressed into the block (the paper's J cannot see it coming) and
+    # the LP is degenerate for most of a second: the engines then agree to the sample as long
+    # as the contact lasts, and the closed loop, unstable in the block, amplifies rounding
+    # afterwards; the default law keeps the arm out and the engines bit for bit equal.
+    import copy
+
+    from planner.problem import from_dict
+
+    scene = copy.deepcopy(BASE_OBSTACLE)
+    scene["avoidance"]["law"] = law
+    problem = from_dict(scene)
+    plain, fused = rollout(problem, engine="plain"), rollout(problem, engine="fused")
+    diff = np.max(np.abs(fused.q - plain.q), axis=1)
+    if law == "nullspace":
+        assert not plain.collided and diff.max() <= 1e-9
+    else:
+        contact = np.flatnonzero(plain.clearance <= 0)[0]
+        assert plain.collided and diff[: contact + 300].max() <= 1e-9
+        assert diff.max() < 0.05  # rad: was 0.32 (issue 13) to 1.3 here, before the fixes
