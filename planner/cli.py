@@ -103,6 +103,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if not j_min > 0 or (metric == "describing" and j_min >= 2):
             raise InputError(f"--j-min: must be > 0 (and < 2 for the paper's J), got {j_min:g}")
         problem = problem.replace(avoidance=replace(av, metric=metric, j_min=j_min))
+    if args.law is not None:  # compare the laws on one problem (README, the results table)
+        from dataclasses import replace
+
+        problem = problem.replace(avoidance=replace(problem.avoidance, law=args.law))
     for out in (args.csv, args.plot):
         if out is not None and not Path(out).resolve().parent.is_dir():
             raise InputError(f"output: folder {str(Path(out).parent)!r} does not exist")
@@ -147,6 +151,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"collided  {contact}")
         print(f"tracking  RMS {s.rms_error:.4g} {unit}, max {s.max_error:.4g} {unit} "
               "(after 0.2 s)")
+        if problem.avoidance.enabled and not args.no_avoidance and problem.obstacles:
+            floor = f", floor {s.floor:.2f}" if s.floor else " (the paper's law: no floor)"
+            gave = (f"for {s.gave_way:.3f} s from t = {s.gave_way_from:.3f} s"
+                    if s.gave_way_from is not None else "never")
+            print(f"law       {problem.avoidance.law}: min {name}/{name}_min {s.min_ratio:.3g}"
+                  f"{floor}; the end effector gave way {gave}")
         print(f"time      {s.simulated:.3f} s simulated in {s.wall:.3f} s wall "
               f"({s.simulated / max(s.wall, 1e-9):.1f}x real time), engine {s.engine}; "
               f"{s.setup:.3f} s of it setting up")
@@ -208,6 +218,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="override the problem's clearance measure")
     run.add_argument("--j-min", type=float, default=None,
                      help="override the threshold (needed when --metric changes its meaning)")
+    run.add_argument("--law", choices=("nullspace", "paper"), default=None,
+                     help="the avoidance law: nullspace (default) or paper (eq. 12 as printed)")
     run.add_argument("--fail-on-collision", action="store_true",
                      help="exit 3 when any link touches an obstacle")
     run.add_argument("--engine", choices=ENGINES, default="auto",

@@ -103,3 +103,14 @@ def test_a_folder_given_as_the_problem_is_named_as_a_folder(tmp_path, capsys):
     assert main(["run", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "is a folder, not a problem file" in err[0]
+
+
+def test_run_says_which_law_ran_and_whether_the_end_effector_gave_way(capsys):
+    from planner.cli import main
+
+    assert main(["run", "paper-fig4", "--quiet", "--law", "paper"]) == 0
+    out = capsys.readouterr().out
+    assert "law       paper:" in out and "no floor" in out and "gave way for" in out
+    assert main(["run", "paper-fig4", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "law       nullspace:" in out and "floor 0.80" in out and "gave way never" in out
