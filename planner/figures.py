@@ -17,7 +17,8 @@ from planner.plotting import plot_scene, plot_timeseries, save_figure
 from planner.problem import bundled_problems, load
 from planner.rollout import rollout
 
-__all__ = ["fig1_describing_function", "j_versus_distance", "make_figures", "scenario_figures"]
+__all__ = ["fig1_describing_function", "j_versus_distance", "law_comparison", "make_figures",
+           "scenario_figures"]
 
 RECTANGLE = np.array([(30, 20), (30, 50), (60, 50), (60, 20)], dtype=float)
 TRIANGLE = np.array([(10, 30), (20, 70), (30, 40)], dtype=float)
@@ -108,6 +109,48 @@ def scenario_figures(name: str, out: Path) -> list[Path]:
     return paths
 
 
+LAW_SCENES = ("five-link-two-obstacles", "seven-link-falling-block", "paper-fig3")
+
+
+def law_comparison(names=LAW_SCENES):
+    """Eq. 12 as printed against the default law on the same problems: the arm over its
+    obstacles with each law, the end-effector error and the measure against its threshold."""
+    from dataclasses import replace
+
+    fig = plt.figure(figsize=(15, 4.2 * len(names)), layout="constrained")
+    grid = fig.add_gridspec(len(names), 4)
+    for row, name in enumerate(names):
+        problem = load(name)
+        runs = {law: rollout(problem.replace(avoidance=replace(problem.avoidance, law=law)))
+                for law in ("paper", "nullspace")}
+        av, unit = problem.avoidance, problem.length_unit
+        for col, (law, traj) in enumerate(runs.items()):
+            s = traj.summary()
+            plot_scene(traj, fig.add_subplot(grid[row, col]), frames=8,
+                       title=f"{name}: law = {law!r}\nerror RMS {s.rms_error:.2g} / max "
+                             f"{s.max_error:.2g} {unit}")
+        err, meas = fig.add_subplot(grid[row, 2]), fig.add_subplot(grid[row, 3])
+        for (law, traj), colour in zip(runs.items(), ("tab:red", "tab:blue"), strict=True):
+            label = "paper (eq. 12)" if law == "paper" else "nullspace (default)"
+            err.semilogy(traj.t, np.maximum(traj.error, 1e-9), color=colour, lw=1, label=label)
+            meas.plot(traj.t, traj.J / av.j_min, color=colour, lw=1, label=label)
+            gave = traj.yielding > 0
+            if law == "nullspace" and gave.any():
+                meas.fill_between(traj.t, 0, 2, where=gave, color=colour, alpha=0.12,
+                                  label="nullspace: end effector gives way")
+        err.set_ylabel(f"|X_d - X| [{unit}]")
+        err.set_xlabel("t [s]")
+        err.legend(fontsize=8)
+        meas.axhline(1.0, color="grey", ls=":", lw=1, label="J_min")
+        meas.axhline(1.0 - av.margin, color="k", ls="--", lw=1,
+                     label=f"stated floor (margin {av.margin:g})")
+        meas.set_ylim(0.0, 2.0)
+        meas.set_ylabel(f"min measure / J_min ({av.metric})")
+        meas.set_xlabel("t [s]")
+        meas.legend(fontsize=7, loc="upper right")
+    return fig
+
+
 def make_figures(out: Path = Path("figures")) -> list[Path]:
     """Write every figure into ``out``; returns the paths written."""
     if not out.is_dir():
@@ -116,4 +159,5 @@ def make_figures(out: Path = Path("figures")) -> list[Path]:
              save_figure(j_versus_distance(), out / "j_versus_distance.png")]
     for name in bundled_problems():
         paths += scenario_figures(name, out)
+    paths.append(save_figure(law_comparison(), out / "laws_compared.png"))
     return paths

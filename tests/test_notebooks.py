@@ -21,6 +21,7 @@ NAMES = [
     "02_obstacle_avoidance_fig3.ipynb",
     "03_rectangular_obstacle_fig4.ipynb",
     "04_your_own_problem.ipynb",
+    "05_avoidance_laws.ipynb",
 ]
 CELL_TIMEOUT = 120  # s per cell; each notebook takes well under a minute on two cores
 KERNEL = "python3"
