@@ -324,7 +324,8 @@ def _numbers(cell: str) -> list[float]:
 def test_the_readmes_results_table_is_what_the_code_gives():
     text = README.read_text(encoding="utf-8")
     start = text.index("| problem | law |")
-    table = [line for line in text[start:].splitlines() if line.startswith("|")][2:]
+    table = list(itertools.takewhile(lambda line: line.startswith("|"),
+                                     text[start:].splitlines()))[2:]
     expected = results_rows()
     shown = "\n".join("| " + " | ".join(r) + " |" for r in expected)
     assert len(table) == len(expected), f"README table out of date; the code gives:\n{shown}"
