@@ -1,13 +1,23 @@
 """Configuration control with J-based obstacle avoidance (paper sections 2 and 3.3).
 
-The joint torque is a sum of independent contributions, each from its own task (eq. 12)::
+The joint torque is a sum of independent contributions, each from its own task::
 
     T = Je^T F                      tracking task, adaptive Cartesian law (eq. 9)
-      + sum_ij Jc_ij^T n_ij Fc_ij   one avoidance channel per link-obstacle pair with
-                                    J_ij < J_min (eq. 26-30), pushing its critical point along
-                                    n_ij, away from the obstacle
       + T_h                         the "homogeneous solution" (section 3.3, step 4): damping of
                                     the self-motion, so the redundant joints do not drift
+      + route(Jc_ij^T n_ij Fc_ij)   one avoidance channel per link-obstacle pair with
+                                    J_ij < J_min (eq. 26-30), pushing its critical point along
+                                    n_ij, away from the obstacle
+      + route(...)                  "nullspace" law only: the self-motion clearance (a brake
+                                    of every approach, through the null space) and the
+                                    clearance floor (a velocity damper that keeps each pair's
+                                    measure above (1 - margin) J_min)
+
+``route`` is the law (:class:`AvoidancePolicy`): under "paper" it is the identity, so the sum
+is eq. 12 as printed, T = Je^T F + Jc^T Fc; under "nullspace" (the default) each avoidance
+torque goes through the null space of Je, (I - Je^T Je^+T), and only the floor is released
+from it, pair by pair, where the redundancy cannot hold the measure: then the end effector
+gives way (``yielding``), and the tracking task gives way with it.
 
 Each task returns its torque and the update of its own adaptation states as CasADi
 expressions; :func:`control_law` only sums them into one :class:`casadi.Function`, so the law
@@ -31,8 +41,8 @@ Design choices where the paper is silent (each is stated in the README):
   (:attr:`planner.describing.DescribingMatrix.gradient`); for the Euclidean metric, from the
   obstacle's closest point to the link's. The paper's two critical points do not give it: for
   the Fig. 1 pair at d = 5 they differ by (5, 8), mostly along y, while J grows only along x.
-  Where it vanishes (J = 0, contact) the pair's last direction is kept; with none, from the
-  obstacle's centroid.
+  In contact (J = 0, a degenerate LP) the pair's last direction, critical point and slope are
+  kept; with none, the direction is from the obstacle's centroid.
 * No chatter at J = J_min: the channel's force is multiplied by a smoothstep weight rising
   from 0 at J = J_min to 1 at J = (1 - band) J_min and clipped at 0 (an obstacle never pulls),
   so the torque is continuous when a pair crosses the threshold; the channel is active only
@@ -41,6 +51,11 @@ Design choices where the paper is silent (each is stated in the README):
 * Self-motion damping: T_h = -B (I - Je^+ Je) qd with the damped pseudo-inverse
   Je^+ = Je^T (Je Je^T + lambda^2 I)^-1: it resists only motion the end effector does not see
   and stays bounded at singular poses.
+* The "nullspace" law's projector is kinematic (the law reads no inertia), so a projected
+  torque still accelerates the end effector a little; the tracking loop takes that up. Its
+  floor, the release and the relief of the task are described in :class:`ClearanceFloor`,
+  :meth:`AvoidancePolicy.pair_yield` and :meth:`AvoidancePolicy.relieve`; the README's "two
+  avoidance laws" section and ``docs/design-notes.md`` give the measurements behind them.
 """
 
 from __future__ import annotations

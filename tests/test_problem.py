@@ -161,3 +161,16 @@ def test_a_wheel_carries_the_bundled_problems(tmp_path):
     names = set(zipfile.ZipFile(wheel).namelist())
     for path in bundled_problems().values():
         assert f"planner/problems/{path.name}" in names
+
+
+def test_the_avoidance_law_and_margin_are_read_and_checked():
+    from scenes import fig4
+
+    p = from_dict(fig4(avoidance={"j_min": 0.05, "law": "paper", "margin": 0.1}))
+    assert (p.avoidance.law, p.avoidance.margin) == ("paper", 0.1)
+    assert from_dict(fig4()).avoidance.law == "nullspace"  # the default
+    for bad, key in (({"law": "transpose"}, "avoidance.law"), ({"margin": 1.0},
+                                                              "avoidance.margin"),
+                     ({"margin": 0.0}, "avoidance.margin")):
+        with pytest.raises(ProblemFileError, match=key):
+            from_dict(fig4(avoidance={"j_min": 0.05, **bad}))
