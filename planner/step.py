@@ -380,7 +380,10 @@ def compile_functions(functions: list[ca.Function], key: str | None = None
         lib = cache_dir() / f"step_{name}.so"
         if not lib.exists():
             part = lib.with_suffix(f".{os.getpid()}.tmp")
-            cmd = [compiler, "-O2", "-fPIC", "-shared", str(source), "-o", str(part), "-lm"]
+            # -O1, not -O2: on the generated code of a sample (one long straight-line function)
+            # it compiled five-link-two-obstacles' horizon in 8.9 s CPU instead of 20.6 s, and
+            # the rollout ran in 0.089 s instead of 0.117 s (Fig. 4: 4.0 / 5.4 s, 0.053 s both).
+            cmd = [compiler, "-O1", "-fPIC", "-shared", str(source), "-o", str(part), "-lm"]
             res = subprocess.run(cmd, capture_output=True, text=True, check=False)
             if res.returncode != 0:
                 raise PlannerError(f"compiling the step failed: {res.stderr.strip()[:400]}")
