@@ -16,14 +16,15 @@ from planner.rollout import rollout
 def quick(monkeypatch):
     """make_figures with tiny figures and no scenes: the folder handling alone."""
     monkeypatch.setattr(figures, "bundled_problems", dict)
-    for name in ("fig1_describing_function", "j_versus_distance", "clearance_map"):
+    for name in ("fig1_describing_function", "j_versus_distance", "clearance_map",
+                 "law_comparison"):
         monkeypatch.setattr(figures, name, lambda: plt.figure(figsize=(1, 1)))
 
 
 def test_the_output_folder_is_created_with_its_parents(quick, tmp_path):
     paths = figures.make_figures(tmp_path / "a" / "b")
     assert [p.name for p in paths] == ["fig1_describing_function.png", "j_versus_distance.png",
-                                       "clearance_map.png"]
+                                       "clearance_map.png", "laws_compared.png"]
     assert all(p.parent == tmp_path / "a" / "b" and p.exists() for p in paths)
 
 
