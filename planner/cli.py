@@ -203,7 +203,9 @@ def _progress(enabled: bool):
 
 
 def _with_overrides(problem, args: argparse.Namespace):
-    """The problem with --metric / --j-min applied (checked before any work)."""
+    """The problem with --metric / --j-min / --law applied (checked before any work)."""
+    if getattr(args, "law", None) is not None:  # compare the laws on one problem
+        problem = problem.replace(avoidance=dataclasses.replace(problem.avoidance, law=args.law))
     if args.metric is None and args.j_min is None:
         return problem
     av = problem.avoidance
@@ -312,6 +314,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"collided  {contact}")
         print(f"tracking  RMS {_g(s.rms_error)} {unit}, max {_g(s.max_error)} {unit} "
               f"(after {s.settle:g} s)")
+        if problem.avoidance.enabled and not args.no_avoidance and problem.obstacles:
+            floor = f", floor {s.floor:.2f}" if s.floor else " (the paper's law: no floor)"
+            gave = (f"for {s.gave_way:.3f} s from t = {s.gave_way_from:.3f} s"
+                    if s.gave_way_from is not None else "never")
+            print(f"law       {problem.avoidance.law}: min {name}/{name}_min {s.min_ratio:.3g}"
+                  f"{floor}; the end effector gave way {gave}")
         print(f"time      {s.simulated:.3f} s simulated in {s.wall:.3f} s wall "
               f"({_g(s.simulated / max(s.wall, 1e-9), 3)}x real time), engine {s.engine}; "
               f"{s.setup:.3f} s of it setting up")
@@ -423,6 +431,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "J), l1 or distance (lengths; give --j-min in the problem's unit)")
     run.add_argument("--j-min", type=float, default=None,
                      help="override the threshold (needed when --metric changes its meaning)")
+    run.add_argument("--law", choices=("nullspace", "paper"), default=None,
+                     help="the avoidance law: nullspace (default) or paper (eq. 12 as printed)")
     run.add_argument("--fail-on-collision", action="store_true",
                      help="exit 3 when any link touches an obstacle; for a spatial arm also "
                           "when two of its bodies touch or a joint leaves its URDF limits")

@@ -1,13 +1,23 @@
 """Configuration control with J-based obstacle avoidance (paper sections 2 and 3.3).
 
-The joint torque is a sum of independent contributions, each from its own task (eq. 12)::
+The joint torque is a sum of independent contributions, each from its own task::
 
     T = Je^T F                      tracking task, adaptive Cartesian law (eq. 9)
-      + sum_ij Jc_ij^T n_ij Fc_ij   one avoidance channel per link-obstacle pair with
-                                    J_ij < J_min (eq. 26-30), pushing its critical point along
-                                    n_ij, away from the obstacle
       + T_h                         the "homogeneous solution" (section 3.3, step 4): damping of
                                     the self-motion, so the redundant joints do not drift
+      + route(Jc_ij^T n_ij Fc_ij)   one avoidance channel per link-obstacle pair with
+                                    J_ij < J_min (eq. 26-30), pushing its critical point along
+                                    n_ij, away from the obstacle
+      + route(...)                  "nullspace" law only: the self-motion clearance (a brake
+                                    of every approach, through the null space) and the
+                                    clearance floor (a velocity damper that keeps each pair's
+                                    measure above (1 - margin) J_min)
+
+``route`` is the law (:class:`AvoidancePolicy`): under "paper" it is the identity, so the sum
+is eq. 12 as printed, T = Je^T F + Jc^T Fc; under "nullspace" (the default) each avoidance
+torque goes through the null space of Je, (I - Je^T Je^+T), and only the floor is released
+from it, pair by pair, where the redundancy cannot hold the measure: then the end effector
+gives way (``yielding``), and the tracking task gives way with it.
 
 Each task returns its torque and the update of its own adaptation states as CasADi
 expressions; :func:`control_law` only sums them into one :class:`casadi.Function`, so the law
@@ -31,8 +41,8 @@ Design choices where the paper is silent (each is stated in the README):
   (:attr:`planner.describing.DescribingMatrix.gradient`); for the Euclidean metric, from the
   obstacle's closest point to the link's. The paper's two critical points do not give it: for
   the Fig. 1 pair at d = 5 they differ by (5, 8), mostly along y, while J grows only along x.
-  Where it vanishes (J = 0, contact) the pair's last direction is kept; with none, from the
-  obstacle's centroid.
+  In contact (J = 0, a degenerate LP) the pair's last direction, critical point and slope are
+  kept; with none, the direction is from the obstacle's centroid.
 * No chatter at J = J_min: the channel's force is multiplied by a smoothstep weight rising
   from 0 at J = J_min to 1 at J = (1 - band) J_min and clipped at 0 (an obstacle never pulls),
   so the torque is continuous when a pair crosses the threshold; the channel is active only
@@ -41,12 +51,18 @@ Design choices where the paper is silent (each is stated in the README):
 * Self-motion damping: T_h = -B (I - Je^+ Je) qd with the damped pseudo-inverse
   Je^+ = Je^T (Je Je^T + lambda^2 I)^-1: it resists only motion the end effector does not see
   and stays bounded at singular poses.
+* The "nullspace" law's projector is kinematic (the law reads no inertia), so a projected
+  torque still accelerates the end effector a little; the tracking loop takes that up. Its
+  floor, the release and the relief of the task are described in :class:`ClearanceFloor`,
+  :meth:`AvoidancePolicy.pair_yield` and :meth:`AvoidancePolicy.relieve`; the README's "two
+  avoidance laws" section and ``docs/design-notes.md`` give the measurements behind them.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import casadi as ca
 import numpy as np
@@ -57,11 +73,15 @@ from planner.describing import DescribingWorkspace, solve_padded
 from planner.errors import InputError
 
 __all__ = [
+    "LAWS",
     "AvoidanceChannels",
+    "AvoidancePolicy",
     "Clearance",
+    "ClearanceFloor",
     "ConfigurationController",
     "ControlOutput",
     "Gains",
+    "JointLimitChannels",
     "LawSymbols",
     "LinePath",
     "PairSpec",
@@ -71,6 +91,7 @@ __all__ = [
     "TrackingTask",
     "adaptive_update",
     "control_law",
+    "damped_pseudo_inverse_rows",
     "kinematics_function",
     "planar_point_jacobian",
     "smoothstep_weight",
@@ -240,7 +261,11 @@ class Gains:
     its bound kj_max; adaptation signal r = w_p e + de [m/s] with w_p [1/s]; integral rates d1
     (df/dt = d1 r), a1, b1, g1 (dKp/dt = a1 r e, ...). Avoidance (eq. 30): kp_c [N/m on the
     length-scaled error], kv_c [N s/m], d1_c; ``length`` l_c [m]; ``leak`` [s]. Self-motion:
-    ``null`` B [N m s]; ``regularisation`` lambda [m] of the damped pseudo-inverse.
+    ``null`` B [N m s]; ``regularisation`` lambda [m] of the damped pseudo-inverse. Clearance
+    floor (:class:`ClearanceFloor`): damping ``kb`` [N s/m], time constant ``floor_time`` tau
+    [s] of the allowed approach, ``floor_speed`` [m/s] the largest speed excess it acts on,
+    ``floor_integral`` [1/s] the rate of its integral. Self-motion clearance
+    (:class:`SelfMotionClearance`): damping ``kn`` [N s/m].
     """
 
     kp: float
@@ -259,6 +284,11 @@ class Gains:
     leak: float
     null: float
     regularisation: float
+    kb: float = 0.0
+    floor_time: float = 0.05
+    floor_speed: float = 1.0
+    floor_integral: float = 0.0
+    kn: float = 0.0
     kq: float = 0.0
     d1_q: float = 0.0
     a1_q: float = 0.0
@@ -276,10 +306,14 @@ class Gains:
         model; the gain adaptations double Kp, Kv or Kj in about one second of a persistent
         error of 1% of the reach (e_ref), scaled by ``spec.adaptation``. Avoidance: the
         tracking stiffness times ``avoidance_gain`` on the error scaled to l_c = R / 10.
-        Self-motion damping: B = null_damping m l^2. Posture (:class:`PostureTask`, spatial
-        arms): the tracking law's structure in joint space on a typical link's inertia m l^2
-        at ``spec.posture`` rad/s (w_q): Kq = m l^2 w_q^2, integral rate
-        d1_q = m l^2 w_q^3 / (8 w_p); 0 switches it off.
+        Self-motion damping: B = null_damping m l^2. Clearance floor: K_b = floor_damping
+        Kv(0); tau = 2 / w, so the measure may close the rest of its margin no faster than
+        e^(-w t / 2), slower than the tracking loop settles; excesses up to l_c w; its integral
+        grows at 3 w K_b per m/s of excess (doubling the force in about 1 / (3 w)). Self-motion
+        clearance: K_n = clearance_damping Kv(0), a gentle brake from far away, in the null
+        space only. Posture (:class:`PostureTask`, spatial arms): the tracking law's structure
+        in joint space on a typical link's inertia m l^2 at ``spec.posture`` rad/s (w_q):
+        Kq = m l^2 w_q^2, integral rate d1_q = m l^2 w_q^3 / (8 w_p); 0 switches it off.
         """
         m, r = float(total_mass) / n_links, float(reach)
         w, z = spec.frequency, spec.damping_ratio
@@ -297,6 +331,8 @@ class Gains:
             kp_c=spec.avoidance_gain * kp, kv_c=spec.avoidance_damping * kv,
             d1_c=rate * spec.avoidance_gain * m * w**3 / (8 * wp), length=0.1 * r, leak=0.05,
             null=spec.null_damping * m * (r / n_links) ** 2, regularisation=1e-3 * r,
+            kb=spec.floor_damping * kv, floor_time=2.0 / w, floor_speed=0.1 * r * w,
+            floor_integral=3.0 * w, kn=spec.clearance_damping * kv,
             kq=m * (r / n_links) ** 2 * wq**2,
             d1_q=rate * m * (r / n_links) ** 2 * wq**3 / (8 * wp),
         )
@@ -367,12 +403,15 @@ class TaskSpace:
 
 @dataclass(frozen=True)
 class LawSymbols:
-    """The symbols every task may read (world frame, SI; pairs numbered i * K + j).
+    """The symbols every task may read (world frame, SI; pairs in the law's order, see
+    :class:`PairSpec`).
 
     ``jacobian`` is the task Jacobian (m, n) of :class:`TaskSpace`: Je for a position task,
     with the orientation rows l_o L Jw appended when one is held; its null space is the
     self-motion. ``task_error`` holds the task coordinates' errors beyond the position
-    (l_o e_o, or none). ``axes`` (a, n) are the joint axes (a = 1 planar: e_z; 3 spatial).
+    (l_o e_o, or none). ``axes`` (a, n) are the joint axes (a = 1 planar: e_z; 3 spatial);
+    ``others`` the other side's critical points of every pair (an obstacle's, or a self
+    pair's second body's); ``frames`` (3, 4n) a spatial arm's joint frames [R_j | o_j].
     """
 
     q: ca.SX  # (n, 1) rad
@@ -381,13 +420,15 @@ class LawSymbols:
     dt: ca.SX  # s
     joints: ca.SX  # (n+1, p) m
     jacobian: ca.SX  # (m, n) m/rad: the task Jacobian
-    values: ca.SX  # (nK, 1) clearance of every pair in the metric's unit
-    points: ca.SX  # (nK, p) link critical points, m
-    directions: ca.SX  # (nK, p) unit "away" directions, 0 where unknown
-    located: ca.SX  # (nK, 1) 1 where the pair's critical points exist
+    values: ca.SX  # (P, 1) clearance of every pair in the metric's unit
+    points: ca.SX  # (P, p) link critical points, m
+    directions: ca.SX  # (P, p) unit "away" directions, 0 where unknown
+    located: ca.SX  # (P, 1) 1 where the pair's critical points exist
+    slopes: ca.SX  # (P, 1) |d value / d x|: the measure's rate per m the link point moves
     axes: ca.SX | None = None  # (a, n) joint axes in the world
     task_error: ca.SX | None = None  # (m - p, 1) m
-    others: ca.SX | None = None  # (nK, p) m: the other side's critical points (obstacle, body)
+    others: ca.SX | None = None  # (P, p) m: the other side's critical points
+    frames: ca.SX | None = None  # (3, 4n) spatial arms: [R_j | o_j] world from joint j
 
     @property
     def end_effector(self) -> ca.SX:
@@ -408,18 +449,31 @@ class TrackingTask:
 
     The task's m coordinates (:class:`TaskSpace`): the end-effector position (x, y or x, y,
     z), then, with an orientation held, l_o e_o; errors e = (X_d - X, l_o e_o), rates
-    de = (dX_d/dt, 0) - J qd, feed-forward (d2X_d/dt2, 0).
-    States: (f, Kp, Kv, Kj) per coordinate, in that order.
+    de = (dX_d/dt, 0) - J qd, feed-forward (d2X_d/dt2, 0). States: (f, Kp, Kv, Kj) per
+    coordinate, in that order.
+
+    With a ``policy`` of the "nullspace" law and the law's ``pairs`` (:class:`PairSpec`),
+    the task gives way where a pair holds its floor (its yield weight sigma > 0, computed from
+    the measured clearance as :class:`ClearanceFloor` does): the integral adaptation is held
+    (it would wind up against the floor), and the part of the torque that pushes that pair's
+    critical point towards the obstacle is taken out (:meth:`AvoidancePolicy.relieve`); the
+    task goes on along the obstacle.
     """
 
     name = "tracking"
 
-    def __init__(self, path: LinePath, gains: Gains, dimension: int = 2) -> None:
-        self.path, self.gains, self.dimension = path, gains, dimension
+    def __init__(self, path: LinePath, gains: Gains, policy: AvoidancePolicy | None = None,
+                 *, dimension: int = 2, pairs: Sequence[PairSpec] = ()) -> None:
+        self.path, self.gains, self.policy, self.dimension = path, gains, policy, dimension
+        self.pairs = list(pairs)
 
     def initial_state(self) -> FloatArray:
         g = self.gains
-        return np.array([0.0, g.kp, g.kv, g.kj] * self.dimension)
+        return np.r_[[0.0, g.kp, g.kv, g.kj] * self.dimension, np.zeros(self._held())]
+
+    def _held(self) -> int:
+        """How many held yield weights the task keeps (one per pair, nullspace law)."""
+        return len(self.pairs) if self.policy is not None and self.policy.law != "paper" else 0
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
         g = self.gains
@@ -429,17 +483,27 @@ class TrackingTask:
         e = ca.vertcat(x_d - s.end_effector, extra)
         de = ca.vertcat(v_d, zeros) - s.jacobian @ s.qd
         a_d = ca.vertcat(a_d, zeros)
+        yielding = self.policy is not None and self.policy.law != "paper" and bool(self.pairs)
+        hold = 1.0
+        if yielding:
+            count = len(self.pairs)
+            hold = 1.0 - ca.mmax(self.policy.yield_weight(s.values[:count]) * s.located[:count])
         forces, nxt = [], []
         for c in range(self.dimension):
             force, new = adaptive_update(
-                [state[4 * c + k] for k in range(4)], e[c], de[c], a_d[c], 1.0, s.dt,
+                [state[4 * c + k] for k in range(4)], e[c], de[c], a_d[c], hold, s.dt,
                 kp0=g.kp, kv0=g.kv, kj0=g.kj, kj_max=g.kj_max, wp=g.wp, d1=g.d1, a1=g.a1,
                 b1=g.b1, g1=g.g1)
             forces.append(force)
             nxt.extend(new)
         force = ca.vertcat(*forces)
-        return TaskTerm(s.jacobian.T @ force, ca.vertcat(*nxt),
-                        {"desired": x_d, "tracking_force": force})
+        torque = s.jacobian.T @ force
+        if yielding:
+            base = 4 * self.dimension
+            torque, held = self.policy.relieve(
+                s, torque, self.pairs, [state[base + p] for p in range(len(self.pairs))])
+            nxt.extend(held)
+        return TaskTerm(torque, ca.vertcat(*nxt), {"desired": x_d, "tracking_force": force})
 
 
 class SelfMotionDamping:
@@ -454,10 +518,8 @@ class SelfMotionDamping:
         return np.zeros(0)
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
-        je = s.jacobian
-        lam2 = self.gains.regularisation**2
-        ee_rate = je @ s.qd
-        pinv_rate = je.T @ ca.solve(je @ je.T + lam2 * ca.DM.eye(je.shape[0]), ee_rate)
+        k = damped_pseudo_inverse_rows(s.jacobian, self.gains.regularisation)
+        pinv_rate = k.T @ (s.jacobian @ s.qd)  # Je^+ Je qd, the part the end effector sees
         return TaskTerm(-self.gains.null * (s.qd - pinv_rate), ca.SX(0, 1))
 
 
@@ -508,7 +570,8 @@ class PairSpec:
     The pair's critical points are x_a on ``body`` and x_b on the other side; along the unit
     "away" direction n its row is a^T = Jc_a(x_a)^T n for an obstacle and
     (Jc_a(x_a) - Jc_b(x_b))^T n for a self pair (the other body's point moves too: the same
-    LP, the second body standing for the obstacle, and a torque a^T F pushes both apart).
+    LP, the second body standing for the obstacle, and a torque a^T F pushes both apart); its
+    speed away along n is n . (Jc_a qd - v_obstacle), resp. a qd.
     """
 
     body: int
@@ -533,15 +596,15 @@ def point_jacobian_of(s: LawSymbols, joint: int, x):
     return point_jacobian(s.joints.T, s.axes, joint, x)
 
 
-def pair_row(s: LawSymbols, spec: PairSpec, p: int, n_dir):
-    """(a^T (n, 1), speed away along n (m/s)) of pair ``p`` (see :class:`PairSpec`)."""
-    jc = point_jacobian_of(s, spec.joint, s.points[p, :].T)
+def pair_row(s: LawSymbols, spec: PairSpec, x_a, x_b, n_dir):
+    """(a^T (n, 1), speed away along n (m/s)) of a pair with critical points x_a, x_b (see
+    :class:`PairSpec`)."""
+    jc = point_jacobian_of(s, spec.joint, x_a)
     if spec.own:
-        jc = jc - point_jacobian_of(s, spec.other_joint, s.others[p, :].T)
+        jc = jc - point_jacobian_of(s, spec.other_joint, x_b)
         row = jc.T @ n_dir
         return row, ca.dot(row, s.qd)
-    row = jc.T @ n_dir
-    return row, ca.dot(n_dir, jc @ s.qd - ca.DM(spec.velocity))
+    return jc.T @ n_dir, ca.dot(n_dir, jc @ s.qd - ca.DM(spec.velocity))
 
 
 def law_pairs(arm, paired: Sequence[int], obstacles: Sequence[tuple[FloatArray, FloatArray]],
@@ -560,76 +623,494 @@ def law_pairs(arm, paired: Sequence[int], obstacles: Sequence[tuple[FloatArray, 
     return out
 
 
-class AvoidanceChannels:
-    """One avoidance channel per pair, active while J_ij < J_min (eq. 26-30).
+LAWS = ("nullspace", "paper")
 
-    States per pair: (f, Kp, Kv) of its adaptive law and the last direction used (p).
-    ``pairs``: the :class:`PairSpec` of each pair, in the law's order.
+
+def damped_pseudo_inverse_rows(jacobian, regularisation: float):
+    """K = (Je Je^T + lambda^2 I)^-1 Je (m, n), so that Je^+ = K^T is the damped pseudo-inverse
+    and I - Je^T K the (kinematic) null-space projector of torques.
+
+    ``jacobian`` (m, n) in m/rad, lambda in m; any task dimension m; bounded at singular poses.
+    """
+    m = jacobian.shape[0]
+    return ca.solve(jacobian @ jacobian.T + regularisation**2 * ca.DM.eye(m), jacobian)
+
+
+def _unit_step(u):
+    """The C1 smoothstep of u clipped to [0, 1]."""
+    u = ca.fmin(ca.fmax(u, 0.0), 1.0)
+    return u * u * (3.0 - 2.0 * u)
+
+
+@dataclass(frozen=True)
+class AvoidancePolicy:
+    """How the avoidance reaches the joints, and the floor it keeps (section 3.3, eq. 12, 26).
+
+    Args:
+        law: "paper" is eq. 12 as printed, T = Je^T F + Jc^T Fc: every avoidance force is
+            summed as it is, so it also pushes the end effector. "nullspace" (the default)
+            puts the end-effector task first where the redundancy allows it and the floor
+            first where it does not: the avoidance torques go through the null space of Je,
+            (I - Je^T Je^+T) Jc^T Fc with the damped pseudo-inverse Je^+ (a kinematic
+            projector: the law reads no inertia, so it is not dynamically consistent and a
+            little leaks; the tracking loop takes that up), and the clearance floor
+            (:class:`ClearanceFloor`) is released from the projection pair by pair, where
+            the measure falls past the middle of its margin or approaches faster than
+            allowed (:meth:`pair_yield`): then the end effector gives way.
+        j_min: the threshold J_min of eq. 26, in the metric's unit.
+        margin: the stated floor: the measure may fall to (1 - margin) J_min and no lower.
+            The law holds it at the ``wall``, (1 - 3/4 margin) J_min; the last quarter is the
+            allowance for a damper's overshoot.
+        regularisation: lambda (m) of the damped pseudo-inverse.
+        floor_time: tau (s): below ``influence`` the measure may fall no faster than
+            (v - wall) / tau, and is pushed back ten times faster below the wall.
     """
 
-    name = "avoidance"
+    law: str
+    j_min: float
+    margin: float
+    regularisation: float
+    floor_time: float = 0.05
+    HOLD: ClassVar[float] = 0.05  # s, see pair_yield
 
-    def __init__(self, pairs: Sequence[PairSpec], j_min: float, band: float, gains: Gains,
+    def __post_init__(self) -> None:
+        if self.law not in LAWS:
+            raise InputError(f"law: must be one of {', '.join(LAWS)}, got {self.law!r}")
+        if not self.j_min > 0:
+            raise InputError(f"j_min: must be positive, got {self.j_min}")
+        if not 0 < self.margin < 1:
+            raise InputError(f"margin: must be in (0, 1), got {self.margin}")
+
+    @property
+    def floor(self) -> float:
+        """(1 - margin) J_min: the lowest value the measure may take (the stated floor)."""
+        return (1.0 - self.margin) * self.j_min
+
+    @property
+    def wall(self) -> float:
+        """(1 - 3/4 margin) J_min: where the clearance floor holds the measure."""
+        return (1.0 - 0.75 * self.margin) * self.j_min
+
+    @property
+    def influence(self) -> float:
+        """2 J_min: where the clearance floor starts to watch a pair's approach."""
+        return 2.0 * self.j_min
+
+    @property
+    def self_motion_influence(self) -> float:
+        """12 J_min: where the self-motion starts to brake a pair's approach."""
+        return 12.0 * self.j_min
+
+    @property
+    def contact(self) -> float:
+        """Below this value a pair is in contact: its LP's dual is degenerate (a face of
+        optimal w, J = 0), so the direction it returns is not used; the pair's last is."""
+        return 1e-9 * self.j_min
+
+    def yield_weight(self, value):
+        """sigma from the depth: 0 down to the middle of the margin, 1 at the wall (C1)."""
+        return _unit_step(((self.j_min - value) / (self.j_min - self.wall) - 0.5) / 0.5)
+
+    def allowed_speed(self, value, slope):
+        """r (m/s): how fast a pair's critical point may approach (negative: must retreat).
+
+        dv/dt >= -(v - wall) / tau above the wall and -(v - wall) / (tau / 10) below it, with
+        dv/dt = |dv/dx| s (``slope`` per m, s the point's speed away from the obstacle)."""
+        tau = self.floor_time
+        rate = ca.if_else(value >= self.wall, tau, 0.1 * tau)
+        return (value - self.wall) / (ca.fmax(slope, 1e-12) * rate)
+
+    def pair_yield(self, value, slope, speed, held, dt):
+        """(sigma_p, held'): the depth's yield weight, or more where the point approaches
+        faster than allowed (``speed`` away from the obstacle, m/s), by as much as the speed
+        allowed at J_min: then the floor is released from the projection, for the null space
+        is not stopping the point. That second part is held (``held``, a state of the task
+        that uses it): it rises at once and decays with time constant ``HOLD`` s, because a
+        weight that followed the speed from sample to sample switched the projection on and
+        off at 1 kHz, a limit cycle that grew to 10^4 N m on a light last link (measured).
+        """
+        allowed = self.allowed_speed(value, slope)
+        reference = (self.j_min - self.wall) / (ca.fmax(slope, 1e-12) * self.floor_time)
+        rate = _unit_step((-speed - allowed) / reference)
+        decayed = held * ca.exp(-dt / self.HOLD)
+        held = ca.fmax(rate, ca.if_else(decayed > 0.01, decayed, 0.0))  # ends, not fades
+        return ca.fmax(self.yield_weight(value), held), held
+
+    def relieve(self, s: LawSymbols, torque, pairs: Sequence[PairSpec], held):
+        """(``torque`` less, for each pair p giving way, sigma_p times its push inwards;
+        the pairs' next held yield weights, see :meth:`pair_yield`).
+
+        With a_p = n_p^T Jc_p the pair's row, the torque's generalised force on the pair's
+        coordinate is F_p = a_p T / (a_p a_p^T); where it is negative (towards the obstacle)
+        sigma_p a_p^T F_p is removed, pair after pair. Kinematic, like :meth:`route`.
+        """
+        lam2 = self.regularisation**2
+        held_next = []
+        for p, spec in enumerate(pairs):
+            value, d = s.values[p], s.directions[p, :].T
+            valid = ca.logic_and(ca.logic_and(ca.norm_2(d) > 0, value > self.contact),
+                                 s.located[p] > 0)
+            other = s.others[p, :].T if s.others is not None else None
+            row, speed = pair_row(s, spec, s.points[p, :].T, other, d)  # a_p^T (n, 1)
+            sigma, kept = self.pair_yield(value, s.slopes[p], speed, held[p], s.dt)
+            sigma = ca.if_else(valid, sigma, 0.0)
+            held_next.append(ca.if_else(valid, kept, held[p]))
+            push = ca.dot(row, torque) / (ca.dot(row, row) + lam2)
+            torque = torque - sigma * ca.fmin(push, 0.0) * row
+        return torque, held_next
+
+    def route(self, s: LawSymbols, torques: Sequence, sigmas: Sequence):
+        """The joint torque of per-pair avoidance torques t_p = Jc_p^T n_p F_p (n, 1 each).
+
+        paper: sum t_p (eq. 12). nullspace: sum t_p - Je^T K sum (1 - sigma_p) t_p, i.e. each
+        t_p projected into the null space of Je as far as its pair's sigma_p allows.
+        """
+        n = s.q.shape[0]
+        total = sum(torques, ca.SX.zeros(n, 1))
+        if self.law == "paper" or not torques:
+            return total
+        kept = sum(((1.0 - sg) * t for sg, t in zip(sigmas, torques, strict=True)),
+                   ca.SX.zeros(n, 1))
+        k = damped_pseudo_inverse_rows(s.jacobian, self.regularisation)
+        return total - s.jacobian.T @ (k @ kept)
+
+
+@dataclass(frozen=True)
+class _Pair:
+    """One pair's geometry at a sample, as the avoidance tasks read it (world frame, SI)."""
+
+    value: ca.SX  # the measure
+    direction: ca.SX  # (p, 1) unit n, away from the obstacle
+    row: ca.SX  # (n, 1) a^T = Jc^T n: the critical point's Jacobian along n
+    speed: ca.SX  # n . (Jc qd - v_obstacle), m/s away from the obstacle (eq. 29: -de_c)
+    slope: ca.SX  # |dv/dx| along n, the measure's units per m
+    kept: list  # what to remember for the next sample (``_PairTask.memory`` numbers)
+
+
+def _memory_size(dim: int) -> int:
+    """Numbers a pair remembers (``_pair``): its last direction (p), critical point(s) and
+    slope. Planar: the point's fraction along its link and offset across it (2); spatial: the
+    point in its body's joint frame (3) and, for a self pair, the other body's (3)."""
+    return dim + 3 if dim == 2 else 2 * dim + 4
+
+
+def _frame(s: LawSymbols, joint: int):
+    """(R, o) of a spatial arm's joint frame (world from frame); the world for -1."""
+    if joint < 0:
+        return ca.DM.eye(3), ca.DM.zeros(3, 1)
+    return s.frames[:, 4 * joint : 4 * joint + 3], s.frames[:, 4 * joint + 3]
+
+
+def _pair(s: LawSymbols, policy: AvoidancePolicy, p: int, spec: PairSpec, memory) -> _Pair:
+    """Pair p's critical point, direction n, Jacobian row and speed.
+
+    Clear of contact they are the LP's. In contact (J = 0) the LP's optimum is a whole face
+    (every point of the overlap is a critical point, every w of a cone a direction), so which
+    one a solver returns depends on rounding and on its warm start, and two engines would
+    part there: the pair then keeps its last direction, slope and critical point(s), held in
+    the body's frame (``memory``, :func:`_memory_size`: direction; in the plane the point's
+    fraction along the link axis and its offset across it, in space its coordinates in the
+    body's joint frame and, for a self pair, the other body's point's in its own; then the
+    slope). With no memory, the direction points from the obstacle's centroid (a self pair:
+    from the other body's critical point).
+    """
+    dim = s.points.shape[1]
+    mem_dir, mem_slope = memory[:dim], memory[_memory_size(dim) - 1]
+    lp_point = s.points[p, :].T
+    lp_other = s.others[p, :].T if s.others is not None else lp_point
+    clear = ca.logic_and(s.values[p] > policy.contact, s.located[p] > 0)
+    has_mem = ca.norm_2(mem_dir) > 0
+    use_lp = ca.logic_or(clear, ca.logic_not(has_mem))
+    d = s.directions[p, :].T
+    has_d = ca.logic_and(ca.norm_2(d) > 0, clear)
+    if dim == 2:
+        link = spec.joint
+        alpha, offset = memory[dim], memory[dim + 1]
+        start, end = s.joints[link, :].T, s.joints[link + 1, :].T
+        axis = end - start
+        length2 = ca.fmax(ca.dot(axis, axis), 1e-30)
+        across = ca.vertcat(-axis[1], axis[0]) / ca.sqrt(length2)
+        x_c = ca.if_else(use_lp, lp_point, start + alpha * axis + offset * across)
+        x_b = lp_other
+        rel = lp_point - start
+        kept_point = [ca.if_else(has_d, ca.dot(rel, axis) / length2, alpha),
+                      ca.if_else(has_d, ca.dot(rel, across), offset)]
+    else:
+        rot, org = _frame(s, spec.joint)
+        mem_a = memory[dim : 2 * dim]
+        x_c = ca.if_else(use_lp, lp_point, rot @ mem_a + org)
+        kept_point = list(ca.vertsplit(ca.if_else(has_d, rot.T @ (lp_point - org), mem_a)))
+        mem_b = memory[2 * dim : 3 * dim]
+        if spec.own:
+            rot_b, org_b = _frame(s, spec.other_joint)
+            x_b = ca.if_else(use_lp, lp_other, rot_b @ mem_b + org_b)
+            kept_point += list(ca.vertsplit(ca.if_else(has_d, rot_b.T @ (lp_other - org_b),
+                                                       mem_b)))
+        else:
+            x_b = lp_other
+            kept_point += [mem_b[k] for k in range(dim)]
+    if spec.own:
+        away = x_c - x_b
+    else:
+        away = x_c - (ca.DM(spec.centroid) + s.t * ca.DM(spec.velocity))
+    away = away / ca.fmax(ca.norm_2(away), 1e-12)
+    n_dir = ca.if_else(has_d, d, ca.if_else(has_mem, mem_dir, away))
+    kept_dir = ca.if_else(has_d, d, mem_dir)
+    slope = ca.if_else(has_d, s.slopes[p], mem_slope)
+    kept = [kept_dir[k] for k in range(dim)] + kept_point + [slope]
+    row, speed = pair_row(s, spec, x_c, x_b, n_dir)
+    return _Pair(s.values[p], n_dir, row, speed, slope, kept)
+
+
+class _PairTask:
+    """Shared set-up of the tasks that act per pair (:class:`PairSpec`, the law's order)."""
+
+    def __init__(self, pairs: Sequence[PairSpec], policy: AvoidancePolicy, gains: Gains,
                  dim: int = 2) -> None:
-        if not j_min > 0:
-            raise InputError(f"j_min: must be positive, got {j_min}")
-        if not 0 < band <= 1:
-            raise InputError(f"band: must be in (0, 1], got {band}")
-        self.specs, self.dim = list(pairs), dim
-        self.j_min, self.band, self.gains = j_min, band, gains
+        self.specs, self.policy, self.gains, self.dim = list(pairs), policy, gains, dim
+        self.n = None
+        self.j_min = policy.j_min
+        self.memory = _memory_size(dim)  # per pair: direction, critical point(s), slope
 
     @property
     def pairs(self) -> int:
         return len(self.specs)
 
+    def _pairs(self):
+        """(pair index, its PairSpec) of every pair."""
+        yield from enumerate(self.specs)
+
+
+class AvoidanceChannels(_PairTask):
+    """One avoidance channel per link-obstacle pair, active while J_ij < J_min (eq. 26-30).
+
+    Each channel's force F_c = d + Kp e_c + Kv de_c (eq. 30) pushes its critical point along
+    n, away from the obstacle, towards J_min; ``policy`` says how its torque Jc^T n F_c
+    reaches the joints: summed as it is (eq. 12) or, under the "nullspace" law, through the
+    null space of Je only (the channel asks for J_min, softly; what the end effector gives
+    way to is the floor). States per pair: (f, Kp, Kv) of its adaptive law and the pair's
+    memory (its last direction and critical point, see ``_pair``). ``obstacles``: per
+    obstacle (centroid at t = 0 [m], velocity [m/s]).
+    """
+
+    name = "avoidance"
+
+    def __init__(self, pairs: Sequence[PairSpec], policy: AvoidancePolicy, band: float,
+                 gains: Gains, dim: int = 2) -> None:
+        if not 0 < band <= 1:
+            raise InputError(f"band: must be in (0, 1], got {band}")
+        super().__init__(pairs, policy, gains, dim)
+        self.band = band
+
     def initial_state(self) -> FloatArray:
         g = self.gains
-        return np.tile([0.0, g.kp_c, g.kv_c] + [0.0] * self.dim, self.pairs)
+        return np.tile([0.0, g.kp_c, g.kv_c] + [0.0] * self.memory, self.pairs)
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
-        g, dim = self.gains, self.dim
-        width = 3 + dim
+        g, pol, width = self.gains, self.policy, 3 + self.memory
         leak = ca.exp(-s.dt / g.leak)
-        torque = ca.SX.zeros(s.q.shape[0], 1)
-        nxt, forces, active = [], [], []
-        for p, spec in enumerate(self.specs):
+        nxt, forces, active, torques = [], [], [], []
+        for p, spec in self._pairs():
             st = [state[width * p + k] for k in range(width)]
-            value = s.values[p]
-            x_c = s.points[p, :].T
-            d, mem = s.directions[p, :].T, ca.vertcat(*st[3:])
-            if spec.own:
-                away = x_c - s.others[p, :].T
-            else:
-                away = x_c - (ca.DM(spec.centroid) + s.t * ca.DM(spec.velocity))
-            away = away / ca.fmax(ca.norm_2(away), 1e-12)
-            has_d, has_mem = ca.norm_2(d) > 0, ca.norm_2(mem) > 0
-            n_dir = ca.if_else(has_d, d, ca.if_else(has_mem, mem, away))
-            w = smoothstep_weight(value, self.j_min, self.band)
+            pair = _pair(s, pol, p, spec, ca.vertcat(*st[3:]))
+            w = smoothstep_weight(pair.value, self.j_min, self.band)
             on = ca.logic_and(w > 0, s.located[p] > 0)
-            row, speed = pair_row(s, spec, p, n_dir)
-            e = (self.j_min - value) / self.j_min * g.length
-            de = -speed  # eq. 29
-            law, adapted = adaptive_update(
-                st[:3] + [0.0], e, de, 0.0, w, s.dt, kp0=g.kp_c, kv0=g.kv_c, kj0=0.0,
+            e = (self.j_min - pair.value) / self.j_min * g.length
+            law, adapted = adaptive_update(  # eq. 29-30, de_c = -n . (Jc qd - v_obstacle)
+                st[:3] + [0.0], e, -pair.speed, 0.0, w, s.dt, kp0=g.kp_c, kv0=g.kv_c, kj0=0.0,
                 kj_max=0.0, wp=g.wp, d1=g.d1_c, a1=0.0, b1=0.0, g1=0.0)
             force = ca.if_else(on, ca.fmax(0.0, w * law), 0.0)
-            torque += row * force
+            torques.append(pair.row * force)
             decayed = (st[0] * leak, g.kp_c + (st[1] - g.kp_c) * leak,
                        g.kv_c + (st[2] - g.kv_c) * leak)
             nxt += [ca.if_else(on, a, b) for a, b in zip(adapted[:3], decayed, strict=True)]
-            nxt += [ca.if_else(has_d, d, mem)[k] for k in range(dim)]
+            nxt += pair.kept
             forces.append(force)
             active.append(ca.if_else(on, 1.0, 0.0))
+        on_any = ca.mmax(ca.vertcat(*active)) if active else ca.DM(0.0)
+        outputs = {"avoidance_forces": ca.vertcat(*forces), "active": ca.sum1(ca.vertcat(*active))}
+        if pol.law == "paper":  # eq. 12: an active channel's whole force reaches the end effector
+            outputs["yielding"] = on_any
+        return TaskTerm(pol.route(s, torques, [0.0] * len(torques)), ca.vertcat(*nxt), outputs)
+
+
+class SelfMotionClearance(_PairTask):
+    """The homogeneous solution used for clearance (section 3.3, step 4): a velocity damper
+    on each pair's approach, acting through the null space of Je only ("nullspace" law).
+
+    Within ``policy.self_motion_influence`` (12 J_min; the weight rises smoothly from 0 there
+    to 1 at J_min) the self-motion brakes every approach: where a pair's critical point
+    approaches at speed E = -s > 0 (m/s), the torque is K_n E N a^T / (rho + eps^2), with
+    N = I - Je^T K the null-space projector, a = n^T Jc the pair's row and rho = a N a^T /
+    a a^T (0..1) how much of it the null space reaches. A gentle brake (K_n = 3% of the
+    tracking damping) that starts far away, so that the redundancy has time to turn the links
+    aside. Dividing by
+    rho makes the push along a (kinematically) K_n E wherever the null space reaches the point
+    at all, rather than weak where it reaches it through a long lever; eps = 0.1 bounds that
+    gain at 100. No end-effector force (up to the projector's leak); it cannot make the end
+    effector give way, so it never holds a floor: :class:`ClearanceFloor` does. States per
+    pair: its memory (``_pair``).
+    """
+
+    name = "self-motion clearance"
+    EPS = 0.1
+
+    def initial_state(self) -> FloatArray:
+        return np.zeros(self.memory * self.pairs)
+
+    def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
+        g, pol, dim = self.gains, self.policy, self.memory
+        k = damped_pseudo_inverse_rows(s.jacobian, pol.regularisation)
+        torque = ca.SX.zeros(s.q.shape[0], 1)
+        nxt = []
+        for p, spec in self._pairs():
+            pair = _pair(s, pol, p, spec, state[dim * p : dim * (p + 1)])
+            nxt += pair.kept
+            excess = ca.fmin(ca.fmax(-pair.speed, 0.0), g.floor_speed)
+            # From 0 at 12 J_min to 1 at J_min: weak far away, where a tie moves the critical
+            # point along a link (the l1 LP has them on links at 45 degrees) and would chatter.
+            w = smoothstep_weight(pair.value, pol.self_motion_influence, 11.0 / 12.0)
+            on = ca.logic_and(w > 0, s.located[p] > 0)
+            reach = pair.row - s.jacobian.T @ (k @ pair.row)  # N a^T
+            rho = ca.dot(pair.row, reach) / ca.fmax(ca.dot(pair.row, pair.row), 1e-30)
+            push = g.kn * excess / (rho + self.EPS**2)
+            torque += ca.if_else(on, w * push, 0.0) * reach
+        return TaskTerm(torque, ca.vertcat(*nxt))
+
+
+class ClearanceFloor(_PairTask):
+    """The stated floor of every pair's measure: a velocity damper (a limit, not in the paper).
+
+    Faverjon-Tournassoud's and NEO's velocity damper in the measure's own rate: below
+    ``policy.influence`` (2 J_min) the measure v of a pair may fall no faster than
+
+        dv/dt >= -(v - wall) / tau,        wall = (1 - 3/4 margin) J_min,
+
+    so that, held exactly, v approaches the wall exponentially and never crosses it; below
+    the wall it must rise, ten times faster. With dv/dt = |dv/dx| s, s the critical point's
+    speed away from the obstacle (the same n and Jc as the channel), the allowed speed is
+    r = (v - wall) / (|dv/dx| tau) (:meth:`AvoidancePolicy.allowed_speed`) and the force along
+    n is F_b = K_b E + f_b for an excess E = clip(-r - s, 0, s_max), with f_b its integral
+    (rate 3 w K_b E; it leaks back once E = 0), which brakes an inertia the law does not know.
+    Torque, not velocity, control: the measure overshoots the wall by the damper's settling;
+    the last quarter of the margin is kept for that, and the tests measure how much is used.
+
+    Its torque goes through the null space while the pair's yield weight sigma_p is 0 and
+    reaches the end effector as sigma_p rises to 1 (:meth:`AvoidancePolicy.pair_yield`):
+    where the redundancy cannot hold the floor, the end effector gives way. ``yielding``
+    reports the largest sigma_p of a pair the floor pushes. States per pair: its memory
+    (``_pair``), f_b and the held part of sigma_p.
+    """
+
+    name = "clearance floor"
+
+    def initial_state(self) -> FloatArray:
+        return np.zeros((self.memory + 2) * self.pairs)
+
+    def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
+        g, pol, dim = self.gains, self.policy, self.memory
+        width = dim + 2
+        leak = ca.exp(-s.dt / g.leak)
+        nxt, torques, sigmas, forces, yields = [], [], [], [], []
+        for p, spec in self._pairs():
+            integral = state[width * p + dim]
+            pair = _pair(s, pol, p, spec, state[width * p : width * p + dim])
+            allowed = pol.allowed_speed(pair.value, pair.slope)
+            excess = ca.fmin(ca.fmax(-allowed - pair.speed, 0.0), g.floor_speed)
+            w = smoothstep_weight(pair.value, pol.influence, 0.25)
+            on = ca.logic_and(w > 0, s.located[p] > 0)
+            grown = integral + s.dt * g.floor_integral * g.kb * excess
+            force = ca.if_else(on, w * (g.kb * excess + integral), 0.0)
+            sigma, held = pol.pair_yield(pair.value, pair.slope, pair.speed,
+                                         state[width * p + dim + 1], s.dt)
+            torques.append(pair.row * force)
+            sigmas.append(sigma)
+            yields.append(ca.if_else(force > 0, sigma, 0.0))
+            forces.append(force)
+            nxt += [*pair.kept, ca.if_else(ca.logic_and(on, excess > 0), grown, integral * leak),
+                    held]
+        return TaskTerm(pol.route(s, torques, sigmas), ca.vertcat(*nxt),
+                        {"floor_forces": ca.vertcat(*forces),
+                         "yielding": ca.mmax(ca.vertcat(*yields)) if yields else ca.DM(0.0)})
+
+
+class JointLimitChannels:
+    """One channel per joint with position limits, in the spirit of eq. 26-30 (a limit, not in
+    the paper; Seraji's configuration control treats joint limits as extra task coordinates).
+
+    Joint j's measure is its distance to the nearer URDF limit, v_j = min(q_j - lower_j,
+    upper_j - q_j) (rad), pushed away from that limit by a torque on joint j alone. To share
+    the obstacle channels' gains and semantics, the joint is seen as a point on a lever of the
+    arm's typical link length l (m): value l v_j, row a^T = l s_j e_j (s_j = +1 away from the
+    lower limit, -1 from the upper), speed a qd, slope 1. Then, exactly as for a pair
+    (``policy``: J_min = l * threshold, the same margin): the eq. 30 channel below the
+    threshold (:class:`AvoidanceChannels`' law, through the null space under the "nullspace"
+    law) and the velocity-damper floor (:class:`ClearanceFloor`: the joint may approach its
+    limit no faster than (v - wall) / tau, the floor (1 - margin) threshold held, released
+    from the null-space projection where the redundancy cannot hold it). States per joint:
+    (f, Kp, Kv) of the channel, the floor's integral and its held yield weight.
+    """
+
+    name = "joint limits"
+
+    def __init__(self, lower: FloatArray, upper: FloatArray, policy: AvoidancePolicy,
+                 band: float, gains: Gains, lever: float) -> None:
+        lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+        self.joints = [j for j in range(lower.size)
+                       if np.isfinite(lower[j]) and np.isfinite(upper[j])]
+        self.lower, self.upper = lower, upper
+        self.policy, self.band, self.gains, self.lever = policy, band, gains, float(lever)
+
+    def initial_state(self) -> FloatArray:
+        g = self.gains
+        return np.tile([0.0, g.kp_c, g.kv_c, 0.0, 0.0], len(self.joints))
+
+    def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
+        g, pol, lever = self.gains, self.policy, self.lever
+        n = s.q.shape[0]
+        leak = ca.exp(-s.dt / g.leak)
+        nxt, channel, floor, sigmas, active = [], [], [], [], []
+        for i, j in enumerate(self.joints):
+            st = [state[5 * i + k] for k in range(5)]
+            low, high = s.q[j] - self.lower[j], self.upper[j] - s.q[j]
+            side = ca.if_else(low <= high, 1.0, -1.0)
+            value = lever * ca.fmin(low, high)  # m, on the lever
+            row = ca.DM.zeros(n, 1)
+            row[j] = lever
+            row = side * row
+            speed = ca.dot(row, s.qd)
+            w = smoothstep_weight(value, pol.j_min, self.band)
+            on = w > 0
+            e = (pol.j_min - value) / pol.j_min * g.length
+            law, adapted = adaptive_update(
+                st[:3] + [0.0], e, -speed, 0.0, w, s.dt, kp0=g.kp_c, kv0=g.kv_c, kj0=0.0,
+                kj_max=0.0, wp=g.wp, d1=g.d1_c, a1=0.0, b1=0.0, g1=0.0)
+            force = ca.if_else(on, ca.fmax(0.0, w * law), 0.0)
+            channel.append(row * force)
+            decayed = (st[0] * leak, g.kp_c + (st[1] - g.kp_c) * leak,
+                       g.kv_c + (st[2] - g.kv_c) * leak)
+            nxt += [ca.if_else(on, a, b) for a, b in zip(adapted[:3], decayed, strict=True)]
+            allowed = pol.allowed_speed(value, 1.0)
+            excess = ca.fmin(ca.fmax(-allowed - speed, 0.0), g.floor_speed)
+            wf = smoothstep_weight(value, pol.influence, 0.25)
+            grown = st[3] + s.dt * g.floor_integral * g.kb * excess
+            push = ca.if_else(wf > 0, wf * (g.kb * excess + st[3]), 0.0)
+            sigma, held = pol.pair_yield(value, 1.0, speed, st[4], s.dt)
+            floor.append(row * push)
+            sigmas.append(sigma)
+            nxt += [ca.if_else(ca.logic_and(wf > 0, excess > 0), grown, st[3] * leak), held]
+            active.append(ca.if_else(on, 1.0, 0.0))
+        torque = pol.route(s, channel, [0.0] * len(channel)) + pol.route(s, floor, sigmas)
         return TaskTerm(torque, ca.vertcat(*nxt),
-                        {"avoidance_forces": ca.vertcat(*forces),
-                         "active": ca.sum1(ca.vertcat(*active))})
+                        {"joint_channels": ca.sum1(ca.vertcat(*active)) if active
+                         else ca.DM(0.0)})
 
 
 # --------------------------------------------------------------------------- the law
 
 
 LAW_INPUTS = ["q", "qd", "t", "dt", "state", "values", "points", "directions", "located",
-              "others"]
+              "slopes", "others"]
 
 
 def control_law(arm, tasks: Sequence, pairs: int, task_space: TaskSpace | None = None
@@ -637,38 +1118,45 @@ def control_law(arm, tasks: Sequence, pairs: int, task_space: TaskSpace | None =
     """The whole law of eq. 12 as one Function: every task's torque, summed.
 
     Inputs: q (n), qd (n), t, dt, state (all tasks' states, concatenated), and the clearance of
-    ``pairs`` pairs: values (pairs), points (pairs x p), directions (pairs x p), located
-    (pairs), others (pairs x p, the other side's critical points); p = 2 or 3, the arm's
-    dimension. Outputs: tau (n), state_next, desired (p),
-    active (1), avoidance_forces (pairs), and one torque output per task
-    (``torque_<name>``). ``task_space`` gives the tracked coordinates (default: the
-    end-effector position).
+    ``pairs`` pairs (:class:`PairSpec`): values (pairs), points (pairs x p), directions (pairs
+    x p), located (pairs), slopes (pairs), others (pairs x p: the other side's critical
+    points); p = 2 or 3, the arm's dimension. Outputs: tau (n), state_next, desired (p),
+    active (1), avoidance_forces (pairs), yielding (1: how far the avoidance may move the end
+    effector now, 0 to 1, see :class:`AvoidancePolicy`), joint_channels (1: active joint-limit
+    channels), and one torque output per task (``torque_<name>``). ``task_space`` gives the
+    tracked coordinates (default: the end-effector position).
     """
-    n, dim = arm.n, arm.dim
+    n = arm.n
     q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
     t, dt = ca.SX.sym("t"), ca.SX.sym("dt")
     sizes = [task.initial_state().size for task in tasks]
     state = ca.SX.sym("state", sum(sizes))
+    f = arm.functions
+    joints = f.joint_positions(q).T
+    jacobian, task_error = (task_space or TaskSpace()).terms(arm, q)
+    dim = joints.shape[1]
     pts, dirs = ca.SX.sym("points", pairs, dim), ca.SX.sym("directions", pairs, dim)
     values, located = ca.SX.sym("values", pairs), ca.SX.sym("located", pairs)
+    slopes = ca.SX.sym("slopes", pairs)
     others = ca.SX.sym("others", pairs, dim)
-    f = arm.functions
-    jacobian, task_error = (task_space or TaskSpace()).terms(arm, q)
-    sym = LawSymbols(q, qd, t, dt, f.joint_positions(q).T, jacobian, values, pts, dirs,
-                     located, f.joint_axes(q), task_error, others)
+    frames = arm.joint_frames()(q) if hasattr(arm, "joint_frames") else None
+    axes = f.joint_axes(q) if hasattr(f, "joint_axes") else None
+    sym = LawSymbols(q, qd, t, dt, joints, jacobian, values, pts, dirs, located, slopes, axes,
+                     task_error, others, frames)
     terms, offset = [], 0
     for task, size in zip(tasks, sizes, strict=True):
         terms.append(task.term(sym, state[offset : offset + size]))
         offset += size
     extra = {"desired": ca.DM.zeros(dim), "active": ca.DM(0.0),
-             "avoidance_forces": ca.DM.zeros(pairs)}
+             "avoidance_forces": ca.DM.zeros(pairs), "yielding": ca.DM(0.0),
+             "joint_channels": ca.DM(0.0)}
     for term in terms:
         extra.update({k: v for k, v in term.outputs.items() if k in extra})
     tau = sum((term.torque for term in terms), ca.SX.zeros(n))
     names_out = ["tau", "state_next", *extra, *(f"torque_{_slug(t.name)}" for t in tasks)]
     outs = [tau, ca.vertcat(*(term.next_state for term in terms)), *extra.values(),
             *(term.torque for term in terms)]
-    return ca.Function("control_law", [q, qd, t, dt, state, values, pts, dirs, located,
+    return ca.Function("control_law", [q, qd, t, dt, state, values, pts, dirs, located, slopes,
                                         others], outs, LAW_INPUTS, names_out, {"cse": True})
 
 
@@ -694,17 +1182,19 @@ class Clearance:
     obstacle_points: FloatArray  # (B, K, p) m
     located: NDArray[np.bool_]
     directions: FloatArray  # (B, K, p) unit vectors along which the link point raises J; 0: none
+    slopes: FloatArray  # (B, K) |dJ/dx| along them, measure units per metre
     own: Clearance | None = None
 
     def flat(self) -> tuple[FloatArray, ...]:
         """(values (P,), link points (P, p), other points (P, p), located (P,), directions
-        (P, p)): the obstacle pairs body-major, then the self pairs, as the law takes them."""
+        (P, p), slopes (P,)): the obstacle pairs body-major, then the self pairs, as the law
+        takes them."""
         parts = [self] + ([self.own] if self.own is not None else [])
         dim = self.link_points.shape[-1]
         return tuple(np.concatenate([np.reshape(getattr(c, name), (-1, dim) if d else (-1,))
                                      for c in parts])
                      for name, d in (("values", 0), ("link_points", 1), ("obstacle_points", 1),
-                                     ("located", 0), ("directions", 1)))
+                                     ("located", 0), ("directions", 1), ("slopes", 0)))
 
 
 @dataclass(frozen=True)
@@ -718,6 +1208,7 @@ class ControlOutput:
     active: int  # number of active avoidance channels
     avoidance_forces: FloatArray  # (n, K) N
     kinematics: Kinematics
+    yielding: float = 0.0  # 0..1: how far the avoidance may move the end effector now
 
 
 class ClearanceEvaluator:
@@ -775,7 +1266,8 @@ class ClearanceEvaluator:
         if self.base is None:
             b, dim = len(self.bodies), vertices.shape[-1]
             return Clearance(np.zeros((b, 0)), np.zeros((b, 0, dim)), np.zeros((b, 0, dim)),
-                             np.zeros((b, 0), dtype=bool), np.zeros((b, 0, dim)), own)
+                             np.zeros((b, 0), dtype=bool), np.zeros((b, 0, dim)),
+                             np.zeros((b, 0)), own)
         links = vertices[list(self.bodies)] / self.scale
         obstacles = self.obstacles_at(t)
         if self.metric == "distance":
@@ -789,10 +1281,18 @@ class ClearanceEvaluator:
             m = solve_padded(links, obstacles, self.sizes, form=self.form,
                              workspace=self.workspace)
             located, gradient = m.located, m.gradient
+        return self._clearance(m.values, m.link_points, m.obstacle_points, located, gradient,
+                               own)
+
+    def _clearance(self, values, link, other, located, gradient, own=None) -> Clearance:
         norm = np.linalg.norm(gradient, axis=-1, keepdims=True)
         directions = np.where(norm > 0, gradient / np.where(norm > 0, norm, 1.0), 0.0)
-        return Clearance(m.values, m.link_points * self.scale, m.obstacle_points * self.scale,
-                         located, directions, own)
+        # Per metre of the link point's motion: the LP's sensitivity is per problem unit; D
+        # grows at 1 unit per unit along the closest points' direction.
+        slopes = (np.ones(values.shape) if self.metric == "distance" else norm[..., 0]
+                  ) / self.scale
+        return Clearance(values, link * self.scale, other * self.scale, located, directions,
+                         slopes, own)
 
     def _own(self, vertices: FloatArray) -> Clearance:
         """The self pairs: J (or D) between body a and body b, b standing for the obstacle."""
@@ -811,22 +1311,25 @@ class ClearanceEvaluator:
                              workspace=self.self_workspace, pairs=self.self_pairs)
             values, link, other, located, gradient = (m.values, m.link_points,
                                                       m.obstacle_points, m.located, m.gradient)
-        norm = np.linalg.norm(gradient, axis=-1, keepdims=True)
-        directions = np.where(norm > 0, gradient / np.where(norm > 0, norm, 1.0), 0.0)
-        return Clearance(values, link * self.scale, other * self.scale, located, directions)
+        return self._clearance(values, link, other, located, gradient)
 
 
 class ConfigurationController:
-    """The law of eq. 12 with its states: tracking, avoidance channels, self-motion damping.
+    """The configuration controller with its states: the tracking task (eq. 9), self-motion
+    damping, the avoidance channels (eq. 26-30) and, under the "nullspace" law, the
+    self-motion clearance and the clearance floor; a spatial arm's posture hold and
+    joint-limit channels; the law sums their torques (eq. 12).
 
     Args:
-        arm: a :class:`planner.robots.PlanarArm`; only its kinematic Functions are used.
+        arm: a :class:`planner.robots.PlanarArm` or :class:`~planner.robots.SpatialArm`;
+            only its kinematic Functions are used.
         path: the desired end-effector path (m).
         gains: resolved gains.
-        obstacles: per obstacle (vertices (k, 2), velocity (2,)) in the problem's unit.
-        metric, j_min, band: the clearance measure and threshold (see
-            :class:`planner.problem.AvoidanceSpec`); ``avoid=False`` disables the channels
-            (the clearance is still computed, for the record).
+        obstacles: per obstacle (vertices (k, p), velocity (p,)) in the problem's unit.
+        metric, j_min, band, law, margin: the clearance measure, its threshold, and how the
+            avoidance acts (see :class:`planner.problem.AvoidanceSpec` and
+            :class:`AvoidancePolicy`); ``avoid=False`` disables the channels (the clearance
+            is still computed, for the record).
         scale: metres per problem length unit.
         functions: optional replacements for the (kinematics, law) Functions, e.g. compiled
             ones (:mod:`planner.compiled`); they must have the same signatures.
@@ -834,38 +1337,59 @@ class ConfigurationController:
         posture: the reference pose q_ref (rad) of :class:`PostureTask` (default none).
         self_collision: also pair the arm's bodies with each other
             (``arm.self_collision_pairs``).
+        joint_limits: (lower, upper, threshold rad) for :class:`JointLimitChannels`, or None.
 
     Pairs: every body a joint moves (``arm.body_joints`` >= 0: a body fixed to the base has
     Jc = 0 and no channel could move it) against every obstacle, body-major, then the self
-    pairs.
+    pairs (:class:`PairSpec`).
     """
 
     def __init__(self, arm, path: LinePath, gains: Gains, *,
                  obstacles: Sequence[tuple[FloatArray, FloatArray]] = (),
                  metric: str = "describing", j_min: float = 0.05, band: float = 0.25,
-                 avoid: bool = True, scale: float = 1.0,
+                 law: str = "nullspace", margin: float = 0.2, avoid: bool = True,
+                 scale: float = 1.0,
                  functions: tuple[ca.Function, ca.Function] | None = None,
-                 task_space: TaskSpace | None = None,
-                 posture: FloatArray | None = None, self_collision: bool = False) -> None:
+                 task_space: TaskSpace | None = None, posture: FloatArray | None = None,
+                 self_collision: bool = False,
+                 joint_limits: tuple[FloatArray, FloatArray, float] | None = None) -> None:
         self.n, self.k = arm.n, len(obstacles)
-        self.body_joints = tuple(arm.body_joints)
+        self.body_joints = tuple(getattr(arm, "body_joints", range(arm.n)))
         self.paired = tuple(b for b, j in enumerate(self.body_joints) if j >= 0)
         self.bodies = len(self.paired)
         self.self_pairs = tuple(arm.self_collision_pairs) if self_collision else ()
-        self.dim = arm.dim
+        self.dim = getattr(arm, "dim", 2)
         self.scale = scale
         self.task_space = task_space or TaskSpace()
         self.clearance = (ClearanceEvaluator(obstacles, metric, scale, len(self.body_joints),
                                              arm.vertices_per_link, bodies=self.paired,
                                              self_pairs=self.self_pairs)
                           if obstacles or self.self_pairs else None)
-        self.tasks = [TrackingTask(path, gains, self.task_space.dimension(arm.dim)),
+        self.policy = AvoidancePolicy(law, j_min, margin, gains.regularisation,
+                                      gains.floor_time)
+        self.specs = law_pairs(arm, self.paired, obstacles, self.self_pairs, scale) \
+            if hasattr(arm, "body_joints") else [
+                PairSpec(i, i, j, tuple(np.mean(np.asarray(v, float), axis=0) * scale),
+                         tuple(np.asarray(u, float) * scale))
+                for i in range(arm.n) for j, (v, u) in enumerate(obstacles)]
+        avoiding = bool(avoid and self.specs)
+        dimension = self.task_space.dimension(self.dim)
+        self.tasks = [TrackingTask(path, gains, self.policy if avoiding else None,
+                                   dimension=dimension, pairs=self.specs if avoiding else ()),
                       SelfMotionDamping(gains)]
         if posture is not None and gains.kq > 0:
             self.tasks.append(PostureTask(posture, gains))
-        self.specs = law_pairs(arm, self.paired, obstacles, self.self_pairs, scale)
-        if avoid and self.specs:
-            self.tasks.append(AvoidanceChannels(self.specs, j_min, band, gains, arm.dim))
+        if avoiding:
+            self.tasks.append(AvoidanceChannels(self.specs, self.policy, band, gains, self.dim))
+            if law != "paper":
+                self.tasks += [SelfMotionClearance(self.specs, self.policy, gains, self.dim),
+                               ClearanceFloor(self.specs, self.policy, gains, self.dim)]
+        if joint_limits is not None:
+            lower, upper, threshold = joint_limits
+            lever = float(arm.reach) / arm.n
+            limits = AvoidancePolicy(law, lever * threshold, margin, gains.regularisation,
+                                     gains.floor_time)
+            self.tasks.append(JointLimitChannels(lower, upper, limits, band, gains, lever))
         self.pairs = max(self.clearance.pairs if self.clearance is not None else 0, 1)
         kin_f, law_f = functions or (kinematics_function(arm),
                                      control_law(arm, self.tasks, self.pairs, self.task_space))
@@ -884,12 +1408,13 @@ class ConfigurationController:
         args[0][:], args[1][:], args[2][...], args[3][...] = q, qd, t, dt
         args[4][:] = self.state
         if clearance is not None:
-            values, points, others, located, directions = clearance.flat()
+            values, points, others, located, directions, slopes = clearance.flat()
             args[5][:] = values
             args[6][:] = points.T  # column-major (pairs x p)
             args[7][:] = directions.T
             args[8][:] = located
-            args[9][:] = others.T
+            args[9][:] = slopes
+            args[10][:] = others.T
         res = dict(zip(self._outputs, self._law(), strict=True))
         self.state = res["state_next"].copy()
         parts = {name.removeprefix("torque_"): res[name].copy() for name in self._outputs
@@ -897,4 +1422,5 @@ class ConfigurationController:
         forces = res["avoidance_forces"].copy()[: self.bodies * self.k].reshape(self.bodies,
                                                                                 self.k)
         return ControlOutput(res["tau"].copy(), parts, clearance, res["desired"].copy(),
-                             round(float(res["active"][0])), forces, kin)
+                             round(float(res["active"][0])), forces, kin,
+                             float(res["yielding"][0]))

@@ -77,8 +77,10 @@ def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = N
     """The configuration controller of a problem (gains resolved for its arm).
 
     A spatial arm's gains scale with the mass its joints move (``arm.masses``, the URDF's
-    links) and its reach; it also gets the posture hold (``control.posture``) at q0, and with
-    ``trajectory.orientation = "hold"`` the 6-D task that keeps q0's hand orientation.
+    links) and its reach; it also gets the posture hold (``control.posture``) at q0, its
+    joint-limit channels (``joint_limits``, kept also with avoidance off: they are the arm's,
+    not the scene's) and, with ``trajectory.orientation = "hold"``, the 6-D task that keeps
+    q0's hand orientation.
     """
     s = problem.scale
     tr = problem.trajectory
@@ -98,10 +100,12 @@ def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = N
     return ConfigurationController(
         arm, path, gains,
         obstacles=[(np.asarray(o.vertices), np.asarray(o.velocity)) for o in problem.obstacles],
-        metric=av.metric, j_min=av.j_min, band=av.band,
+        metric=av.metric, j_min=av.j_min, band=av.band, law=av.law, margin=av.margin,
         avoid=av.enabled if avoid is None else avoid, scale=s, functions=functions,
         task_space=task, posture=q0 if spatial else None,
         self_collision=spatial and av.self_collision,
+        joint_limits=((arm.limits.lower, arm.limits.upper, problem.joint_limits.threshold)
+                      if spatial and problem.joint_limits.enabled else None),
     )
 
 
@@ -139,6 +143,10 @@ class Summary:
     status: str
     engine: str  # the engine that ran ("auto" resolved)
     contacts: tuple[Contact, ...] = ()  # every link-obstacle pair that touched, first first
+    gave_way: float = 0.0  # s during which the avoidance moved the end effector (yielding > 0)
+    gave_way_from: float | None = None  # s, the first such sample
+    min_ratio: float = math.inf  # min J / J_min
+    floor: float = 0.0  # the law's stated floor of min J (0: the paper's law states none)
     settle: float = 0.2  # s: tracking errors count from here
     # Spatial arms (the mesh check, planner.verdict): inf / 0 / None for a planar arm.
     min_self_clearance: float = math.inf  # length_unit, between the arm's own bodies
@@ -163,6 +171,10 @@ class Trajectory:
     distance between any link and obstacle, ``active`` the number of active avoidance channels.
     ``pair_clearance`` (samples, links, obstacles) is the same distance for every pair.
     ``status`` is "completed", "diverged" or "interrupted", with ``message`` saying where.
+    ``yielding`` (0 to 1) says, per sample, how far the avoidance was allowed to move the end
+    effector: 0 while the "nullspace" law leaves the task alone, rising to 1 where it gives the
+    task up to keep the floor (under the "paper" law, 1 whenever a channel is active: eq. 12
+    lets every avoidance force reach the end effector).
     ``wall_time`` is the whole :func:`rollout` call (s), ``setup_time`` the part of it before
     the first sample (building arm, controller and the engine's Functions: cached per problem
     and process, so mostly a first run's cost), ``engine`` the engine that ran.
@@ -203,6 +215,7 @@ class Trajectory:
     self_pairs: tuple[tuple[str, str], ...] = field(default=(), repr=False)
     pair_clearance: FloatArray = field(default_factory=lambda: np.zeros((0, 0, 0)), repr=False)
     spatial_contacts: tuple[Contact, ...] = field(default=(), repr=False)
+    yielding: FloatArray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def n(self) -> int:
@@ -277,6 +290,10 @@ class Trajectory:
                 else math.inf,
                 left_limits=self.left_limits,
                 saturated=int(np.count_nonzero(self.saturated)))
+        av = self.problem.avoidance
+        on = av.enabled and bool(self.problem.obstacles)
+        gave = np.flatnonzero(self.yielding > 0.0) if self.yielding.size else np.zeros(0, int)
+        dt = float(self.t[1] - self.t[0]) if self.t.size > 1 else 0.0
         return Summary(
             settle=settle, **spatial,
             min_j=float(np.min(self.J)) if self.J.size else math.inf,
@@ -288,6 +305,9 @@ class Trajectory:
             simulated=float(self.t[-1]) if self.t.size else 0.0,
             wall=self.wall_time, setup=self.setup_time, status=self.status, engine=self.engine,
             contacts=self.contacts(),
+            gave_way=gave.size * dt, gave_way_from=float(self.t[gave[0]]) if gave.size else None,
+            min_ratio=float(np.min(self.J)) / av.j_min if self.J.size else math.inf,
+            floor=(1.0 - av.margin) if on and av.law != "paper" else 0.0,
         )
 
     def columns(self) -> list[str]:
@@ -296,16 +316,17 @@ class Trajectory:
                 + [f"tau{i + 1}" for i in range(n)])
         if self.spatial:
             return head + ["x", "y", "z", "x_d", "y_d", "z_d", "J", "clearance",
-                           "self_clearance", "joint_margin", "saturated", "active"]
-        return head + ["x", "y", "x_d", "y_d", "J", "clearance", "active"]
+                           "self_clearance", "joint_margin", "saturated", "yielding", "active"]
+        return head + ["x", "y", "x_d", "y_d", "J", "clearance", "yielding", "active"]
 
     def rows(self) -> FloatArray:
         if self.spatial:
             return np.column_stack([self.t, self.q, self.dq, self.tau, self.x, self.x_d,
                                     self.J, self.clearance, self.self_clearance,
-                                    self.joint_margin, self.saturated, self.active])
+                                    self.joint_margin, self.saturated, self.yielding,
+                                    self.active])
         return np.column_stack([self.t, self.q, self.dq, self.tau, self.x, self.x_d, self.J,
-                                self.clearance, self.active])
+                                self.clearance, self.yielding, self.active])
 
     def to_csv(self, path: str | Path) -> Path:
         """Write the CSV atomically (a temporary file moved into place); returns the path."""
@@ -336,7 +357,7 @@ def csv_header(traj: Trajectory) -> list[str]:
     units += [f"J {j_unit}", f"clearance {unit}"]
     if p.spatial:
         units += [f"self_clearance {unit}", "joint_margin rad", "saturated count"]
-    units += ["active count"]
+    units += ["yielding fraction", "active count"]
     lines = {
         "planner trajectory": f"planner {__version__}; read with {CSV_READ}",
         "problem": p.name,
@@ -493,13 +514,15 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                 break
             out = fused(x, t, dt, controller.state) if fused is not None else None
             if out is not None and np.all(out[6] <= 1.0):
-                x_next, state_next, tau, desired, active, values, _, ee, verts = out
+                x_next, state_next, tau, desired, active, values, _, ee, verts, yld = out
+                yld = float(yld[()]) if np.ndim(yld) == 0 else float(np.ravel(yld)[0])
                 controller.state = state_next.copy()
                 j_min, vertices = float(values.min()), verts.reshape(bodies, -1, dim)
             else:  # the plain path; also redoes a fused sample whose certificate failed
                 step = controller.step(t, x[:n], x[n:], dt)
                 tau, desired, active, ee = step.torque, step.desired, step.active, \
                     step.kinematics.end_effector
+                yld = step.yielding
                 vertices = step.kinematics.vertices[:, :keep]
                 j_min = float(np.min(step.clearance.flat()[0])) if step.clearance is not None \
                     else math.inf
@@ -508,7 +531,8 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                 status = "diverged"
                 message = f"the torque became non-finite at t = {t:.4f} s (sample {k})"
                 break
-            rec.add(t, x, tau, ee / s, np.asarray(desired) / s, j_min, active, vertices / s)
+            rec.add(t, x, tau, ee / s, np.asarray(desired) / s, j_min, active, vertices / s,
+                    yld)
             if k < total:
                 x = np.array(x_next, dtype=float)
             k += 1
@@ -521,13 +545,13 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
 
 def _record_block(rec, outs, x, count, k, dt, s, bodies, controller):
     """Record ``count`` accepted samples of a horizon call; returns (state, next sample)."""
-    x_next, state_next, tau, desired, active, values, _, ee, verts = outs
+    x_next, state_next, tau, desired, active, values, _, ee, verts, yld = outs
     states = np.vstack([x[None], x_next[: count - 1]])
     dim = rec.dim
     rec.add_block(np.arange(k, k + count) * dt, states, tau[:count], ee[:count] / s,
                   desired[:count] / s, values[:count].min(axis=1), active[:count],
                   verts.reshape(x_next.shape[0], bodies, rec.vertices.shape[2], dim)[:count]
-                  / s)
+                  / s, np.reshape(yld, (-1,))[:count])
     controller.state = state_next[count - 1].copy()
     return x_next[count - 1].copy(), k + count
 
@@ -547,10 +571,12 @@ class _Recorder:
         self.j = np.zeros(rows)
         self.active = np.zeros(rows, dtype=np.int64)
         self.vertices = np.zeros((rows, n if bodies is None else bodies, v, dim))
+        self.yielding = np.zeros(rows)
 
-    def add(self, t, x, tau, ee, xd, j, active, vertices) -> None:
+    def add(self, t, x, tau, ee, xd, j, active, vertices, yielding) -> None:
         k = self.count
         self.t[k], self.x[k], self.tau[k], self.ee[k], self.xd[k] = t, x, tau, ee, xd
+        self.yielding[k] = yielding
         self.j[k], self.active[k], self.vertices[k] = j, round(float(np.ravel(active)[0])), \
             vertices
         self.count += 1
@@ -558,10 +584,11 @@ class _Recorder:
     def setup(self, engine: str, seconds: float) -> None:
         self.engine, self.setup_time = engine, seconds
 
-    def add_block(self, t, x, tau, ee, xd, j, active, vertices) -> None:
+    def add_block(self, t, x, tau, ee, xd, j, active, vertices, yielding) -> None:
         k, c = self.count, t.shape[0]
         sl = slice(k, k + c)
         self.t[sl], self.x[sl], self.tau[sl], self.ee[sl], self.xd[sl] = t, x, tau, ee, xd
+        self.yielding[sl] = yielding
         self.j[sl], self.vertices[sl] = j, vertices
         self.active[sl] = np.rint(np.reshape(active, (c, -1))[:, 0]).astype(np.int64)
         self.count += c
@@ -587,7 +614,8 @@ class _Recorder:
             tau=tau, x=self.ee[:k].copy(), x_d=self.xd[:k].copy(),
             J=self.j[:k].copy(), clearance=clearance, active=self.active[:k].copy(),
             status=status, message=message, wall_time=time.perf_counter() - start_wall,
-            setup_time=self.setup_time, engine=self.engine, link_vertices=verts, **extra,
+            setup_time=self.setup_time, engine=self.engine, link_vertices=verts,
+            yielding=self.yielding[:k].copy(), **extra,
         )
 
 

@@ -264,12 +264,13 @@ class FusedStep:
                                                                                    1)
             law = controller.law(q=q, qd=qd, t=t, dt=dt, state=state, values=values,
                                  points=(link * scale).T, directions=directions.T,
-                                 located=located, others=(other * scale).T)
+                                 located=located, others=(other * scale).T,
+                                 slopes=norm.T / scale)
             # Without the plant (a controller for a real robot) x_next is x itself.
             x_next = step(x, law["tau"], dt) if self.plant else x
             return [x_next, law["state_next"], law["tau"], law["desired"], law["active"],
                     values, score, arm.functions.joint_positions(q)[:, -1],
-                    arm.functions.link_vertices(q)]
+                    arm.functions.link_vertices(q), law["yielding"]]
 
         nz = p + 2
         cold_in, cold_names, solutions = [], [], []
@@ -281,7 +282,7 @@ class FusedStep:
             cold_names += [f"z{i}", f"lam{i}", f"scale{i}"]
             solutions.append((z, lam, sc))
         out_names = ["x_next", "state_next", "tau", "desired", "active", "values", "score", "ee",
-                     "vertices"]
+                     "vertices", "yielding"]
         closed_loop = ca.Function(
             "closed_loop", [x, t, dt, state, *cold_in],
             sample_outputs(solutions, [finish for _, _, finish in fns]),
@@ -319,7 +320,7 @@ class FusedStep:
             finite = all_finite(outs[0], outs[2])
             sample = ca.Function(
                 "warm_sample", [x, t, dt, state, *bases],
-                [*outs[:9], ca.logic_and(accepted, finite)],
+                [*outs[:10], ca.logic_and(accepted, finite)],
                 ["x", "t", "dt", "state", *basis_names], [*out_names, "accepted"],
                 {"cse": True})
             acc = sample.mapaccum("horizon_samples", block, [0, 3], [0, 1])
@@ -345,7 +346,7 @@ class FusedStep:
         self.block = self.functions[1].size_in(1)[1] if len(self.functions) > 1 else 0
         self._horizon = Buffered(self.functions[1]) if self.block else None
         self.workspace = self.groups[0].workspace
-        self._outs = 9
+        self._outs = 10
         self._codes = [np.zeros((g.count, nz, b.width)) for g, b in zip(self.groups,
                                                                         self.batches,
                                                                         strict=True)]
@@ -375,16 +376,17 @@ class FusedStep:
         directions = grad / ca.repmat(ca.fmax(norm, 1e-300), p, 1) * ca.repmat(norm > 0, p, 1)
         law = controller.law(q=q, qd=qd, t=t, dt=dt, state=state, values=values,
                              points=(link * scale).T, directions=directions.T,
-                             located=located, others=(other * scale).T)
+                             located=located, others=(other * scale).T,
+                             slopes=norm.T / scale)
         step = self._plant_function or plant_step(arm)
         x_next = step(x, law["tau"], dt) if self.plant else x
         score = ca.if_else(ok > 0.5, 0.0, 2.0)  # > 1: not certified, the plain path redoes it
         accepted = ca.logic_and(ca.sum1(ok > 0.5) == self.pairs,
                                 all_finite(x_next, law["tau"]))
         outs = [x_next, law["state_next"], law["tau"], law["desired"], law["active"], values,
-                score, arm.functions.end_effector(q), ca.DM.zeros(p, 0)]
+                score, arm.functions.end_effector(q), ca.DM.zeros(p, 0), law["yielding"]]
         out_names = ["x_next", "state_next", "tau", "desired", "active", "values", "score", "ee",
-                     "vertices"]
+                     "vertices", "yielding"]
         names = ["x", "t", "dt", "state", *[f"code{i}" for i in range(len(codes))]]
         warm = ca.Function("warm_loop", [x, t, dt, state, *codes], [*outs, accepted, ok],
                            names, [*out_names, "accepted", "ok"])
@@ -424,15 +426,15 @@ class FusedStep:
             for i, code in enumerate(self._codes):
                 args[4 + i].reshape(-1)[:] = code.reshape(-1)
             out = self._warm()
-            if out[9][()] > 0.5 or attempt == 1:
+            if out[10][()] > 0.5 or attempt == 1:
                 break
-            ok = np.ravel(out[10]) > 0.5
+            ok = np.ravel(out[11]) > 0.5
             if not self._renew(x[: self.n], t, ok):
                 break
-        if out[9][()] > 0.5:
+        if out[10][()] > 0.5:
             for g in self.groups:
                 g.workspace.stats["vertex"] += g.count
-        return out[:9]
+        return out[:10]
 
     def _renew(self, q: np.ndarray, t: float, ok: np.ndarray) -> bool:
         """daqp on the pairs that are not ``ok``: the plain path's LP data of their batch
@@ -474,11 +476,11 @@ class FusedStep:
         for i, code in enumerate(self._codes):
             args[4 + i].reshape(-1)[:] = code.reshape(-1)
         out = self._horizon()
-        bad = np.flatnonzero(out[9] < 0.5)
+        bad = np.flatnonzero(out[10] < 0.5)
         count = int(bad[0]) if bad.size else self.block
         for g in self.groups:
             g.workspace.stats["vertex"] += count * g.count
-        return count, out[:9]
+        return count, out[:10]
 
     def _fresh(self) -> bool:
         """Every group's workspace holds bases of this step's shape."""
@@ -496,7 +498,7 @@ class FusedStep:
             out = self._rigid_call(x, t, dt, state)
             if out is None:  # no bases yet: a failing score sends the sample to the plain path
                 return [x, state, np.zeros(self.n), None, None, None,
-                        np.full(self.pairs, 2.0), None, None]
+                        np.full(self.pairs, 2.0), None, None, None]
             return out
         nz = self.p + 2
         if self._fresh():
@@ -711,7 +713,10 @@ def compile_functions(functions: list[ca.Function], key: str | None = None
         lib = cache_dir() / f"step_{name}.so"
         if not lib.exists():
             part = lib.with_suffix(f".{os.getpid()}.tmp")
-            cmd = [compiler, "-O2", "-fPIC", "-shared", str(source), "-o", str(part), "-lm"]
+            # -O1, not -O2: on the generated code of a sample (one long straight-line function)
+            # it compiled five-link-two-obstacles' horizon in 8.9 s CPU instead of 20.6 s, and
+            # the rollout ran in 0.089 s instead of 0.117 s (Fig. 4: 4.0 / 5.4 s, 0.053 s both).
+            cmd = [compiler, "-O1", "-fPIC", "-shared", str(source), "-o", str(part), "-lm"]
             res = subprocess.run(cmd, capture_output=True, text=True, check=False)
             if res.returncode != 0:
                 raise PlannerError(f"compiling the step failed: {res.stderr.strip()[:400]}")

@@ -209,3 +209,14 @@ def test_a_collision_names_the_link_from_1_the_obstacle_and_the_time(capsys):
     assert set(first) == {"link", "obstacle", "obstacle_index", "first", "last", "duration"}
     assert (first["link"], first["obstacle"]) == (3, "block")
     assert first["first"] == data["first_contact"] and data["avoidance"]["enabled"] is False
+
+
+def test_run_says_which_law_ran_and_whether_the_end_effector_gave_way(capsys):
+    from planner.cli import main
+
+    assert main(["run", "paper-fig4", "--quiet", "--law", "paper"]) == 0
+    out = capsys.readouterr().out
+    assert "law       paper:" in out and "no floor" in out and "gave way for" in out
+    assert main(["run", "paper-fig4", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "law       nullspace:" in out and "floor 0.80" in out and "gave way never" in out
