@@ -533,26 +533,45 @@ class PostureTask:
     is :class:`SelfMotionDamping`'s), and projects it into the task's null space with the
     kinematic projector N^T = I - J^T (J J^T + lambda^2 I)^-1 J: it holds the self-motion
     against gravity without reading g(q). States: (f, Kq, 0, 0) per joint.
+
+    The self-motion is also what the avoidance uses, so the posture gives way to it: with a
+    ``policy`` and the law's ``pairs`` pairs, a = max over pairs of a weight rising from 0 at
+    the policy's influence (2 J_min) to 1 at J_min; the spring is (1 - a) Kq e_q and the
+    integral's rate (1 - a) d1: near an obstacle f_q stays what it had learnt (it holds the
+    gravity), and neither winds up against the avoidance nor pulls the arm back into it.
     """
 
     name = "posture"
 
-    def __init__(self, reference: FloatArray, gains: Gains) -> None:
+    def __init__(self, reference: FloatArray, gains: Gains,
+                 policy: AvoidancePolicy | None = None, pairs: int = 0) -> None:
         self.reference, self.gains = np.asarray(reference, dtype=float), gains
+        self.policy, self.pairs = policy, pairs
 
     def initial_state(self) -> FloatArray:
         return np.tile([0.0, self.gains.kq, 0.0, 0.0], self.reference.size)
 
+    def activity(self, s: LawSymbols):
+        """a in [0, 1]: how near the closest pair is (0 beyond 2 J_min, 1 at J_min)."""
+        if self.policy is None or not self.pairs:
+            return 0.0
+        pol = self.policy
+        weights = [smoothstep_weight(s.values[p], pol.influence, 0.5) * s.located[p]
+                   for p in range(self.pairs)]
+        return ca.mmax(ca.vertcat(*weights))
+
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
         g = self.gains
         e, de = ca.DM(self.reference) - s.q, -s.qd
+        free = 1.0 - self.activity(s)
         forces, nxt = [], []
         for j in range(self.reference.size):
-            force, new = adaptive_update(
-                [state[4 * j + k] for k in range(4)], e[j], de[j], 0.0, 1.0, s.dt,
+            st = [state[4 * j + k] for k in range(4)]
+            _, new = adaptive_update(
+                st, e[j], de[j], 0.0, free, s.dt,
                 kp0=g.kq, kv0=0.0, kj0=0.0, kj_max=0.0, wp=g.wp, d1=g.d1_q, a1=g.a1_q, b1=0.0,
                 g1=0.0)
-            forces.append(force)
+            forces.append(st[0] + free * st[1] * e[j])
             nxt.extend(new)
         je = s.jacobian
         force = ca.vertcat(*forces)
@@ -1378,7 +1397,8 @@ class ConfigurationController:
                                    dimension=dimension, pairs=self.specs if avoiding else ()),
                       SelfMotionDamping(gains)]
         if posture is not None and gains.kq > 0:
-            self.tasks.append(PostureTask(posture, gains))
+            self.tasks.append(PostureTask(posture, gains, self.policy if avoiding else None,
+                                          len(self.specs) if avoiding else 0))
         if avoiding:
             self.tasks.append(AvoidanceChannels(self.specs, self.policy, band, gains, self.dim))
             if law != "paper":

@@ -54,6 +54,13 @@ METRICS = ("describing", "l1", "distance")
 LAWS = ("nullspace", "paper")  # planner.control.LAWS
 PROFILES = ("linear", "quintic")
 ORIENTATIONS = ("free", "hold")
+# A spatial arm's default tracking bandwidth (rad/s). The gains scale with a typical link's
+# mass M / n, but a spatial arm's end effector feels more: the Panda's Cartesian inertia is
+# 2.6-8.4 kg at its usual poses against M / n = 2.4 kg, so 40 rad/s (the planar default, whose
+# Fig. 4 arm feels 0.3-1.3 kg against 1 kg) would be 21-38 rad/s there; 60 restores about
+# the planar arms' 35-70 rad/s. Measured on the bundled Panda lines: RMS tracking error
+# 1.16 mm at 40 rad/s, 0.35 mm at 60 (README, "Spatial arms").
+SPATIAL_FREQUENCY = 60.0
 # The default blend of a linear profile is this many tracking time constants (1 / frequency):
 # a critically damped loop has settled to 9% after 4 of them.
 BLEND_SETTLING = 4.0
@@ -230,6 +237,7 @@ class ControlSpec:
 
     rate_hz: float = 1000.0
     frequency: float = 40.0  # rad/s, tracking bandwidth: Kp(0) = M w^2, Kv(0) = 2 zeta M w
+    # (a spatial arm's default is SPATIAL_FREQUENCY, 60 rad/s)
     damping_ratio: float = 1.0
     weight_ratio: float = 10.0  # w_p / w_v (1/s) in the adaptation signal r = w_p e + w_v de
     adaptation: float = 1.0  # scales all adaptation rates (0 freezes the gains: plain PD)
@@ -615,8 +623,10 @@ def _avoidance(r: _Reader, spatial: bool = False) -> AvoidanceSpec:
     return spec
 
 
-def _control(r: _Reader) -> ControlSpec:
+def _control(r: _Reader, spatial: bool = False) -> ControlSpec:
     spec = _dataclass_table(r, ControlSpec)
+    if spatial and "frequency" not in r.table:
+        spec = replace(spec, frequency=SPATIAL_FREQUENCY)
     for name in ("rate_hz", "frequency", "damping_ratio", "weight_ratio"):
         if getattr(spec, name) <= 0:
             raise r.fail(name, f"must be > 0, got {getattr(spec, name):g}")
@@ -655,7 +665,7 @@ def from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Problem:
         enabled=limits_r.boolean("enabled", spatial),
         threshold=limits_r.number("threshold", JointLimitSpec.threshold, low=0.0, strict=True))
     limits_r.done()
-    control = _control(_Reader(top.get("control", {}), "control", source))
+    control = _control(_Reader(top.get("control", {}), "control", source), spatial)
     sim_r = _Reader(top.get("simulation", {}), "simulation", source)
     total = trajectory.approach + trajectory.duration
     sim = _dataclass_table(sim_r, SimulationSpec,
