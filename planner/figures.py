@@ -174,6 +174,8 @@ def _j_jump_note(traj) -> tuple[float, float, str] | None:
 def scenario_figures(name: str, out: Path) -> list[Path]:
     """Scene (with and without avoidance) and time series of one bundled problem."""
     problem = load(name)
+    if problem.spatial:
+        return spatial_scenario_figures(name, out)
     on = rollout(problem)
     off = rollout(problem, avoidance=False)
     stem = name.replace("-", "_")
@@ -200,6 +202,28 @@ def scenario_figures(name: str, out: Path) -> list[Path]:
                  f"lengths in {problem.length_unit}", fontsize=11)
     paths.append(save_figure(fig, out / f"{stem}_timeseries.png"))
     return paths
+
+
+def spatial_scenario_figures(name: str, out: Path) -> list[Path]:
+    """A spatial problem's figure: the arm in 3D with avoidance and without, beside the time
+    series of both runs (:func:`planner.plotting.plot_run`), and a GIF of the run with
+    avoidance."""
+    from planner.plotting import animate, plot_run
+
+    problem = load(name)
+    on, off = rollout(problem), rollout(problem, avoidance=False)
+    stem = name.replace("-", "_")
+    fig = plot_run(on, off)
+    fig.suptitle(f"{problem.name}: with avoidance (left, solid) and without (middle, dashed); "
+                 f"lengths in {problem.length_unit}", fontsize=11)
+    paths = [save_figure(fig, out / f"{stem}.png", dpi=90)]
+    gif = out / f"{stem}.gif"
+    movie = animate(on, frames=40, interval=80)
+    atomic = gif.with_name(f".{gif.stem}.tmp.gif")
+    movie.save(atomic, writer="pillow", dpi=60)
+    plt.close(movie._fig)
+    atomic.replace(gif)
+    return [*paths, gif]
 
 
 LAW_SCENES = ("five-link-two-obstacles", "seven-link-falling-block", "paper-fig3")

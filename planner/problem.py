@@ -840,12 +840,25 @@ def bundled_dir() -> Path:
     return Path.cwd() / "problems"
 
 
-def bundled_problems() -> dict[str, Path]:
-    """Bundled problem names (file stem with '_' as '-') and their paths."""
+def bundled_problems(spatial: bool | None = None) -> dict[str, Path]:
+    """Bundled problem names (file stem with '_' as '-') and their paths; ``spatial`` True or
+    False keeps only the spatial (a ``[robot]`` with ``model`` or ``urdf``) or the planar ones
+    (read from the files' ``[robot]`` tables, without loading them)."""
     folder = bundled_dir()
     if not folder.is_dir():
         return {}
-    return {p.stem.replace("_", "-"): p for p in sorted(folder.glob("*.toml"))}
+    found = {p.stem.replace("_", "-"): p for p in sorted(folder.glob("*.toml"))}
+    if spatial is None:
+        return found
+    return {name: path for name, path in found.items() if _spatial_file(path) == spatial}
+
+
+def _spatial_file(path: Path) -> bool:
+    try:
+        robot = tomllib.loads(path.read_text(encoding="utf-8")).get("robot", {})
+    except (OSError, tomllib.TOMLDecodeError):
+        return False
+    return isinstance(robot, Mapping) and ("model" in robot or "urdf" in robot)
 
 
 def resolve(path_or_name: str | Path) -> Path:

@@ -18,10 +18,13 @@ body-frame coordinates, see :func:`encode`), so that:
 The answer is the LP's exact optimum wherever it is accepted (``ok``): the basis's vertex is
 feasible to ``_VERTEX_TOL`` on every row and bound, its multipliers are non-negative, the two
 linear systems are solved to that tolerance and everything is finite; the same KKT test as
-the plain path's warm start (:func:`planner.describing._vertex_sx`), on rows conditioned by a
-fixed centre and scale (the scene's at the start) instead of the batch's current ones. A pair
-that is not accepted (its basis went stale) is left to the plain path, which renews the basis
-with daqp (:class:`planner.step.FusedStep`).
+the plain path's warm start (:func:`planner.describing._vertex_sx`), on rows conditioned as
+the plain path conditions them (the centre and scale of all the batch's current points,
+:func:`planner.describing._conditioning_sx`), so that both take the same decisions: at a
+degenerate optimum (parallel faces: a whole face of optimal vertices, each with its own
+critical points) a basis the one kept and the other renewed would part the engines. A pair
+that is not accepted (its basis went stale) is renewed by daqp on the plain path's own data
+(:class:`planner.step.FusedStep`).
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planner._casadi import all_finite
-from planner.describing import _INF, _POINT_TOL, _VERTEX_TOL, dual_bounds
+from planner.describing import _EXTENT_FLOOR, _INF, _POINT_TOL, _VERTEX_TOL, dual_bounds
 
 __all__ = ["RigidBatch", "encode", "pair_function", "rigid_vertex_function"]
 
@@ -52,8 +55,8 @@ class RigidBatch:
         pairs: the (i, j) of each pair, in order.
         form: "paper" or "l1".
         scale: metres per problem unit.
-        centre, sigma: the fixed conditioning (problem units): rows are formed on
-            (x - centre) / sigma.
+        same: the other sets are the link sets (a self batch): the conditioning reads them
+            once.
     """
 
     links: tuple
@@ -61,12 +64,11 @@ class RigidBatch:
     pairs: tuple[tuple[int, int], ...]
     form: str
     scale: float
-    centre: FloatArray
-    sigma: float
+    same: bool = False
 
     @property
     def p(self) -> int:
-        return int(self.centre.size)
+        return int(self.links[0][1].shape[1])
 
     @property
     def s(self) -> int:
@@ -80,16 +82,18 @@ class RigidBatch:
     @property
     def width(self) -> int:
         """Numbers per basis slot in the code: gsel (p + 2), target, is_link, r_link (p),
-        is_other, r_other (p)."""
-        return 3 * self.p + 5
+        is_other, r_other (p), then the target's multiple of the conditioning scale."""
+        return 3 * self.p + 6
 
-    def bounds(self) -> tuple[FloatArray, FloatArray]:
-        """(lower, upper) of the conditioned z, as the plain path's daqp data has them."""
+    def bounds(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(lower, upper, upper's multiple of the scale sigma) of the conditioned z, as the
+        plain path's data has them (the paper form's w' <= sigma)."""
         lower, upper = dual_bounds(self.form, self.p)
+        per_sigma = np.zeros(upper.size)
         if self.form == "paper":
             upper = upper.copy()
-            upper[: self.p] *= self.sigma
-        return lower, upper
+            per_sigma[: self.p], upper[: self.p] = 1.0, 0.0
+        return lower, upper, per_sigma
 
 
 def encode(batch: RigidBatch, basis: FloatArray, out: FloatArray) -> None:
@@ -101,7 +105,7 @@ def encode(batch: RigidBatch, basis: FloatArray, out: FloatArray) -> None:
     """
     p, s = batch.p, batch.s
     nz = p + 2
-    lower, upper = batch.bounds()
+    lower, upper, per_sigma = batch.bounds()
     out[:] = 0.0
     col = np.argmax(np.abs(basis), axis=2)  # (P, nz)
     sign = np.take_along_axis(basis, col[..., None], axis=2)[..., 0]
@@ -117,6 +121,7 @@ def encode(batch: RigidBatch, basis: FloatArray, out: FloatArray) -> None:
             if c < nz:  # a bound of z_c: sign e_c . z = the bound
                 slot[c] = sg
                 slot[nz] = upper[c] if sg > 0 else -lower[c]
+                slot[-1] = per_sigma[c] if sg > 0 else 0.0
             elif c - nz < s:  # link vertex row: h_r . w + lam_a <= 0, active
                 slot[p] = 1.0
                 slot[nz + 1] = 1.0
@@ -127,10 +132,10 @@ def encode(batch: RigidBatch, basis: FloatArray, out: FloatArray) -> None:
                 slot[nz + 3 + p : nz + 3 + 2 * p] = local[c - nz - s]
 
 
-def pair_function(s: int, k: int, p: int, form: str, scale: float, centre: FloatArray,
-                  sigma: float) -> ca.Function:
-    """``(R_a, o_a, R_b, o_b, local_a, local_b, slots) -> (ok, value, link, other, gradient,
-    located)`` of one pair (SX; see :func:`rigid_vertex_function`).
+def pair_function(s: int, k: int, p: int, form: str, scale: float) -> ca.Function:
+    """``(R_a, o_a, R_b, o_b, local_a, local_b, slots, centre, sigma) -> (ok, value, link,
+    other, gradient, located)`` of one pair (SX; see :func:`rigid_vertex_function`); centre
+    and sigma are the batch's conditioning (:func:`conditioning_function`).
 
     The link set is ``local_a`` (s, p) m in the frame (R_a, o_a) (world from frame, m), the
     other ``local_b`` (k, p) m in (R_b, o_b) (an obstacle: its vertices at t = 0 in metres,
@@ -138,16 +143,16 @@ def pair_function(s: int, k: int, p: int, form: str, scale: float, centre: Float
     generated C code holds it once.
     """
     nz = p + 2
-    width = 3 * p + 5
+    width = 3 * p + 6
     ra, rb = ca.SX.sym("R_a", p, p), ca.SX.sym("R_b", p, p)
     oa, ob = ca.SX.sym("o_a", p), ca.SX.sym("o_b", p)
     la, lb = ca.SX.sym("local_a", s, p), ca.SX.sym("local_b", k, p)
     slots = ca.SX.sym("slots", width, nz)
-    centre_dm = ca.DM(centre)
+    centre_dm, sigma = ca.SX.sym("centre", p), ca.SX.sym("sigma")
     lower, upper = dual_bounds(form, p)
+    upper = [upper[c] for c in range(nz)]
     if form == "paper":
-        upper = upper.copy()
-        upper[:p] *= sigma
+        upper[:p] = [sigma] * p
     cobj = ca.vertcat(ca.DM.zeros(p, 1), 1.0, 1.0)
     rows, targets, hw, fw = [], [], [], []
     for b in range(nz):
@@ -157,7 +162,7 @@ def pair_function(s: int, k: int, p: int, form: str, scale: float, centre: Float
         hc = (h_world - centre_dm) / sigma
         fc = (f_world - centre_dm) / sigma
         rows.append((sl[:nz] + ca.vertcat(sl[nz + 1] * hc - sl[nz + 2 + p] * fc, 0.0, 0.0)).T)
-        targets.append(sl[nz])
+        targets.append(sl[nz] + sl[width - 1] * sigma)
         hw.append(h_world)
         fw.append(f_world)
     g = ca.vertcat(*rows)
@@ -173,7 +178,7 @@ def pair_function(s: int, k: int, p: int, form: str, scale: float, centre: Float
         - ca.dot(centre_dm, w) / sigma
     viol = ca.fmax(link_max + z[p], -other_min + z[p + 1])
     for c in range(nz):
-        if upper[c] < _INF / 2:
+        if not (isinstance(upper[c], float) and upper[c] >= _INF / 2):
             viol = ca.fmax(viol, z[c] - upper[c])
         if lower[c] > -_INF / 2:
             viol = ca.fmax(viol, lower[c] - z[c])
@@ -189,11 +194,40 @@ def pair_function(s: int, k: int, p: int, form: str, scale: float, centre: Float
     value = (z[p] + z[p + 1]) * (sigma if form == "l1" else 1.0)
     gradient = -sb * (w if form == "l1" else w / sigma)
     return ca.Function(
-        "rigid_pair", [ra, oa, rb, ob, la, lb, slots],
+        "rigid_pair", [ra, oa, rb, ob, la, lb, slots, centre_dm, sigma],
         [ok, value, ca.if_else(found, link_point, ca.DM.zeros(p, 1)),
          ca.if_else(found, other_point, ca.DM.zeros(p, 1)), gradient, found],
-        ["R_a", "o_a", "R_b", "o_b", "local_a", "local_b", "slots"],
+        ["R_a", "o_a", "R_b", "o_b", "local_a", "local_b", "slots", "centre", "sigma"],
         ["ok", "value", "link", "other", "gradient", "located"], {"cse": True})
+
+
+def conditioning_function(batch: RigidBatch, n: int) -> ca.Function:
+    """``(frames, t) -> (centre, sigma)``: the plain path's conditioning of the batch at the
+    configuration whose joint frames are given (:func:`planner.describing._conditioning_sx`
+    on all its padded sets, in problem units), SX."""
+    p = batch.p
+    frames, t = ca.SX.sym("frames", 3, 4 * n), ca.SX.sym("t")
+
+    def world(joint, local):
+        if joint < 0:
+            return ca.DM(local.T) / batch.scale
+        rot, org = frames[:, 4 * joint : 4 * joint + 3], frames[:, 4 * joint + 3]
+        return (rot @ ca.DM(local.T) + ca.repmat(org, 1, local.shape[0])) / batch.scale
+
+    links = ca.horzcat(*[world(j, local) for j, local in batch.links])
+    if batch.same:
+        others = links
+    else:
+        others = ca.horzcat(*[ca.DM(o[1].T) + t * ca.repmat(ca.DM(o[2]), 1, o[1].shape[0])
+                              if o[0] == "obstacle" else world(o[1], o[2])
+                              for o in batch.others])
+    pts = ca.horzcat(links, others)
+    centre = ca.sum2(pts) / pts.shape[1] if batch.form == "l1" else ca.DM.zeros(p, 1)
+    sigma = ca.fmax(ca.mmax(ca.fabs(pts - ca.repmat(centre, 1, pts.shape[1]))),
+                    _EXTENT_FLOOR * ca.mmax(ca.fabs(pts)))
+    return ca.Function("rigid_conditioning", [frames, t],
+                       [centre, ca.if_else(sigma > 0, sigma, 1.0)], ["frames", "t"],
+                       ["centre", "sigma"], {"cse": True})
 
 
 def rigid_vertex_function(batch: RigidBatch, frames: ca.Function, n: int) -> ca.Function:
@@ -220,8 +254,8 @@ def _rigid_outputs(batch: RigidBatch, f, t, code) -> list:
     """The batch's outputs from the joint frames ``f`` (3, 4n), time t and the slots (any
     CasADi type: MX inside the fused step)."""
     p, nz = batch.p, batch.p + 2
-    fn = pair_function(batch.s, batch.k, p, batch.form, batch.scale, batch.centre,
-                       batch.sigma)
+    fn = pair_function(batch.s, batch.k, p, batch.form, batch.scale)
+    centre, sigma = conditioning_function(batch, f.shape[1] // 4)(f, t)
     eye = ca.DM.eye(p)
 
     def pose(joint):
@@ -241,7 +275,7 @@ def _rigid_outputs(batch: RigidBatch, f, t, code) -> list:
             r_b, o_b = pose(other[1])
             local_b = other[2]
         out = fn(r_a, o_a, r_b, o_b, ca.DM(local_a), ca.DM(local_b),
-                 code[:, qi * nz : (qi + 1) * nz])
+                 code[:, qi * nz : (qi + 1) * nz], centre, sigma)
         for acc, o in zip(res, out, strict=True):
             acc.append(o)
     return [ca.vertcat(*res[0]), ca.vertcat(*res[1]), ca.horzcat(*res[2]),

@@ -127,19 +127,11 @@ def rigid_mode(arm) -> bool:
 
 def _rigid_batch(arm, controller: ConfigurationController, group: _Group):
     """The :class:`planner.rigid_lp.RigidBatch` of a group: bodies in their joints' frames,
-    obstacles at t = 0; conditioned by a fixed centre and scale of the scene (problem units:
-    the obstacles' and the arm's reach around its first joint)."""
+    obstacles at t = 0 (problem units)."""
     from planner.rigid_lp import RigidBatch
 
     clr, scale = controller.clearance, controller.scale
     local, joints = arm.body_local_vertices, arm.body_joints
-    shoulder = np.asarray(arm.joint_positions(np.zeros(arm.n))[0]) / scale
-    points = [shoulder]
-    if clr.base is not None:
-        points.append(clr.base.reshape(-1, arm.dim))
-    points = np.vstack(points)
-    centre = points.mean(axis=0) if clr.form == "l1" else np.zeros(arm.dim)
-    sigma = float(np.abs(points - centre).max()) + arm.reach / scale
     links = tuple((joints[b], local[b]) for b in group.bodies)
     if group.kind == "obstacles":
         others = tuple(("obstacle", clr.base[j], clr.velocity[j])
@@ -147,7 +139,7 @@ def _rigid_batch(arm, controller: ConfigurationController, group: _Group):
     else:
         others = tuple(("body", joints[b], local[b]) for b in range(len(joints)))
     return RigidBatch(links, others, _pair_list(group.n, group.nk, group.pairs), clr.form,
-                      scale, centre, sigma)
+                      scale, same=group.kind == "self")
 
 
 class FusedStep:

@@ -31,16 +31,13 @@ def batches(form: str):
     arm = named_arm("panda")
     local, joints = arm.body_local_vertices, arm.body_joints
     moving = tuple(b for b, j in enumerate(joints) if j >= 0)
-    pts = np.vstack([np.vstack(arm.link_vertices(Q0)), BOXES.reshape(-1, 3)])
-    centre = pts.mean(axis=0) if form == "l1" else np.zeros(3)
-    sigma = float(np.abs(pts - centre).max())
     obstacles = RigidBatch(tuple((joints[b], local[b]) for b in moving),
                            tuple(("obstacle", BOXES[j], VELOCITY[j]) for j in range(2)),
                            tuple((i, j) for i in range(len(moving)) for j in range(2)),
-                           form, 1.0, centre, sigma)
+                           form, 1.0)
     own = RigidBatch(tuple((joints[b], local[b]) for b in range(len(joints))),
                      tuple(("body", joints[b], local[b]) for b in range(len(joints))),
-                     arm.self_collision_pairs, form, 1.0, centre, sigma)
+                     arm.self_collision_pairs, form, 1.0, same=True)
     return arm, moving, obstacles, own
 
 

@@ -26,7 +26,7 @@ from planner.geometry import convex_hulls_intersect, polygon_distance
 from planner.problem import bundled_problems, from_dict, load
 from planner.rollout import read_csv_header, rollout, write_csv
 
-SCENES = list(bundled_problems())
+SCENES = list(bundled_problems(spatial=False))  # the spatial ones: tests/test_rollout_spatial.py
 README = Path(__file__).resolve().parent.parent / "README.md"
 
 
