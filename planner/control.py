@@ -292,6 +292,8 @@ class Gains:
     kq: float = 0.0
     d1_q: float = 0.0
     a1_q: float = 0.0
+    kq_l: float = 0.0
+    kv_l: float = 0.0
 
     @classmethod
     def for_arm(cls, total_mass: float, reach: float, spec, n_links: int = 1) -> Gains:
@@ -314,6 +316,8 @@ class Gains:
         space only. Posture (:class:`PostureTask`, spatial arms): the tracking law's structure
         in joint space on a typical link's inertia m l^2 at ``spec.posture`` rad/s (w_q):
         Kq = m l^2 w_q^2, integral rate d1_q = m l^2 w_q^3 / (8 w_p); 0 switches it off.
+        Joint-limit channels (:class:`JointLimitChannels`): K = avoidance_gain m l^2 w^2,
+        D = avoidance_damping 2 m l^2 w (N m/rad, N m s/rad).
         """
         m, r = float(total_mass) / n_links, float(reach)
         w, z = spec.frequency, spec.damping_ratio
@@ -335,6 +339,8 @@ class Gains:
             floor_integral=3.0 * w, kn=spec.clearance_damping * kv,
             kq=m * (r / n_links) ** 2 * wq**2,
             d1_q=rate * m * (r / n_links) ** 2 * wq**3 / (8 * wp),
+            kq_l=spec.avoidance_gain * m * (r / n_links) ** 2 * w**2,
+            kv_l=spec.avoidance_damping * 2 * m * (r / n_links) ** 2 * w,
         )
 
 
@@ -463,9 +469,10 @@ class TrackingTask:
     name = "tracking"
 
     def __init__(self, path: LinePath, gains: Gains, policy: AvoidancePolicy | None = None,
-                 *, dimension: int = 2, pairs: Sequence[PairSpec] = ()) -> None:
+                 *, dimension: int = 2, pairs: Sequence[PairSpec] = (),
+                 limits: JointLimitChannels | None = None) -> None:
         self.path, self.gains, self.policy, self.dimension = path, gains, policy, dimension
-        self.pairs = list(pairs)
+        self.pairs, self.limits = list(pairs), limits
 
     def initial_state(self) -> FloatArray:
         g = self.gains
@@ -488,6 +495,9 @@ class TrackingTask:
         if yielding:
             count = len(self.pairs)
             hold = 1.0 - ca.mmax(self.policy.yield_weight(s.values[:count]) * s.located[:count])
+        weights = self.limits.weights(s) if self.limits is not None else []
+        if weights:  # a joint at its limit: the integrators hold (they would wind up)
+            hold = hold * (1.0 - ca.mmax(ca.vertcat(*[w for _, _, w in weights])))
         forces, nxt = [], []
         for c in range(self.dimension):
             force, new = adaptive_update(
@@ -503,6 +513,9 @@ class TrackingTask:
             torque, held = self.policy.relieve(
                 s, torque, self.pairs, [state[base + p] for p in range(len(self.pairs))])
             nxt.extend(held)
+        for j, side, w in weights:  # the task gives way where it pushes a joint into a limit
+            inwards = ca.fmin(side * torque[j], 0.0)
+            torque[j] = torque[j] - w * side * inwards
         return TaskTerm(torque, ca.vertcat(*nxt), {"desired": x_d, "tracking_force": force})
 
 
@@ -1058,69 +1071,57 @@ class JointLimitChannels:
     the paper; Seraji's configuration control treats joint limits as extra task coordinates).
 
     Joint j's measure is its distance to the nearer URDF limit, v_j = min(q_j - lower_j,
-    upper_j - q_j) (rad), pushed away from that limit by a torque on joint j alone. To share
-    the obstacle channels' gains and semantics, the joint is seen as a point on a lever of the
-    arm's typical link length l (m): value l v_j, row a^T = l s_j e_j (s_j = +1 away from the
-    lower limit, -1 from the upper), speed a qd, slope 1. Then, exactly as for a pair
-    (``policy``: J_min = l * threshold, the same margin): the eq. 30 channel below the
-    threshold (:class:`AvoidanceChannels`' law, through the null space under the "nullspace"
-    law) and the velocity-damper floor (:class:`ClearanceFloor`: the joint may approach its
-    limit no faster than (v - wall) / tau, the floor (1 - margin) threshold held, released
-    from the null-space projection where the redundancy cannot hold it). States per joint:
-    (f, Kp, Kv) of the channel, the floor's integral and its held yield weight.
+    upper_j - q_j) (rad). Below ``threshold`` theta the channel pushes the joint away from
+    that limit with a torque on joint j alone (Jc = e_j^T): eq. 30's structure on
+    e = theta - v_j and de = -s_j qd_j (s_j = +1 away from the lower limit, -1 from the upper),
+    F_j = w (K e + D de), never pulling (F_j >= 0), faded in by the smoothstep weight w over
+    the last ``band`` of theta as the obstacle channels are. Gains in joint space on a typical
+    link's inertia m l^2 at the tracking bandwidth w_t: K = avoidance_gain m l^2 w_t^2,
+    D = avoidance_damping 2 m l^2 w_t (the posture task's scale; a Cartesian damper on a lever
+    was measured unstable on the Panda's 0.007 kg m^2 last joint). Not projected: a joint at
+    its limit must stop whatever the end effector wants. No states.
     """
 
     name = "joint limits"
 
-    def __init__(self, lower: FloatArray, upper: FloatArray, policy: AvoidancePolicy,
-                 band: float, gains: Gains, lever: float) -> None:
+    def __init__(self, lower: FloatArray, upper: FloatArray, threshold: float, band: float,
+                 stiffness: float, damping: float) -> None:
+        if not threshold > 0:
+            raise InputError(f"threshold: must be positive, got {threshold}")
         lower, upper = np.asarray(lower, float), np.asarray(upper, float)
         self.joints = [j for j in range(lower.size)
                        if np.isfinite(lower[j]) and np.isfinite(upper[j])]
-        self.lower, self.upper = lower, upper
-        self.policy, self.band, self.gains, self.lever = policy, band, gains, float(lever)
+        self.lower, self.upper, self.threshold, self.band = lower, upper, threshold, band
+        self.stiffness, self.damping = stiffness, damping
 
     def initial_state(self) -> FloatArray:
-        g = self.gains
-        return np.tile([0.0, g.kp_c, g.kv_c, 0.0, 0.0], len(self.joints))
+        return np.zeros(0)
 
-    def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
-        g, pol, lever = self.gains, self.policy, self.lever
-        n = s.q.shape[0]
-        leak = ca.exp(-s.dt / g.leak)
-        nxt, channel, floor, sigmas, active = [], [], [], [], []
-        for i, j in enumerate(self.joints):
-            st = [state[5 * i + k] for k in range(5)]
+    def weights(self, s: LawSymbols) -> list:
+        """(joint, side, weight) of every limited joint: side +1 away from the lower limit,
+        -1 from the upper; the weight from 0 at the threshold to 1 at (1 - band) of it. The
+        tracking task reads them to give way (:class:`TrackingTask`)."""
+        out = []
+        for j in self.joints:
             low, high = s.q[j] - self.lower[j], self.upper[j] - s.q[j]
             side = ca.if_else(low <= high, 1.0, -1.0)
-            value = lever * ca.fmin(low, high)  # m, on the lever
-            row = ca.DM.zeros(n, 1)
-            row[j] = lever
-            row = side * row
-            speed = ca.dot(row, s.qd)
-            w = smoothstep_weight(value, pol.j_min, self.band)
-            on = w > 0
-            e = (pol.j_min - value) / pol.j_min * g.length
-            law, adapted = adaptive_update(
-                st[:3] + [0.0], e, -speed, 0.0, w, s.dt, kp0=g.kp_c, kv0=g.kv_c, kj0=0.0,
-                kj_max=0.0, wp=g.wp, d1=g.d1_c, a1=0.0, b1=0.0, g1=0.0)
-            force = ca.if_else(on, ca.fmax(0.0, w * law), 0.0)
-            channel.append(row * force)
-            decayed = (st[0] * leak, g.kp_c + (st[1] - g.kp_c) * leak,
-                       g.kv_c + (st[2] - g.kv_c) * leak)
-            nxt += [ca.if_else(on, a, b) for a, b in zip(adapted[:3], decayed, strict=True)]
-            allowed = pol.allowed_speed(value, 1.0)
-            excess = ca.fmin(ca.fmax(-allowed - speed, 0.0), g.floor_speed)
-            wf = smoothstep_weight(value, pol.influence, 0.25)
-            grown = st[3] + s.dt * g.floor_integral * g.kb * excess
-            push = ca.if_else(wf > 0, wf * (g.kb * excess + st[3]), 0.0)
-            sigma, held = pol.pair_yield(value, 1.0, speed, st[4], s.dt)
-            floor.append(row * push)
-            sigmas.append(sigma)
-            nxt += [ca.if_else(ca.logic_and(wf > 0, excess > 0), grown, st[3] * leak), held]
-            active.append(ca.if_else(on, 1.0, 0.0))
-        torque = pol.route(s, channel, [0.0] * len(channel)) + pol.route(s, floor, sigmas)
-        return TaskTerm(torque, ca.vertcat(*nxt),
+            out.append((j, side, smoothstep_weight(ca.fmin(low, high), self.threshold,
+                                                    self.band)))
+        return out
+
+    def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
+        n = s.q.shape[0]
+        torque, active = ca.SX.zeros(n, 1), []
+        for j in self.joints:
+            low, high = s.q[j] - self.lower[j], self.upper[j] - s.q[j]
+            side = ca.if_else(low <= high, 1.0, -1.0)
+            value = ca.fmin(low, high)
+            w = smoothstep_weight(value, self.threshold, self.band)
+            force = ca.fmax(0.0, w * (self.stiffness * (self.threshold - value)
+                                      - self.damping * side * s.qd[j]))
+            torque[j] = side * force
+            active.append(ca.if_else(w > 0, 1.0, 0.0))
+        return TaskTerm(torque, ca.SX(0, 1),
                         {"joint_channels": ca.sum1(ca.vertcat(*active)) if active
                          else ca.DM(0.0)})
 
@@ -1393,8 +1394,13 @@ class ConfigurationController:
                 for i in range(arm.n) for j, (v, u) in enumerate(obstacles)]
         avoiding = bool(avoid and self.specs)
         dimension = self.task_space.dimension(self.dim)
+        limits = None
+        if joint_limits is not None:
+            lower, upper, threshold = joint_limits
+            limits = JointLimitChannels(lower, upper, threshold, band, gains.kq_l, gains.kv_l)
         self.tasks = [TrackingTask(path, gains, self.policy if avoiding else None,
-                                   dimension=dimension, pairs=self.specs if avoiding else ()),
+                                   dimension=dimension, pairs=self.specs if avoiding else (),
+                                   limits=limits),
                       SelfMotionDamping(gains)]
         if posture is not None and gains.kq > 0:
             self.tasks.append(PostureTask(posture, gains, self.policy if avoiding else None,
@@ -1404,12 +1410,8 @@ class ConfigurationController:
             if law != "paper":
                 self.tasks += [SelfMotionClearance(self.specs, self.policy, gains, self.dim),
                                ClearanceFloor(self.specs, self.policy, gains, self.dim)]
-        if joint_limits is not None:
-            lower, upper, threshold = joint_limits
-            lever = float(arm.reach) / arm.n
-            limits = AvoidancePolicy(law, lever * threshold, margin, gains.regularisation,
-                                     gains.floor_time)
-            self.tasks.append(JointLimitChannels(lower, upper, limits, band, gains, lever))
+        if limits is not None:
+            self.tasks.append(limits)
         self.pairs = max(self.clearance.pairs if self.clearance is not None else 0, 1)
         kin_f, law_f = functions or (kinematics_function(arm),
                                      control_law(arm, self.tasks, self.pairs, self.task_space))

@@ -1,0 +1,180 @@
+"""planner.rollout for spatial arms: the bundled Panda scenes end to end.
+
+Acceptance (issue 11), with the defaults: with avoidance, collision-free against the URDF's
+collision meshes (planner.verdict: coal through Pinocchio, certified; never the controller's
+convex sets or its J), self-collision-free, inside the joint limits, the end effector's RMS
+tracking error after the approach below 1 mm; without avoidance, each scene collides. The
+engines give the plain path's trajectory; the CSV carries the 3D columns; the plant saturates
+at the URDF's efforts and a joint leaving its limits is a failure of the run.
+
+The scenes run with the fused engine (no compiler needed; the plain path is 2-3x slower): one
+run per scene and avoidance setting, cached for the module.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import functools
+import shutil
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pinocchio", reason='the 3D stack: pip install "planner[spatial]"')
+
+from planner.cli import main
+from planner.problem import bundled_problems, from_dict, load
+from planner.rollout import rollout, write_csv
+
+PANDA = list(bundled_problems(spatial=True))
+HAVE_CC = shutil.which("cc") is not None or shutil.which("gcc") is not None
+
+
+@functools.cache
+def run(name: str, avoid: bool):
+    return rollout(load(name), avoidance=avoid, engine="fused")
+
+
+def test_three_panda_scenes_are_bundled():
+    assert {"panda-shelf", "panda-pillar", "panda-crossing"} <= set(PANDA)
+    assert any(any(v != 0.0 for v in o.velocity) for o in load("panda-crossing").obstacles)
+
+
+@pytest.mark.parametrize("name", PANDA)
+def test_with_avoidance_the_panda_is_collision_free_inside_its_limits_and_on_its_line(name):
+    traj = run(name, True)
+    s = traj.summary()
+    assert traj.ok and s.engine == "fused"
+    assert not s.collided and s.min_clearance > 0.0  # the meshes, certified
+    assert s.min_self_clearance > 0.0 and np.all(traj.self_clearance > 0.0)
+    assert not s.left_limits and s.min_joint_margin > 0.0
+    assert s.settle == traj.problem.trajectory.approach  # errors after the approach
+    assert s.rms_error < 1e-3, f"RMS {s.rms_error * 1e3:.3f} mm"
+    assert traj.saturated.shape == traj.t.shape  # counted every sample (0 here: below effort)
+    assert not s.failed
+
+
+@pytest.mark.parametrize("name", PANDA)
+def test_without_avoidance_each_panda_scene_collides(name):
+    traj = run(name, False)
+    s = traj.summary()
+    assert s.collided and s.min_clearance < 0.0
+    (first, *_) = s.contacts
+    assert first.obstacle in {o.name for o in traj.problem.obstacles}
+    assert traj.problem.avoidance.enabled is False
+
+
+def _short(name: str, duration: float):
+    p = load(name)
+    return p.replace(simulation=dataclasses.replace(p.simulation, duration=duration))
+
+
+def test_the_fused_engine_gives_the_plain_trajectory_on_the_panda():
+    # Past the approach, while the pillar is within the channels' reach: their forces matter.
+    p = _short("panda-pillar", 2.9)
+    plain, fused = rollout(p, engine="plain"), rollout(p, engine="fused")
+    assert plain.ok and fused.ok and np.max(plain.active) > 0
+    assert np.max(np.abs(fused.q - plain.q)) <= 1e-9
+    assert np.max(np.abs(fused.tau - plain.tau)) <= 1e-8 * np.max(np.abs(plain.tau))
+    np.testing.assert_allclose(fused.J, plain.J, rtol=1e-9, atol=1e-12)
+    assert np.array_equal(fused.active, plain.active)
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler")
+def test_the_horizon_engine_gives_the_fused_trajectory_on_the_panda():
+    p = _short("panda-crossing", 3.4)
+    fused, horizon = run_short(p, "fused"), run_short(p, "horizon")
+    assert horizon.engine == "horizon" and horizon.ok
+    assert np.max(np.abs(horizon.q - fused.q)) <= 1e-9
+    assert np.max(np.abs(horizon.tau - fused.tau)) <= 1e-8 * np.max(np.abs(fused.tau))
+    assert np.array_equal(horizon.active, fused.active)
+
+
+def run_short(p, engine):
+    return rollout(p, engine=engine)
+
+
+def test_the_csv_of_a_spatial_run_has_3d_columns_and_the_verdict(tmp_path):
+    traj = run("panda-shelf", True)
+    path = write_csv(traj, tmp_path / "shelf.csv")
+    with open(path, newline="", encoding="utf-8") as fh:
+        lines = [line for line in fh if not line.startswith("#")]
+    rows = list(csv.reader(lines))
+    n = 7
+    expected = (["t"] + [f"q{i}" for i in range(1, n + 1)] + [f"dq{i}" for i in range(1, n + 1)]
+                + [f"tau{i}" for i in range(1, n + 1)]
+                + ["x", "y", "z", "x_d", "y_d", "z_d", "J", "clearance", "self_clearance",
+                   "joint_margin", "saturated", "yielding", "active"])
+    assert rows[0] == expected and len(rows) == traj.t.size + 1
+    k = len(rows) // 2
+    row = dict(zip(rows[0], rows[k], strict=True))
+    assert float(row["z"]) == pytest.approx(traj.x[k - 1, 2], abs=1e-9)
+    assert float(row["joint_margin"]) == pytest.approx(traj.joint_margin[k - 1], abs=1e-9)
+    header = "".join(line for line in open(path, encoding="utf-8") if line.startswith("#"))
+    assert "self_clearance m" in header and "joint_margin rad" in header
+    assert "collision meshes" in header
+
+
+def _pushy(**control):
+    """A Panda told to reach out of what its elbow allows (0.85 m ahead: the elbow would have
+    to straighten past its limit, q4 <= -0.07 rad): the tracking pushes hard."""
+    return from_dict({
+        "name": "panda-reach",
+        "robot": {"model": "panda", "q0": [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]},
+        "trajectory": {"start": [0.474, 0.0, 0.516], "end": [0.85, 0.0, 0.45],
+                       "duration": 1.0, "profile": "quintic"},
+        "avoidance": {"enabled": False},
+        "simulation": {"duration": 1.3}, "control": control})
+
+
+@functools.cache
+def pushy(limits: bool):
+    base = _pushy()
+    if not limits:
+        base = base.replace(joint_limits=dataclasses.replace(base.joint_limits, enabled=False))
+    return rollout(base, engine="fused")
+
+
+def test_torques_saturate_at_the_urdf_efforts_and_are_counted():
+    traj = pushy(True)
+    effort = np.array([87.0, 87, 87, 87, 12, 12, 12])
+    counted = np.count_nonzero(np.abs(traj.tau) > effort, axis=1)
+    assert np.array_equal(traj.saturated, counted) and counted.any()
+    assert traj.summary().saturated == np.count_nonzero(counted)
+
+
+def test_the_joint_limit_channels_keep_the_elbow_inside_its_range():
+    kept, free = pushy(True), pushy(False)
+    elbow = 3  # panda_joint4, upper limit -0.0698 rad
+    assert free.left_limits and free.summary().failed
+    assert np.max(free.q[:, elbow]) > -0.0698  # past its upper limit
+    assert not kept.left_limits and kept.summary().min_joint_margin > 0.0
+    assert np.max(kept.q[:, elbow]) < -0.0698
+
+
+def test_the_cli_runs_a_panda_scene_and_fails_on_a_left_joint_limit(tmp_path, capsys):
+    out = tmp_path / "shelf.png"
+    assert main(["run", "panda-shelf", "--plot", str(out), "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "self      min" in text and "limits    inside every joint limit" in text
+    assert out.exists() and out.stat().st_size > 10_000
+    scene = tmp_path / "reach.toml"
+    scene.write_text("""name = "reach"
+[robot]
+model = "panda"
+q0 = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]
+[trajectory]
+start = [0.474, 0.0, 0.516]
+end = [0.85, 0.0, 0.45]
+duration = 1.0
+profile = "quintic"
+[avoidance]
+enabled = false
+[joint_limits]
+enabled = false
+[simulation]
+duration = 1.3
+""")
+    assert main(["run", str(scene), "--fail-on-collision", "--quiet"]) == 3
+    assert "left its limits" in capsys.readouterr().err
