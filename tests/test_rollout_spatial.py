@@ -83,7 +83,10 @@ def test_the_fused_engine_gives_the_plain_trajectory_on_the_panda():
 
 @pytest.mark.skipif(not HAVE_CC, reason="no C compiler")
 def test_the_horizon_engine_gives_the_fused_trajectory_on_the_panda():
+    # The crossing box's 10 body pairs only (no self pairs: the same code, a third of the C
+    # code to compile, which is most of this test's time).
     p = _short("panda-crossing", 3.4)
+    p = p.replace(avoidance=dataclasses.replace(p.avoidance, self_collision=False))
     fused, horizon = run_short(p, "fused"), run_short(p, "horizon")
     assert horizon.engine == "horizon" and horizon.ok
     assert np.max(np.abs(horizon.q - fused.q)) <= 1e-9
