@@ -34,19 +34,11 @@ polish and exact fallback repair it.
 
 from __future__ import annotations
 
-import hashlib
-import os
-import platform
-import shutil
-import subprocess
-import sys
-import tempfile
-from pathlib import Path
-
 import casadi as ca
 import numpy as np
 
 from planner._casadi import Buffered, all_finite
+from planner._compile import cache_dir, compile_functions, library_key, load_library
 from planner.control import ConfigurationController
 from planner.describing import _REG, DescribingWorkspace, _batch_functions, _vertex_function
 from planner.errors import InputError, PlannerError
@@ -287,108 +279,3 @@ class FusedController:
         finally:
             ctl.state = saved
         return tau
-
-
-def cache_dir() -> Path:
-    """The folder of compiled step libraries: ``$PLANNER_CACHE_DIR``, else
-    ``$XDG_CACHE_HOME/planner/compiled``, else ``~/.cache/planner/compiled``.
-
-    Created private (0700). Libraries in it are loaded and run, so a folder that another
-    user owns or may write is refused (a shared /tmp folder would let anyone plant code).
-    """
-    root = os.environ.get("PLANNER_CACHE_DIR")
-    if root:
-        folder = Path(root)
-    else:
-        base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-        folder = Path(base) / "planner" / "compiled"
-    try:
-        folder.mkdir(parents=True, exist_ok=True, mode=0o700)
-        info = folder.stat()
-    except OSError:
-        if root:  # the user's explicit choice fails: say so
-            raise PlannerError(f"compiled step cache {str(folder)!r} (PLANNER_CACHE_DIR) "
-                               "cannot be created or read") from None
-        return _private_fallback()  # no writable home: compile per process, still private
-    if hasattr(os, "getuid") and (info.st_uid != os.getuid() or info.st_mode & 0o022):
-        raise PlannerError(f"compiled step cache {str(folder)!r} is not private (another user "
-                           "owns it or may write it); set PLANNER_CACHE_DIR to a folder of "
-                           "your own")
-    return folder
-
-
-_FALLBACK: list[Path] = []
-
-
-def _private_fallback() -> Path:
-    """A private folder of this process (mkdtemp: 0700, ours), made once."""
-    if not _FALLBACK:
-        _FALLBACK.append(Path(tempfile.mkdtemp(prefix="planner-compiled-")))
-    return _FALLBACK[0]
-
-
-def library_key(*parts: str) -> str:
-    """A name for a compiled library that is known before any code is generated: a hash of
-    this package's sources, the versions that shape the generated code, and ``parts`` (the
-    caller's description of what is compiled, e.g. a problem's repr). A hit skips building
-    the CasADi expressions and generating the code (~0.15 s a run of the CLI)."""
-    digest = hashlib.sha256()
-    for path in sorted(Path(__file__).resolve().parent.rglob("*.py")):
-        digest.update(path.read_bytes())
-    digest.update(f"{ca.__version__} {np.__version__} {sys.version_info[:2]} "
-                  f"{platform.machine()} {platform.system()}".encode())
-    for part in parts:
-        digest.update(b"\0" + part.encode())
-    return "k" + digest.hexdigest()[:20]
-
-
-def load_library(key: str, names: tuple[str, ...]) -> list[ca.Function] | None:
-    """The Functions ``names`` from the cached library ``key``, or None if there is none."""
-    lib = cache_dir() / f"step_{key}.so"
-    if not lib.exists():
-        return None
-    try:
-        return [ca.external(name, str(lib)) for name in names]
-    except RuntimeError:  # unreadable or without those Functions: build it again
-        return None
-
-
-def compile_functions(functions: list[ca.Function], key: str | None = None
-                      ) -> list[ca.Function]:
-    """Code-generate ``functions`` into one C file, compile it and load it back.
-
-    The library is cached in :func:`cache_dir` under ``key`` (see :func:`library_key`) or,
-    without one, a hash of the generated code, so a second rollout of the same problem does
-    not compile again (in any process).
-    """
-    compiler = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
-    if compiler is None:
-        raise PlannerError("compiled=True needs a C compiler (cc or gcc, or $CC); "
-                           "use the default engine instead")
-    with tempfile.TemporaryDirectory() as tmp:
-        gen = ca.CodeGenerator("planner_step.c", {"with_header": False})
-        for f in functions:
-            gen.add(f)
-        source = Path(gen.generate(tmp + os.sep))
-        name = key or hashlib.sha256(source.read_bytes()).hexdigest()[:16]
-        lib = cache_dir() / f"step_{name}.so"
-        if not lib.exists():
-            part = lib.with_suffix(f".{os.getpid()}.tmp")
-            cmd = [compiler, "-O2", "-fPIC", "-shared", str(source), "-o", str(part), "-lm"]
-            res = subprocess.run(cmd, capture_output=True, text=True, check=False)
-            if res.returncode != 0:
-                raise PlannerError(f"compiling the step failed: {res.stderr.strip()[:400]}")
-            os.replace(part, lib)
-            _evict(lib.parent, keep=lib)
-    return [ca.external(f.name(), str(lib)) for f in functions]
-
-
-_CACHE_FILES = 64  # libraries kept: one per problem and source version, 0.1-0.3 MB each
-
-
-def _evict(folder: Path, keep: Path) -> None:
-    """Remove the least recently modified libraries beyond :data:`_CACHE_FILES`."""
-    libs = sorted(folder.glob("step_*.so"), key=lambda f: f.stat().st_mtime, reverse=True)
-    for old in libs[_CACHE_FILES:]:
-        if old != keep:
-            old.unlink(missing_ok=True)

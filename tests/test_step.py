@@ -307,14 +307,14 @@ def test_a_compiled_problem_is_loaded_from_the_cache_without_building_anything(
 def test_the_compiled_cache_keeps_the_newest_libraries(tmp_path, monkeypatch):
     import os
 
-    import planner.step as step
+    import planner._compile as compile_  # planner.step's cache machinery lives there
 
-    monkeypatch.setattr(step, "_CACHE_FILES", 3)
+    monkeypatch.setattr(compile_, "_CACHE_FILES", 3)
     for i in range(6):
         f = tmp_path / f"step_{i}.so"
         f.write_bytes(b"x")
         os.utime(f, (1000 + i, 1000 + i))
-    step._evict(tmp_path, keep=tmp_path / "step_0.so")  # the one just made stays
+    compile_._evict(tmp_path, keep=tmp_path / "step_0.so")  # the one just made stays
     assert sorted(f.name for f in tmp_path.glob("*.so")) == ["step_0.so", "step_3.so",
                                                             "step_4.so", "step_5.so"]
 
