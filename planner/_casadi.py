@@ -36,6 +36,12 @@ class Buffered:
         self._trigger()
         return self.results
 
+    @property
+    def failed(self) -> bool:
+        """The last call's evaluation reported an error (its results are then not valid):
+        generated code returns one where a native solver inside it failed."""
+        return self._buffer.ret() != 0
+
 
 def _shape(size: tuple[int, int]) -> tuple[int, ...]:
     rows, cols = size

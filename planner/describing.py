@@ -34,6 +34,7 @@ import os
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Literal
 
 import casadi as ca
@@ -42,6 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planner._casadi import Buffered, all_finite, casadi_output_muted
+from planner._compile import compile_functions, library_key, load_library
 from planner._pairs import PairwiseMinimum
 from planner.errors import InputError, SolverError
 from planner.geometry import as_points
@@ -464,6 +466,9 @@ class DescribingWorkspace:
     """
 
     form: str = "paper"
+    compiled: bool = False
+    """Run the warm Function as generated C code (needs a C compiler; compiled once per
+    problem shape and cached on disk, see :func:`describing_matrix`)."""
     _models: dict[int, Any] = field(default_factory=dict, repr=False)
     _key: tuple[Any, ...] | None = field(default=None, repr=False)
     basis: NDArray[np.float64] | None = field(default=None, repr=False)
@@ -599,6 +604,7 @@ def _vertex_sx(rows: ca.SX, upper: ca.SX, lower: ca.SX, basis: ca.SX):
 def describing_matrix(
     links: Sequence[Any], obstacles: Sequence[Any], *, form: Form = "paper",
     backend: str | None = None, workspace: DescribingWorkspace | None = None,
+    compiled: bool = False,
 ) -> DescribingMatrix:
     """J_ij of every link against every obstacle in one call (eq. 24), critical points included.
 
@@ -618,6 +624,12 @@ def describing_matrix(
         obstacles: K point sets, each (k_j, p), same p.
         form, backend: as in :func:`describing_function`.
         workspace: reuse solver workspaces across calls (warm starts); daqp back-end only.
+        compiled: run the cold Function as C code generated, compiled and loaded once per
+            problem shape (needs a C compiler; the first call of a shape compiles for
+            seconds, later calls and later processes load the cached library, see
+            :mod:`planner._compile`); then sets of any size take the native path. The answers
+            are the CasADi VM's (tested to 1e-12) and pass the same certificate. A workspace
+            has its own ``compiled`` flag.
 
     A (C, n, s, p) array of ``links`` (n links of s vertices at C poses) returns the
     :class:`DescribingBatch` of :func:`describing_stack` instead.
@@ -637,21 +649,22 @@ def describing_matrix(
     if isinstance(links, np.ndarray) and links.ndim == 4:
         if workspace is not None:
             raise InputError("workspace: a stack of poses is solved cold; pass no workspace")
-        return describing_stack(links, obstacles, form=form, backend=name)
+        return describing_stack(links, obstacles, form=form, backend=name, compiled=compiled)
     hp, p = _stacked(links, None)
     fp, _ = _stacked(obstacles, p)
     if hp is not None and fp is not None:  # the common case: one array each, checked at once
         sizes = ((hp.shape[1],) * hp.shape[0], (fp.shape[1],) * fp.shape[0])
         if workspace is not None:
             # The warm path tests finiteness itself (a non-finite point fails its flag).
-            batch = _batch(hp.shape[0], fp.shape[0], hp.shape[1], fp.shape[1], p, form, sizes)
+            batch = _batch(hp.shape[0], fp.shape[0], hp.shape[1], fp.shape[1], p, form, sizes,
+                           workspace.compiled)
             fast = batch.warm(hp, fp, workspace) if name == "daqp" else None
             if fast is not None:
                 return fast
-        elif name == "daqp" and _NATIVE and \
-                (hp.shape[1] + fp.shape[1]) * (p + 2) <= _NATIVE_MAX_ENTRIES:
+        elif name == "daqp" and _native_applies(hp.shape[1], fp.shape[1], p, compiled):
             # The cold path tests finiteness itself, like the warm one.
-            batch = _batch(hp.shape[0], fp.shape[0], hp.shape[1], fp.shape[1], p, form, sizes)
+            batch = _batch(hp.shape[0], fp.shape[0], hp.shape[1], fp.shape[1], p, form, sizes,
+                           compiled)
             fast = batch.cold(hp, fp)
             if fast is not None:
                 return fast
@@ -930,7 +943,7 @@ def solve_padded(
     """
     if backend == "daqp" and workspace is not None:
         batch = _batch(hp.shape[0], fp.shape[0], hp.shape[1], fp.shape[1], hp.shape[2], form,
-                       sizes)
+                       sizes, workspace.compiled)
         fast = batch.warm(hp, fp, workspace)
         if fast is not None:
             return fast
@@ -944,8 +957,8 @@ def _solve_general(hp, fp, sizes, form, backend, workspace,
     n, s, p = hp.shape
     nk, k, _ = fp.shape
     batch = _batch(n, nk, s, k, p, form, sizes)
-    native = (not cold_tried and backend == "daqp" and workspace is None and _NATIVE
-              and (s + k) * (p + 2) <= _NATIVE_MAX_ENTRIES)
+    native = (not cold_tried and backend == "daqp" and workspace is None
+              and _native_applies(s, k, p, False))
     if native:
         fast = batch.cold(hp, fp)
         if fast is not None:
@@ -992,8 +1005,9 @@ class _Batch:
     points and the gradient. Arrays are laid out pair-major (pair = i * K + j).
     """
 
-    def __init__(self, n, nk, s, k, p, form, sizes) -> None:
+    def __init__(self, n, nk, s, k, p, form, sizes, compiled: bool = False) -> None:
         self.n, self.nk, self.s, self.k, self.p, self.form = n, nk, s, k, p, form
+        self.compiled = compiled
         self.pairs, self.m = n * nk, s + k
         self.ns = p + 2 if form == "paper" else p
         data, unpack, finish = _batch_functions(n, nk, s, k, p, form, sizes)
@@ -1001,8 +1015,7 @@ class _Batch:
         self._sizes_key = (n, nk, s, k, p, form, sizes)
         self._vertex: Buffered | None = None  # built on the first warm call
         self._warm: Buffered | None = None
-        self._candidate: Buffered | None = None  # built on the first cold call
-        self._subsets: dict[Any, Buffered] = {}  # daqp on the pairs left open, by sizes
+        self._full: Buffered | None = None  # built on the first cold call
         self._uniform = set(sizes[0]) == {s} and set(sizes[1]) == {k}
         dims = _packed_dims(s, k, p, form)
         self._fields = np.cumsum((0, *dims)).tolist()
@@ -1100,40 +1113,29 @@ class _Batch:
         return self._out[0]
 
     def cold(self, hp, fp) -> DescribingMatrix | None:
-        """Every pair cold, in at most two Function calls, or None where any answer is not
-        exact and certified (the caller then takes the general path).
+        """Every pair cold in one Function call (:func:`_cold_function`, ``stage="full"``),
+        or None where any answer is not exact and certified (the caller then takes the
+        general path).
 
-        First the geometric candidates of all pairs (:func:`_pair_candidate`, no LP); then
-        the pairs they leave open, gathered, by daqp inside one Function
-        (:func:`_cold_function`: one native solve, an exact re-solve on its basis and the
-        certificate a pair). Non-finite points fail, so the caller may try this before
-        validating them."""
-        if self._candidate is None:
-            self._candidate = Buffered(_cold_function(*self._sizes_key, None, "candidate"))
-        args = self._candidate.args
+        Each pair: its geometric candidate (:func:`_pair_candidate`, no LP) and, only where
+        that is not certified, one native daqp solve, an exact re-solve on its basis and the
+        certificate (:func:`_pair_daqp`). Non-finite points fail, so the caller may try this
+        before validating them."""
+        if self._full is None:
+            self._full = Buffered(self._cold_functions())
+        args = self._full.args
         args[0][:] = hp.reshape(-1, self.p)
         args[1][:] = fp.reshape(-1, self.p)
-        good, packed = self._candidate()
-        todo = np.flatnonzero(np.ravel(good) < 0.5)
-        packed = packed.reshape(self.pairs, -1).copy()  # the result's own memory
-        if todo.size:
-            links, obstacles = np.divmod(todo, self.nk)
-            key = todo.size if self._uniform else (
-                tuple(self.sizes[0][i] for i in links), tuple(self.sizes[1][j] for j in obstacles))
-            solver = self._subsets.get(key)
-            if solver is None:
-                count = todo.size
-                sizes = ((self.s,) * count, (self.k,) * count) if self._uniform else key
-                solver = self._subsets[key] = Buffered(_cold_function(
-                    count, count, self.s, self.k, self.p, self.form, sizes,
-                    tuple((q, q) for q in range(count))))
-            solver.args[0][:] = hp[links].reshape(-1, self.p)
-            solver.args[1][:] = fp[obstacles].reshape(-1, self.p)
-            out = solver()
-            if np.count_nonzero(out[0]) < todo.size:
-                return None
-            packed[todo] = out[2].reshape(todo.size, -1)
-        return self._result_from_pairs(packed, "daqp")
+        good, packed = self._full()
+        if self._full.failed or np.count_nonzero(good) < self.pairs:
+            return None
+        return self._result_from_pairs(packed.reshape(self.pairs, -1).copy(), "daqp")
+
+    def _cold_functions(self) -> ca.Function:
+        key = (*self._sizes_key, None, "full")
+        if self.compiled:
+            return _compiled("describing_cold", key, lambda: _cold_function(*key))
+        return _cold_function(*key)
 
     def _result_from_pairs(self, packed, backend: str) -> DescribingMatrix:
         """The DescribingMatrix of (pairs, fields) packed answers (see :func:`_packed_dims`),
@@ -1151,13 +1153,15 @@ class _Batch:
         if workspace._key != self.key or workspace.basis is None:
             return None
         if self._warm is None:
-            self._warm = Buffered(_warm_function(*self._sizes_key))
+            key = self._sizes_key
+            self._warm = Buffered(_compiled("describing_warm", key, lambda: _warm_function(*key))
+                                  if self.compiled else _warm_function(*key))
         args = self._warm.args
         args[0][:] = hp.reshape(-1, self.p)
         args[1][:] = fp.reshape(-1, self.p)
         args[2].reshape(-1)[:] = workspace.basis.reshape(-1)
         accepted, packed = self._warm()
-        if not accepted[()] > 0.5:
+        if self._warm.failed or not accepted[()] > 0.5:
             return None
         workspace.stats["vertex"] += self.pairs
         return self._packed_result(packed, "daqp")
@@ -1201,20 +1205,55 @@ class _Batch:
 _THREAD = threading.local()
 
 
-def _batch(n, nk, s, k, p, form, sizes) -> _Batch:
+def _batch(n, nk, s, k, p, form, sizes, compiled: bool = False) -> _Batch:
     """The :class:`_Batch` of a shape, one per thread: its buffers are written and read
     around each Function call, so two threads sharing one would mix their scenes (measured:
     wrong J and failed certificates with 4 threads). The Functions themselves are shared."""
     cache = getattr(_THREAD, "batches", None)
     if cache is None:
         cache = _THREAD.batches = {}
-    key = (n, nk, s, k, p, form, sizes)
+    key = (n, nk, s, k, p, form, sizes, compiled)
     batch = cache.get(key)
     if batch is None:
         if len(cache) >= 32:  # a bound, as the lru_cache it replaces had
             cache.clear()
         batch = cache[key] = _Batch(*key)
     return batch
+
+
+_COMPILED: dict[tuple[str, Any], ca.Function] = {}
+_COMPILE_LOCK = threading.Lock()
+
+
+def _native_build_flags() -> tuple[list[str], list[str]]:
+    """Include folders and libraries for generated code that calls CasADi's daqp: the headers
+    and the static daqp library that ship in the casadi wheel (so the library needs nothing
+    at run time)."""
+    root = Path(ca.__file__).resolve().parent
+    static = root / "libdaqpstat.a"
+    link = [str(static)] if static.exists() else [f"-L{root}", f"-Wl,-rpath,{root}", "-ldaqp"]
+    return [str(root / "include")], link
+
+
+def _compiled(name: str, key: tuple[Any, ...], build: Callable[[], ca.Function]) -> ca.Function:
+    """The Function ``build()`` code-generated to C, compiled and loaded (opt-in: a first
+    compile costs seconds). Cached in this process and on disk (:mod:`planner._compile`)
+    under a key of ``name``, ``key`` (the shape), the daqp settings and the package's
+    sources, so a later process loads it without building the CasADi expressions."""
+    with _COMPILE_LOCK:
+        fn = _COMPILED.get((name, key))
+        if fn is not None:
+            return fn
+        lib = library_key("describing", name, repr(key), repr(sorted(_NATIVE_DAQP.items())))
+        loaded = load_library(lib, (name,))
+        if loaded is None:
+            inner = build()
+            ins = inner.mx_in()
+            outer = ca.Function(name, ins, inner.call(ins), inner.name_in(), inner.name_out())
+            include, link = _native_build_flags()
+            loaded = compile_functions([outer], lib, include_dirs=include, link=link)
+        fn = _COMPILED[(name, key)] = loaded[0]
+        return fn
 
 
 def _fold(weights: ca.SX, size: int, padded: int) -> ca.SX:
@@ -1455,6 +1494,12 @@ _NATIVE = True  # False: the cold path calls daqp.solve from Python, pair by pai
 # 24 entries (segments vs boxes), 0.86x at 48, 1.1x at 80 (3D boxes) and 1.6x for 256-vertex
 # hulls (whose certificate the scene-level Function does in fewer instructions).
 _NATIVE_MAX_ENTRIES = 48
+
+
+def _native_applies(s: int, k: int, p: int, compiled: bool) -> bool:
+    """Whether the cold native path is tried on pairs of s and k vertices in p dimensions:
+    small sets in CasADi's VM, any size compiled (C runs the larger Functions fast)."""
+    return _NATIVE and (compiled or (s + k) * (p + 2) <= _NATIVE_MAX_ENTRIES)
 
 
 @functools.lru_cache(maxsize=16)
@@ -1754,6 +1799,9 @@ def _cold_function(links: int, obstacles: int, s: int, k: int, p: int, form: str
         if stage == "candidate":
             outs.append(_pair_candidate(s, k, p, form, si, kj).map(c, "serial")(h, f))
             continue
+        if stage == "full":
+            outs.append(_pair_cold(s, k, p, form, si, kj).map(c, "serial")(h, f))
+            continue
         a, ub = _pair_data(s, k, p, form).map(c, "serial")(h, f)
         sol = _native_solver(m, nz).map(c, "serial")(
             h=ca.DM(np.tile(_REG * np.eye(nz), (1, c))),
@@ -1768,15 +1816,52 @@ def _cold_function(links: int, obstacles: int, s: int, k: int, p: int, form: str
     else:  # back into the order of ``pairs``
         result = []
         for r in range(len(outs[0])):
-            width = nz if (r == 5 and stage != "candidate") else 1
+            width = nz if (r == 5 and stage == "daqp") else 1
             total = 0
             for (_, members), out in zip(groups.items(), outs, strict=True):
                 back = _select(count, width, members).T
                 total = total + out[r] @ back
             result.append(total)
-    names = ["good", "packed"] if stage == "candidate" else \
+    names = ["good", "packed"] if stage in ("candidate", "full") else \
         ["good", "exact", "packed", "z", "lam", "basis"]
     return ca.Function(f"describing_{stage}", [ht, ft], result, ["h", "f"], names)
+
+
+@functools.lru_cache(maxsize=32)
+def _pair_daqp(s: int, k: int, p: int, form: str, si: int, kj: int) -> ca.Function:
+    """``(h, f) -> (good, packed)``: one pair by daqp (CasADi's daqp plugin) on its
+    conditioned dual, then :func:`_pair_post` (exact re-solve on daqp's basis, certificate)."""
+    nz, m = p + 2, s + k
+    h, f = ca.MX.sym("h", p, s), ca.MX.sym("f", p, k)
+    a, ub = _pair_data(s, k, p, form)(h, f)
+    lower = np.where(dual_bounds(form, p)[0] <= -_INF, -np.inf, dual_bounds(form, p)[0])
+    sol = _native_solver(m, nz)(h=ca.DM(_REG * np.eye(nz)), g=ca.DM(np.r_[np.zeros(p), -1.0, -1.0]),
+                                a=a, lba=-np.inf, uba=0.0, lbx=ca.DM(lower), ubx=ub)
+    # The one-weight vertices are the candidates' (measured: with them in the post too, not
+    # one more pair of the J bench's or of 6000 random Fig. 4 pairs was settled).
+    out = _pair_post(s, k, p, form, si, kj, False)(h, f, sol["x"],
+                                                   ca.vertcat(sol["lam_x"], sol["lam_a"]))
+    return ca.Function("describing_pair_daqp", [h, f], [out[0], out[2]], ["h", "f"],
+                       ["good", "packed"])
+
+
+@functools.lru_cache(maxsize=32)
+def _pair_cold(s: int, k: int, p: int, form: str, si: int, kj: int) -> ca.Function:
+    """``(h, f) -> (good, packed)``: one pair cold, the whole native path in one Function.
+
+    The geometric candidate first (:func:`_pair_candidate`); only where it is not certified
+    does daqp run (:func:`_pair_daqp`, behind a CasADi conditional: skipped, not evaluated
+    and discarded, where the candidate settled the pair). ``good``: the answer is an exact
+    vertex and certified; ``packed`` as :func:`_pair_post`."""
+    h, f = ca.MX.sym("h", p, s), ca.MX.sym("f", p, k)
+    good_c, packed_c = _pair_candidate(s, k, p, form, si, kj)(h, f)
+    is_open = good_c < 0.5
+    solve = ca.Function.conditional("describing_pair_open", _pair_daqp(s, k, p, form, si, kj))
+    good_d, packed_d = solve(is_open, h, f)
+    good = ca.if_else(is_open, good_d, good_c)
+    packed = ca.if_else(is_open, packed_d, packed_c)
+    return ca.Function("describing_pair_cold", [h, f], [good, packed], ["h", "f"],
+                       ["good", "packed"])
 
 
 def _polish_sx(h, f, form: str, beta, mu, slack):
