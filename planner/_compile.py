@@ -18,7 +18,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import casadi as ca
@@ -94,14 +94,15 @@ def load_library(key: str, names: tuple[str, ...]) -> list[ca.Function] | None:
 
 
 def compile_functions(functions: list[ca.Function], key: str | None = None, *,
-                      include_dirs: Sequence[str] = (), link: Sequence[str] = ()
-                      ) -> list[ca.Function]:
+                      include_dirs: Sequence[str] = (), link: Sequence[str] = (),
+                      patch: Callable[[str], str] | None = None) -> list[ca.Function]:
     """Code-generate ``functions`` into one C file, compile it and load it back.
 
     The library is cached in :func:`cache_dir` under ``key`` (see :func:`library_key`) or,
     without one, a hash of the generated code, so a second rollout of the same problem does
     not compile again (in any process). ``include_dirs`` and ``link`` (libraries or archives)
-    are passed to the compiler for generated code that calls a native solver (CasADi's daqp).
+    are passed to the compiler for generated code that calls a native solver (CasADi's daqp);
+    ``patch`` rewrites the generated source before it is compiled.
     """
     compiler = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
     if compiler is None:
@@ -112,6 +113,8 @@ def compile_functions(functions: list[ca.Function], key: str | None = None, *,
         for f in functions:
             gen.add(f)
         source = Path(gen.generate(tmp + os.sep))
+        if patch is not None:
+            source.write_text(patch(source.read_text()))
         name = key or hashlib.sha256(source.read_bytes()).hexdigest()[:16]
         lib = cache_dir() / f"step_{name}.so"
         if not lib.exists():

@@ -124,7 +124,7 @@ def link_vertex_stack(arm: Any, q: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def clearance(
     source: Any, q: Any, *, obstacles: Sequence[Any] | None = None, form: str = "paper",
-    distance: bool = True, t: float = 0.0,
+    distance: bool = True, t: float = 0.0, compiled: bool = False,
 ) -> ClearanceBatch:
     """J and D of every link-obstacle pair of an arm at K configurations, in one call.
 
@@ -139,6 +139,8 @@ def clearance(
         form: ``"paper"`` (eq. 16-18 as printed) or ``"l1"``.
         distance: also compute D (the slower part: see the README's Speed section).
         t: time (s) at which the problem's obstacles are taken (they may move).
+        compiled: J's Functions as generated C (:func:`planner.describing.describing_stack`;
+            needs a C compiler, compiles once per shape, seconds, then cached on disk).
 
     Returns:
         The :class:`ClearanceBatch`.
@@ -174,7 +176,7 @@ def clearance(
         bad = int(np.flatnonzero(~np.isfinite(qs).all(axis=1))[0])
         raise InputError(f"q: non-finite joint angle in configuration {bad}")
     links = link_vertex_stack(arm, qs) / scale
-    j = describing_stack(links, fs, form=form)
+    j = describing_stack(links, fs, form=form, compiled=compiled)
     d = None
     if distance:
         from planner.distance import distance_matrix

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import functools
 import os
+import re
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -739,50 +740,51 @@ def _usable_cores() -> int:
 _THREADS = max(1, min(2, _usable_cores()))
 
 
-def _threaded(build: Callable[[int], ca.Function], total: int, shared: Sequence[int] = ()
-              ) -> Buffered:
+def _threaded(build: Callable[[int], ca.Function], total: int, shared: Sequence[int] = (),
+              compiled: tuple[Any, ...] | None = None) -> Buffered:
     """``build(part)`` for ``total / _THREADS`` items, mapped over the threads (inputs and
     outputs side by side, as one Function of ``total`` items would have them); the inputs
-    ``shared`` are the same for every thread."""
-    threads = _THREADS if total % _THREADS == 0 else 1
-    part = build(total // threads)
+    ``shared`` are the same for every thread. ``compiled``: the part is generated C code,
+    cached under this key (the problem's shape; the threads then run the compiled part)."""
+    # Generated code calls its inner Functions on one memory, so two threads in one compiled
+    # daqp conic would share its workspace (measured: wrong answers): compiled runs one thread.
+    threads = _THREADS if total % _THREADS == 0 and compiled is None else 1
+    count = total // threads
+    part = _compiled("describing_stack", (*compiled, count), lambda: build(count)) \
+        if compiled is not None else build(count)
     if threads == 1:
         return Buffered(part)
     return Buffered(part.map(f"{part.name()}_threads", "thread", threads, list(shared), []))
 
 
-@functools.lru_cache(maxsize=16)
-def _cold_map(n, nk, s, k, p, form, sizes, chunk: int, moving: bool) -> Buffered:
-    """The geometric candidates (:func:`_cold_function`, ``stage="candidate"``) of ``chunk``
-    poses at once (pose-major, each pose's pairs in :func:`describing_matrix`'s order); the
-    obstacles are shared unless ``moving``. Callers hold ``_MAP_LOCK`` while they use it."""
+def _stack_chunk(poses: int) -> int:
+    """Poses per call of a stack's Function: one of a few fixed sizes, so that a compiled
+    stack builds at most three libraries per shape whatever the number of poses."""
+    return 64 if poses >= 64 else 8 if poses >= 8 else 1
 
-    def build(poses: int) -> ca.Function:
+
+@functools.lru_cache(maxsize=16)
+def _cold_map(n, nk, s, k, p, form, sizes, chunk: int, moving: bool,
+              compiled: bool = False) -> Buffered:
+    """Every pair of ``chunk`` poses cold at once (:func:`_cold_function`, ``stage="full"``:
+    the geometric candidate, daqp only where it is not certified), pose-major, each pose's
+    pairs in :func:`describing_matrix`'s order; the obstacles are shared unless ``moving``.
+    Callers hold ``_MAP_LOCK`` while they use it."""
+
+    def build(count: int) -> ca.Function:
         if moving:
-            pairs = tuple((c * n + i, c * nk + j) for c in range(poses) for i in range(n)
+            pairs = tuple((c * n + i, c * nk + j) for c in range(count) for i in range(n)
                           for j in range(nk))
-            all_sizes = (sizes[0] * poses, sizes[1] * poses)
+            all_sizes = (sizes[0] * count, sizes[1] * count)
         else:
-            pairs = tuple((c * n + i, j) for c in range(poses) for i in range(n)
+            pairs = tuple((c * n + i, j) for c in range(count) for i in range(n)
                           for j in range(nk))
-            all_sizes = (sizes[0] * poses, sizes[1])
-        return _cold_function(poses * n, nk * (poses if moving else 1), s, k, p, form,
-                              all_sizes, pairs, "candidate")
+            all_sizes = (sizes[0] * count, sizes[1])
+        return _cold_function(count * n, nk * (count if moving else 1), s, k, p, form,
+                              all_sizes, pairs, "full")
 
-    return _threaded(build, chunk, () if moving else (1,))
-
-
-_BLOCK = 256  # pairs per call of the native daqp Function in a stack
-
-
-@functools.lru_cache(maxsize=16)
-def _block_solver(s: int, k: int, p: int, form: str, si: int, kj: int) -> Buffered:
-    """:func:`_cold_function` on ``_BLOCK`` independent pairs of one size class (pair q is
-    link q against obstacle q). Callers hold ``_MAP_LOCK``."""
-    return _threaded(lambda count: _cold_function(count, count, s, k, p, form,
-                                                  ((si,) * count, (kj,) * count),
-                                                  tuple((q, q) for q in range(count))),
-                     _BLOCK)
+    return _threaded(build, chunk, () if moving else (1,),
+                     compiled=(n, nk, s, k, p, form, sizes, moving) if compiled else None)
 
 
 _MAP_LOCK = threading.Lock()
@@ -790,6 +792,7 @@ _MAP_LOCK = threading.Lock()
 
 def describing_stack(
     links: Any, obstacles: Any, *, form: Form = "paper", backend: str | None = None,
+    compiled: bool = False,
 ) -> DescribingBatch:
     """J_ij (eq. 24) of n links at C poses against K obstacles, in one call.
 
@@ -807,6 +810,8 @@ def describing_stack(
             obstacles that move with the pose.
         form, backend: as in :func:`describing_function`; other back-ends than ``"daqp"``
             solve pose by pose.
+        compiled: run the stack's Function as generated C (see :func:`describing_matrix`;
+            compiled once per shape and chunk size, at most three sizes).
 
     Raises:
         InputError: bad shapes or non-finite points (naming the argument), bad form or
@@ -845,17 +850,17 @@ def describing_stack(
     sizes = ((s,) * n, ksizes)
     nk, k = len(ksizes), max(ksizes)
     one = (lambda c: fp[c]) if moving else (lambda c: fp)
-    if name != "daqp" or not _NATIVE or (s + k) * (p + 2) > _NATIVE_MAX_ENTRIES:
+    if name != "daqp" or not _native_applies(s, k, p, compiled):
         return _stack_results([solve_padded(hp[c], one(c), sizes, form=form, backend=name)
                                for c in range(poses)], sizes, form, name)
     pairs = n * nk
     dims = _packed_dims(s, k, p, form)
     packed = np.empty((poses, pairs, sum(dims)))
     good = np.zeros((poses, pairs), dtype=bool)
-    chunk = min(_CHUNK, poses)
+    chunk = _stack_chunk(poses)
     with _MAP_LOCK:
-        # 1. every pair's geometric candidate (no LP), chunk poses a call
-        buf = _cold_map(n, nk, s, k, p, form, sizes, chunk, moving)
+        # every pair cold: its geometric candidate, daqp where that is not certified
+        buf = _cold_map(n, nk, s, k, p, form, sizes, chunk, moving, compiled)
         if not moving:
             buf.args[1][:] = fp.reshape(-1, p)
         for start in range(0, poses, chunk):
@@ -864,25 +869,10 @@ def describing_stack(
             if moving:
                 buf.args[1][:] = _padded_block(fp, start, stop, chunk).reshape(-1, p)
             out = buf()
+            if buf.failed:  # a native solve failed inside generated code: these poses alone
+                continue
             good[start:stop] = np.ravel(out[0]).reshape(chunk, pairs)[: stop - start] > 0.5
             packed[start:stop] = out[1].reshape(chunk, pairs, -1)[: stop - start]
-        # 2. the pairs left open: daqp, _BLOCK independent pairs a call, by size class
-        todo = np.flatnonzero(~good.ravel())
-        pose_of, rest = np.divmod(todo, pairs)
-        link_of, obstacle_of = np.divmod(rest, nk)
-        flat_good, flat_packed = good.reshape(-1), packed.reshape(poses * pairs, -1)
-        for kj in sorted(set(ksizes)):
-            members = np.flatnonzero(np.asarray(ksizes)[obstacle_of] == kj)
-            solver = _block_solver(s, k, p, form, s, kj)
-            for start in range(0, members.size, _BLOCK):
-                sel = members[start : start + _BLOCK]
-                hs = hp[pose_of[sel], link_of[sel]]
-                fsel = fp[pose_of[sel], obstacle_of[sel]] if moving else fp[obstacle_of[sel]]
-                solver.args[0][:] = _padded_block(hs, 0, sel.size, _BLOCK).reshape(-1, p)
-                solver.args[1][:] = _padded_block(fsel, 0, sel.size, _BLOCK).reshape(-1, p)
-                out = solver()
-                flat_good[todo[sel]] = np.ravel(out[0])[: sel.size] > 0.5
-                flat_packed[todo[sel]] = out[2].reshape(_BLOCK, -1)[: sel.size]
     accepted = good.all(axis=1)
     parts, start = [], 0
     for dim in dims:
@@ -986,14 +976,63 @@ def _solve_general(hp, fp, sizes, form, backend, workspace,
             i, j = divmod(int(pair), nk)
             batch.store(pair, BACKENDS[_FALLBACK](hp[i, : sizes[0][i]], fp[j, : sizes[1][j]],
                                                   form, (i, j)), sizes[0][i], sizes[1][j])
+            batch.exact[pair] = True  # the simplex's vertex
         score = batch.certify()
         bad = ~(np.isfinite(score) & (score <= 1.0)) | ~np.isfinite(batch.values)
+    if backend == "daqp" and not bad.any():
+        _make_exact(batch, hp, fp, sizes, form)
     if bad.any():
         pair = int(np.flatnonzero(bad)[0])
         status = batch.failed.get(pair, "answer fails the optimality check (primal residual or "
                                   "duality gap above 1e-7)")
         raise SolverError(backend, status, divmod(pair, nk))
     return batch.result(backend)
+
+
+def _trivial_best(hp, fp, sizes) -> NDArray[np.float64]:
+    """(n, K) the best paper-form primal vertex with at most one weight (see
+    :func:`_trivial_vertex`): 2, or 1 - sum h_s for a link vertex h_s <= 0, or 1 + sum f_k
+    for an obstacle vertex f_k >= 0 (the padding repeats real vertices)."""
+    link = np.where((hp <= 0.0).all(axis=2), 1.0 - hp.sum(axis=2), np.inf).min(axis=1)
+    obstacle = np.where((fp >= 0.0).all(axis=2), 1.0 + fp.sum(axis=2), np.inf).min(axis=1)
+    return np.minimum(2.0, np.minimum(link[:, None], obstacle[None, :]))
+
+
+def _make_exact(batch: _Batch, hp, fp, sizes, form: str) -> None:
+    """Every certified daqp answer of ``batch`` made an exact LP vertex, or re-solved exactly.
+
+    The certificate accepts an answer within 1e-7 of the optimum; daqp's regularised answer
+    of a degenerate or nearly degenerate pair can sit that far off (measured: J = 2^-24 for a
+    point on a vertex of a set whose other vertex lies 2^-24 away, J 8e-9 above the optimum
+    for a triangle with a vertex 7e-8 of the scene's size outside its opposite edge), and
+    which of the package's paths answered would then show in the last digits. So a pair is
+    kept only where its answer is exact: re-solved on daqp's active set
+    (:func:`_exact_resolve`, in :meth:`_Batch.solve_daqp`), or (paper form) the certified
+    one-weight vertex, whose value is then that vertex's objective exactly. Any other pair is
+    solved again by the exact primal simplex (:data:`_FALLBACK`, tolerances 1e-10), and its
+    answer taken where it passes the certificate."""
+    values = batch.inputs[0][:, 0]
+    exact = batch.exact.copy()
+    if form == "paper":
+        best = _trivial_best(hp, fp, sizes).reshape(-1)
+        hit = ~exact & (values >= best - _GAP_TOL)
+        values[hit] = best[hit]
+        exact |= hit
+    todo = np.flatnonzero(~exact)
+    if todo.size == 0:
+        return
+    saved = [inp[todo].copy() for inp in batch.inputs]
+    for pair in todo:
+        i, j = divmod(int(pair), batch.nk)
+        batch.store(pair, BACKENDS[_FALLBACK](hp[i, : sizes[0][i]], fp[j, : sizes[1][j]], form,
+                                              (i, j)), sizes[0][i], sizes[1][j])
+    score = batch.certify()
+    bad = todo[~(np.isfinite(score[todo]) & (score[todo] <= 1.0))]
+    if bad.size:  # the simplex's answer failed: the certified daqp answer stands
+        rows = np.searchsorted(todo, bad)
+        for inp, old in zip(batch.inputs, saved, strict=True):
+            inp[bad] = old[rows]
+        batch.certify()
 
 
 class _Batch:
@@ -1046,6 +1085,7 @@ class _Batch:
             buf.args[1][:] = fp.reshape(-1, self.p)
         self.inputs[6][:] = 0.0  # dual infeasibility: only the daqp path sets it
         self.failed: dict[int, str] = {}  # pair -> the dual back-end's failure status
+        self.exact = np.zeros(self.pairs, dtype=bool)  # an exact vertex, verified optimal
 
     def solve_daqp(self, workspace) -> None:
         todo: Any = range(self.pairs)
@@ -1075,7 +1115,22 @@ class _Batch:
                 x, info = np.full(self.p + 2, np.nan), {"lam": np.full(self.lam.shape[1], np.nan)}
             self.z[pair] = x
             self.lam[pair] = info["lam"]
-        for target, v in zip(self.inputs, self.unpack(), strict=True):
+        self.exact[:] = True
+        unpacked = self.unpack()
+        idx = np.asarray(todo, dtype=int)
+        suspect = idx[~(np.ravel(unpacked[6])[idx] <= _EXACT_VIOL)]
+        if suspect.size:
+            # daqp's z outside the dual's feasible set by more than rounding: its tolerances
+            # act on its own scaled problem, and at a degenerate optimum it can stop on a
+            # wrong face (measured: 6e-8 outside at a contact, J = 2^-24 for 0). Re-solved
+            # exactly on daqp's active set; where that vertex is not optimal the pair is
+            # left to the exact primal (:func:`_make_exact`).
+            ok, z, lam = _exact_resolve(a.reshape(self.pairs, m, nz)[suspect], bu, bl,
+                                        self.lam[suspect])
+            self.z[suspect[ok]], self.lam[suspect[ok]] = z[ok], lam[ok]
+            self.exact[suspect[~ok]] = False
+            unpacked = self.unpack()
+        for target, v in zip(self.inputs, unpacked, strict=True):
             target.reshape(-1)[:] = v.reshape(-1)
 
     def solve_each(self, backend, hp, fp) -> None:
@@ -1235,6 +1290,20 @@ def _native_build_flags() -> tuple[list[str], list[str]]:
     return [str(root / "include")], link
 
 
+_FAILED_SOLVE = re.compile(r"\n\s*if \(!d_qp\.success\) \{\s*return -1;\s*\}")
+
+
+def _solver_failure_kept(source: str) -> str:
+    """Generated C in which a failed daqp solve does not abort the whole Function.
+
+    CasADi's generated conic returns an error when the solver reports no optimum (whatever
+    ``error_on_fail``), which would fail every pair of the call for one bad pair (measured:
+    daqp's iteration limit on one pair in ~10^5, ending a 64-pose chunk). Without the check
+    the generated code does as the VM does with ``error_on_fail=False``: the pair's iterate
+    goes to its certificate, which refuses it, and that pair alone is solved again."""
+    return _FAILED_SOLVE.sub("", source)
+
+
 def _compiled(name: str, key: tuple[Any, ...], build: Callable[[], ca.Function]) -> ca.Function:
     """The Function ``build()`` code-generated to C, compiled and loaded (opt-in: a first
     compile costs seconds). Cached in this process and on disk (:mod:`planner._compile`)
@@ -1251,7 +1320,8 @@ def _compiled(name: str, key: tuple[Any, ...], build: Callable[[], ca.Function])
             ins = inner.mx_in()
             outer = ca.Function(name, ins, inner.call(ins), inner.name_in(), inner.name_out())
             include, link = _native_build_flags()
-            loaded = compile_functions([outer], lib, include_dirs=include, link=link)
+            loaded = compile_functions([outer], lib, include_dirs=include, link=link,
+                                       patch=_solver_failure_kept)
         fn = _COMPILED[(name, key)] = loaded[0]
         return fn
 
@@ -1837,10 +1907,9 @@ def _pair_daqp(s: int, k: int, p: int, form: str, si: int, kj: int) -> ca.Functi
     lower = np.where(dual_bounds(form, p)[0] <= -_INF, -np.inf, dual_bounds(form, p)[0])
     sol = _native_solver(m, nz)(h=ca.DM(_REG * np.eye(nz)), g=ca.DM(np.r_[np.zeros(p), -1.0, -1.0]),
                                 a=a, lba=-np.inf, uba=0.0, lbx=ca.DM(lower), ubx=ub)
-    # The one-weight vertices are the candidates' (measured: with them in the post too, not
-    # one more pair of the J bench's or of 6000 random Fig. 4 pairs was settled).
-    out = _pair_post(s, k, p, form, si, kj, False)(h, f, sol["x"],
-                                                   ca.vertcat(sol["lam_x"], sol["lam_a"]))
+    # With the one-weight vertices in the post too (the candidate's dual direction may miss
+    # them, where daqp's z certifies them: J = 2 at 1 in ~2000 random Fig. 4 pairs).
+    out = _pair_post(s, k, p, form, si, kj)(h, f, sol["x"], ca.vertcat(sol["lam_x"], sol["lam_a"]))
     return ca.Function("describing_pair_daqp", [h, f], [out[0], out[2]], ["h", "f"],
                        ["good", "packed"])
 
@@ -1862,6 +1931,45 @@ def _pair_cold(s: int, k: int, p: int, form: str, si: int, kj: int) -> ca.Functi
     packed = ca.if_else(is_open, packed_d, packed_c)
     return ca.Function("describing_pair_cold", [h, f], [good, packed], ["h", "f"],
                        ["good", "packed"])
+
+
+def _exact_resolve(rows: NDArray[np.float64], upper: NDArray[np.float64],
+                   lower: NDArray[np.float64], lam: NDArray[np.float64]
+                   ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`_vertex_sx` in NumPy for P pairs at once, on the active sets of ``lam``.
+
+    ``rows`` (P, m, n) are the pairs' conditioned dual rows, ``upper``/``lower`` (n + m)
+    the bounds of (z, A z) as daqp takes them, ``lam`` (P, n + m) daqp's multipliers. Where
+    exactly n of them are nonzero, the vertex on those constraints is solved exactly (z from
+    G z = t, the multipliers from G^T u = c) and accepted when it is feasible and its
+    multipliers are non-negative to ``_VERTEX_TOL`` (KKT: then it is the LP's optimum).
+    Returns (ok (P,), z (P, n), lam (P, n + m)) with z and lam valid where ok.
+    """
+    count, m, n = rows.shape
+    ok = np.zeros(count, dtype=bool)
+    z_out, lam_out = np.zeros((count, n)), np.zeros((count, n + m))
+    for q in range(count):
+        active = np.flatnonzero(lam[q])
+        if active.size != n or not np.isfinite(lam[q]).all():
+            continue  # degenerate (too few active constraints): no basis to re-solve on
+        stacked = np.vstack([np.eye(n), rows[q]])
+        signs = np.sign(lam[q, active])
+        g = stacked[active] * signs[:, None]
+        target = np.where(signs > 0, upper[active], -np.where(lower[active] > -_INF / 2,
+                                                              lower[active], 0.0))
+        target[active >= n] = 0.0  # the rows A z <= 0
+        c = np.r_[np.zeros(n - 2), 1.0, 1.0]
+        try:
+            z = np.linalg.solve(g, target)
+            u = np.linalg.solve(g.T, c)
+        except np.linalg.LinAlgError:
+            continue
+        values = stacked @ z
+        viol = max(float((values - upper).max()), float((lower - values).max()))
+        if viol <= _VERTEX_TOL and u.min() >= -_VERTEX_TOL and np.isfinite(z).all():
+            ok[q], z_out[q] = True, z
+            lam_out[q, active] = signs * u
+    return ok, z_out, lam_out
 
 
 def _polish_sx(h, f, form: str, beta, mu, slack):
@@ -1941,3 +2049,7 @@ _DAQP = {"primal_tol": 1e-10}  # its default 1e-6 leaves the vertex visibly infe
 # A basis re-solve is accepted on conditioned (O(1)) data within this; the certificate's
 # 1e-7 then judges it like any other answer.
 _VERTEX_TOL = 1e-9
+# daqp's z is taken as it is where it lies inside the dual's feasible set to this (conditioned
+# units; measured: at most 1e-13 on 8000 ordinary pairs, 2D and 3D); beyond it the answer is
+# re-solved exactly or by the exact primal (see _Batch.solve_daqp and _make_exact).
+_EXACT_VIOL = 1e-12

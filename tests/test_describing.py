@@ -881,7 +881,8 @@ def fresh_native():
     how they are built."""
     def clear():
         for fn in (describing._native_solver, describing._cold_function,
-                   describing._cold_map, describing._block_solver, describing._pair_post,
+                   describing._cold_map, describing._pair_cold, describing._pair_daqp,
+                   describing._pair_post,
                    describing._pair_candidate):
             fn.cache_clear()
         describing._THREAD.__dict__.pop("batches", None)
