@@ -1239,6 +1239,8 @@ class _Batch:
             # from J. daqp's regularised answer of a degenerate pair (J = 2, contact) can
             # stand ~1e-12 outside.
             values = np.clip(values, 0.0, 2.0)
+        unit = float(np.ravel(self.unpack.args[4])[0]) if self.form == "l1" else 1.0
+        values = np.where(np.abs(values) <= _CONTACT * unit, 0.0, values)  # _contact_snapped
         return self._result(values, self._out[1:], backend)
 
     def _result(self, values, out, backend: str, copy: bool = True) -> DescribingMatrix:
@@ -1897,6 +1899,16 @@ def _cold_function(links: int, obstacles: int, s: int, k: int, p: int, form: str
     return ca.Function(f"describing_{stage}", [ht, ft], result, ["h", "f"], names)
 
 
+_CONTACT = 1e-12  # |J| below this (times the scene's size for the l1 form) is rounding: 0
+
+
+def _contact_snapped(value, unit):
+    """J = 0 exactly where an exact answer is 0 to rounding (eq. 19: the hulls meet). An
+    exact vertex's value lam_a + lam_b is computed in floating point, ~1e-17 off at contact;
+    the certificate itself resolves 1e-7, so this changes no answer beyond rounding."""
+    return ca.if_else(ca.fabs(value) <= _CONTACT * unit, 0.0, value)
+
+
 @functools.lru_cache(maxsize=32)
 def _pair_daqp(s: int, k: int, p: int, form: str, si: int, kj: int) -> ca.Function:
     """``(h, f) -> (good, packed)``: one pair by daqp (CasADi's daqp plugin) on its
@@ -1929,6 +1941,8 @@ def _pair_cold(s: int, k: int, p: int, form: str, si: int, kj: int) -> ca.Functi
     good_d, packed_d = solve(is_open, h, f)
     good = ca.if_else(is_open, good_d, good_c)
     packed = ca.if_else(is_open, packed_d, packed_c)
+    unit = _conditioning_sx(h, f, form)[1] if form == "l1" else 1.0
+    packed = ca.vertcat(_contact_snapped(packed[0], unit), packed[1:])
     return ca.Function("describing_pair_cold", [h, f], [good, packed], ["h", "f"],
                        ["good", "packed"])
 

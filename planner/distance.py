@@ -268,9 +268,10 @@ def _prox_loop(
 
 def _solve_daqp_pairs(
     hc: NDArray[np.float64], fc: NDArray[np.float64], sizes: tuple[tuple[int, ...], ...],
-    workspace: DistanceWorkspace | None,
+    workspace: DistanceWorkspace | None, todo: NDArray[np.bool_] | None = None,
 ) -> tuple[NDArray[np.float64], dict[tuple[int, int], str]]:
-    """Direct daqp on every pair; multiplier rows (n, K, s_max + k_max) and failures.
+    """Direct daqp on every pair (or the pairs ``todo``, (n, K)); multiplier rows
+    (n, K, s_max + k_max) and failures.
 
     One ``daqp.Model`` per pair (kept in ``workspace``) or, without one, per vertex-count shape
     (set up once, then updated pair by pair). The proximal loop of :func:`_prox_loop` is inlined:
@@ -293,6 +294,8 @@ def _solve_daqp_pairs(
     for i in range(n):
         si = sizes[0][i]
         for j in range(nk):
+            if todo is not None and not todo[i, j]:
+                continue
             kj = sizes[1][j]
             a = g[i, j] if full else np.concatenate([g[i, j, :si], g[i, j, s_max : s_max + kj]])
             # The proximal centre: lam of the last call, extrapolated through the one before
@@ -344,6 +347,92 @@ def _solve_daqp_pairs(
                 rows[i, j, :si] = lam[:si]
                 rows[i, j, s_max : s_max + kj] = lam[si:]
     return rows, failed
+
+
+_CANDIDATE_COMBOS = 64  # vertex-subset pairs per pair at most for the enumerated candidates
+_CANDIDATES = True  # False: every cold pair by daqp (as a workspace's are)
+
+
+def _closest_candidates(hc: NDArray[np.float64], fc: NDArray[np.float64],
+                        sizes: tuple[tuple[int, ...], ...]) -> NDArray[np.float64] | None:
+    """Weights (n, K, s_max + k_max) of every pair's closest points if the hulls are apart,
+    by enumeration, vectorised over the pairs; None where the sets are too large for it.
+
+    When D > 0 the closest points lie on faces of the two hulls spanned by at most p + 1
+    vertices in all (vertex-vertex, vertex-edge, edge-edge, vertex-triangle), and on such a
+    pair of faces they solve a least-squares problem in at most p - 1 unknowns, written out
+    here (Cramer's rule). The pair of faces with the smallest distance among those whose
+    weights are non-negative gives the closest points; where the hulls meet it does not
+    (D = 0 needs p + 2 vertices), and the separating-plane certificate, which judges every
+    answer, refuses it: those pairs go to daqp. Measured on the clearance map (segment
+    links, boxes): this answers the pairs apart, 80-90 %, with no Python per pair.
+    """
+    n, nk, s_max, p = hc.shape
+    k_max = fc.shape[2]
+    subsets = [(a, b) for a in range(1, min(s_max, p) + 1) for b in range(1, min(k_max, p) + 1)
+               if a + b <= p + 1 and a + b - 2 <= 2]
+    combos = [(np.array(list(itertools.combinations(range(s_max), a))),
+               np.array(list(itertools.combinations(range(k_max), b)))) for a, b in subsets]
+    if sum(ia.shape[0] * ib.shape[0] for ia, ib in combos) > _CANDIDATE_COMBOS:
+        return None
+    best = np.full((n, nk), np.inf)
+    rows = np.zeros((n, nk, s_max + k_max))
+    for (a, b), (ia, ib) in zip(subsets, combos, strict=True):
+        ha = hc[:, :, ia]  # (n, K, na, a, p)
+        fb = fc[:, :, ib]  # (n, K, nb, b, p)
+        r0 = ha[:, :, :, None, 0] - fb[:, :, None, :, 0]  # (n, K, na, nb, p)
+        cols = [np.broadcast_to((ha[:, :, :, t] - ha[:, :, :, 0])[:, :, :, None], r0.shape)
+                for t in range(1, a)]
+        cols += [np.broadcast_to(-(fb[:, :, :, t] - fb[:, :, :, 0])[:, :, None], r0.shape)
+                 for t in range(1, b)]
+        q = len(cols)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if q == 0:
+                x = np.zeros((*r0.shape[:-1], 0))
+            elif q == 1:
+                m = cols[0]
+                x = (-(m * r0).sum(-1) / (m * m).sum(-1))[..., None]
+            else:
+                m1, m2 = cols
+                g11, g12, g22 = (m1 * m1).sum(-1), (m1 * m2).sum(-1), (m2 * m2).sum(-1)
+                b1, b2 = -(m1 * r0).sum(-1), -(m2 * r0).sum(-1)
+                det = g11 * g22 - g12 * g12
+                ok_det = det > 1e-14 * np.maximum(g11 * g22, 1e-300)
+                det = np.where(ok_det, det, np.nan)
+                x = np.stack([(b1 * g22 - b2 * g12) / det, (g11 * b2 - g12 * b1) / det], -1)
+            diff = r0 + sum((x[..., t : t + 1] * cols[t] for t in range(q)), np.zeros_like(r0))
+            wa = np.concatenate([1.0 - x[..., : a - 1].sum(-1, keepdims=True), x[..., : a - 1]],
+                                -1)
+            wb = np.concatenate([1.0 - x[..., a - 1 :].sum(-1, keepdims=True), x[..., a - 1 :]],
+                                -1)
+            ok = (wa >= -1e-12).all(-1) & (wb >= -1e-12).all(-1) & np.isfinite(x).all(-1)
+            dist = np.where(ok, np.sqrt((diff * diff).sum(-1)), np.inf)  # (n, K, na, nb)
+        flat = dist.reshape(n, nk, -1)
+        pick = flat.argmin(axis=2)
+        value = np.take_along_axis(flat, pick[..., None], 2)[..., 0]
+        better = value < best
+        if not better.any():
+            continue
+        u, v = np.divmod(pick, ib.shape[0])
+        wa_p = np.take_along_axis(wa.reshape(n, nk, -1, a), (pick)[..., None, None], 2)[:, :, 0]
+        wb_p = np.take_along_axis(wb.reshape(n, nk, -1, b), (pick)[..., None, None], 2)[:, :, 0]
+        ii, jj = np.nonzero(better)
+        rows[ii, jj] = 0.0
+        for t in range(a):  # a subset's vertices are distinct: one assignment each
+            rows[ii, jj, ia[u[ii, jj], t]] = np.maximum(wa_p[ii, jj, t], 0.0)
+        for t in range(b):
+            rows[ii, jj, s_max + ib[v[ii, jj], t]] = np.maximum(wb_p[ii, jj, t], 0.0)
+        best = np.where(better, value, best)
+    # Padded vertices repeat each set's last one: their weight goes back onto it.
+    for i, si in enumerate(sizes[0]):
+        if si < s_max:
+            rows[i, :, si - 1] += rows[i, :, si:s_max].sum(-1)
+            rows[i, :, si:s_max] = 0.0
+    for j, kj in enumerate(sizes[1]):
+        if kj < k_max:
+            rows[:, j, s_max + kj - 1] += rows[:, j, s_max + kj :].sum(-1)
+            rows[:, j, s_max + kj :] = 0.0
+    return rows
 
 
 def _solve_daqp_cold(h: NDArray[np.float64], f: NDArray[np.float64]) -> tuple[bool, str, Any]:
@@ -559,7 +648,18 @@ def distance_matrix(
     if name == "daqp":
         if workspace is not None:
             workspace._reset((sizes, p))
-        rows, failed = _solve_daqp_pairs(hc, fc, sizes, workspace)
+            rows, failed = _solve_daqp_pairs(hc, fc, sizes, workspace)
+        else:
+            # Cold: the separated pairs' closest points by enumeration, all pairs at once;
+            # daqp only on the pairs whose candidate the certificate refuses (they meet, or
+            # their sets are too large to enumerate).
+            rows = _closest_candidates(hc, fc, sizes) if _CANDIDATES else None
+            todo = _certify(hc, fc, rows, {}, refine=False)[0] if rows is not None else None
+            if todo is None or todo.any():
+                more, failed = _solve_daqp_pairs(hc, fc, sizes, None, todo)
+                rows = more if rows is None else np.where(todo[..., None], more, rows)
+            else:
+                failed = {}
     else:
         rows, failed = _solve_loop(hc, fc, sizes, _qpsolvers_backend(name.split(":", 1)[1]))
     fallback = np.zeros((n, nk), dtype=bool)
@@ -623,14 +723,15 @@ def _weights(
 
 def _certify(
     hc: NDArray[np.float64], fc: NDArray[np.float64], rows: NDArray[np.float64],
-    failed: dict[tuple[int, int], str],
+    failed: dict[tuple[int, int], str], refine: bool = True,
 ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """(bad, d, beta, mu): separating-plane check of every pair, in conditioned coordinates.
 
     d = |op - lp| bounds D / L from above (both points lie in their hulls); the plane gap
     min_k n.f_k - max_s n.h_s along n = (op - lp) / d bounds it from below. The padded vertices
     repeat real ones, so they change neither hull nor the bounds. Pairs that fail get a second
-    look through :func:`_refined_lower` (near contact the rounding of a short op - lp tilts n).
+    look through :func:`_refined_lower` (near contact the rounding of a short op - lp tilts n),
+    unless ``refine`` is False (a first screening, where a refused pair is solved again).
     """
     beta, mu, least = _weights(rows, hc.shape[2])
     diff = (mu[..., None, :] @ fc - beta[..., None, :] @ hc)[..., 0, :]  # op - lp, (n, K, p)
@@ -641,7 +742,7 @@ def _certify(
     bad = ~(gap <= _GAP_TOL) | (least < _WEIGHT_TOL)
     for i, j in failed:
         bad[i, j] = True
-    for i, j in zip(*np.nonzero(bad & (least >= _WEIGHT_TOL)), strict=True):
+    for i, j in zip(*np.nonzero(bad & (least >= _WEIGHT_TOL) & refine), strict=True):
         if (int(i), int(j)) in failed:
             continue
         h, f = hc[i, j], fc[i, j]

@@ -16,7 +16,9 @@ comments at each such assertion).
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
+import shutil
 
 import daqp
 import numpy as np
@@ -1057,3 +1059,106 @@ def test_clp_prints_nothing_while_other_threads_still_print(capsys) -> None:
     print("after")
     out = capsys.readouterr().out
     assert "muted thread" not in out and "another thread" in out and "after" in out
+
+
+# --------------------------------------------------------------------------- 10. exact answers
+
+
+# A point on a vertex of a set whose fourth vertex lies 2^-24 away: J = 0 (the hulls share
+# the point). Python's daqp stops 6e-8 outside the dual there (its tolerances act on its own
+# scaled problem), which the 1e-7 certificate accepted as J = 2^-24; one full-suite run got
+# that answer and another got 0, depending on which path answered.
+POINT = np.array([(1.0, 1.0, 1.0)] * 2)
+NEAR_POINT = np.array([(1.0, 1.0, 1.0)] * 3 + [(1.0 + 2.0**-24, 1.0, 1.0)])
+
+
+@pytest.mark.parametrize("native", [True, False])
+def test_a_contact_is_exactly_zero_whichever_path_answers(monkeypatch, native) -> None:
+    monkeypatch.setattr(describing, "_NATIVE", native)  # False: daqp.solve from Python
+    rng = np.random.default_rng(3)
+    for _ in range(3):  # whatever ran before in this process
+        describing_matrix([rng.normal(size=(2, 3))], [rng.normal(size=(4, 3))])
+        assert J(POINT, NEAR_POINT) == 0.0
+        assert J(NEAR_POINT, POINT) == 0.0
+    m = describing_matrix([POINT, NEAR_POINT], [NEAR_POINT, POINT])
+    assert (m.values == 0.0).all()
+    check_solution(POINT, NEAR_POINT, "paper", describing_function(POINT, NEAR_POINT))
+
+
+def test_a_nearly_degenerate_triangle_is_answered_exactly_by_the_general_path(monkeypatch) -> None:
+    # A triangle's vertex 1e-5 (7e-8 of the scene's size) outside its opposite edge: daqp's
+    # answer was certified 8e-9 above the optimum (found by test_cold_calls_match_...).
+    monkeypatch.setattr(describing, "_NATIVE", False)
+    h = np.array([[140.0, -1.0], [140.0, -1.0]])
+    f = np.array([[139.99, -1.0], [139.99001, -0.999375], [139.99, -0.99]])
+    ref = describing_function(h, f, backend="reference").value
+    assert J(h, f) == pytest.approx(ref, rel=1e-12, abs=1e-15)
+
+
+def test_the_exact_resolve_refuses_a_degenerate_or_wrong_active_set() -> None:
+    # NumPy's basis re-solve: accepted only on n active constraints whose vertex is optimal.
+    h, f = RECT[:2], tri_moved(2.5)
+    b = describing._batch(1, 1, 2, 3, 2, "paper", ((2,), (3,)))
+    b.set_points(h[None], f[None])
+    a, bu, bl, _ = b.data()
+    x, _, flag, info = daqp.solve(b.hess, b.g, a, bu, bl, **describing._DAQP)
+    lam = info["lam"][None]
+    ok, z, _ = describing._exact_resolve(a[None], bu, bl, lam)
+    assert flag == 1 and ok[0] and np.allclose(z[0], x, atol=1e-8)
+    wrong = np.roll(lam, 1, axis=1)  # another active set: infeasible or not optimal
+    assert not describing._exact_resolve(a[None], bu, bl, wrong)[0][0]
+    assert not describing._exact_resolve(a[None], bu, bl, np.zeros_like(lam))[0][0]
+
+
+# --------------------------------------------------------------------------- 11. compiled
+
+
+HAVE_CC = shutil.which(os.environ.get("CC", "cc")) is not None or shutil.which("gcc") is not None
+NEEDS_CC = pytest.mark.skipif(not HAVE_CC, reason="no C compiler")
+
+
+@NEEDS_CC
+@pytest.mark.parametrize("form", ["paper", "l1"])
+def test_compiled_cold_and_warm_answers_equal_the_vm(form) -> None:
+    from planner.bench import _J_OBSTACLES, _arm_poses
+
+    poses, obstacles = _arm_poses(60), list(_J_OBSTACLES)
+    vm_ws, c_ws = DescribingWorkspace(form), DescribingWorkspace(form, compiled=True)
+    for links in poses:
+        vm = describing_matrix(links, obstacles, form=form)
+        got = describing_matrix(links, obstacles, form=form, compiled=True)
+        warm = describing_matrix(links, obstacles, form=form, workspace=c_ws)
+        warm_vm = describing_matrix(links, obstacles, form=form, workspace=vm_ws)
+        for name in ("values", "beta", "mu", "slack", "link_points", "obstacle_points",
+                     "gradient"):
+            for a, b in ((got, vm), (warm, warm_vm)):
+                np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=0,
+                                           atol=1e-12, err_msg=name)
+        for i, h in enumerate(links):
+            for j, f in enumerate(obstacles):
+                check_solution(h, f, form, got.pair(i, j))
+    assert c_ws.stats["vertex"] > 0.9 * sum(c_ws.stats.values())
+
+
+@NEEDS_CC
+def test_a_compiled_stack_equals_the_vm_and_loads_from_the_cache_in_a_new_process(
+        monkeypatch) -> None:
+    rng = np.random.default_rng(11)
+    links = rng.normal(size=(70, 3, 2, 2)) * 40.0  # 64 + 6 poses: two chunk sizes
+    boxes = [np.array([[0.0, 0.0], [30.0, 0.0], [30.0, 20.0], [0.0, 20.0]]) + rng.uniform(
+        -50, 50, 2) for _ in range(2)]
+    vm = describing.describing_stack(links, boxes)
+    got = describing.describing_stack(links, boxes, compiled=True)
+    for name in ("values", "beta", "mu", "slack", "link_points", "gradient"):
+        np.testing.assert_allclose(getattr(got, name), getattr(vm, name), rtol=0, atol=1e-12)
+    # A new process: nothing built in memory, the libraries on disk.
+    monkeypatch.setattr(describing, "_COMPILED", {})
+    describing._cold_map.cache_clear()
+
+    def no_build(*args, **kwargs):
+        raise AssertionError("built although the library was cached")
+
+    monkeypatch.setattr(describing, "_cold_function", no_build)
+    again = describing.describing_stack(links, boxes, compiled=True)
+    np.testing.assert_array_equal(again.values, got.values)
+    describing._cold_map.cache_clear()

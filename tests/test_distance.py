@@ -478,6 +478,7 @@ def test_fallback_path_alone_is_exact(pair, h2, f2):
     """With daqp failing every solve, the face enumeration answers, exactly, on its own."""
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(distance, "daqp", _fake_daqp(_cycling, cold=_cycling))
+        mp.setattr(distance, "_CANDIDATES", False)  # every pair through daqp
         h, f, d = pair
         m = distance_matrix([h], [f])
         assert m.fallback.all() and abs(m.values[0, 0] - d) <= tolerance(h, f)
@@ -491,6 +492,7 @@ def test_fallback_path_alone_is_exact(pair, h2, f2):
 def test_failing_daqp_falls_back_to_an_exact_cold_solve(monkeypatch, answer):
     h, f = np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([[3.0, -1.0], [2.0, 0.5], [4.0, 2.0]])
     monkeypatch.setattr(distance, "daqp", _fake_daqp(answer))
+    monkeypatch.setattr(distance, "_CANDIDATES", False)  # every pair through daqp
     m = distance_matrix([h, h + [0.0, 5.0]], [f])
     assert m.fallback.all()
     assert m.pair(0, 0).status == "optimal (fallback)"
@@ -501,6 +503,7 @@ def test_failing_daqp_falls_back_to_an_exact_cold_solve(monkeypatch, answer):
 def test_face_enumeration_rescues_a_pair_both_daqp_solves_get_wrong(monkeypatch, answer):
     h, f = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]), box((2.5, 0.5, 0.2), (0.5, 0.5, 0.5))
     monkeypatch.setattr(distance, "daqp", _fake_daqp(answer, cold=answer))
+    monkeypatch.setattr(distance, "_CANDIDATES", False)  # every pair through daqp
     m = distance_matrix([h], [f])
     assert m.fallback[0, 0] and m.pair(0, 0).status == "optimal (fallback)"
     assert abs(m.values[0, 0] - 1.0) <= TOL * 2  # from (1, 0, 0) to the face x = 2
@@ -514,6 +517,7 @@ def test_failing_solver_and_fallback_raise_solver_error_naming_solver_status_and
         monkeypatch, answer, status):
     h, f = np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([[3.0, -1.0], [2.0, 0.5], [4.0, 2.0]])
     monkeypatch.setattr(distance, "daqp", _fake_daqp(answer, cold=answer))
+    monkeypatch.setattr(distance, "_CANDIDATES", False)  # every pair through daqp
     monkeypatch.setattr(distance, "_solve_by_faces", lambda h, f: (False, "refused", None))
     with pytest.raises(SolverError) as info:
         distance_matrix([h], [f, h + [0.0, 9.0]])
@@ -575,3 +579,27 @@ def test_weights_on_a_wrong_vertex_fail_the_certificate(monkeypatch):
     with pytest.raises(SolverError) as info:
         distance_matrix([SLANTED], [SQUARE], solver="qpsolvers:daqp")
     assert "certificate" in info.value.status and info.value.pair == (0, 0)
+
+
+@pytest.mark.parametrize("p", [2, 3])
+def test_enumerated_candidates_of_a_cold_call_equal_the_daqp_path(monkeypatch, p):
+    # Cold calls answer the separated pairs by enumeration (no daqp); the certificate sends
+    # the others to daqp. Witness: every pair through daqp, and (2D) the closed form.
+    rng = np.random.default_rng(20 + p)
+    links = [rng.normal(size=(2, p)) * 3.0 for _ in range(40)]
+    obstacles = [rng.normal(size=(p + 1, p)) * 2.0 + rng.uniform(-3, 3, p) for _ in range(3)]
+    got = distance_matrix(links, obstacles)
+    assert distance._closest_candidates is not None
+    monkeypatch.setattr(distance, "_CANDIDATES", False)
+    ref = distance_matrix(links, obstacles)
+    np.testing.assert_allclose(got.values, ref.values, rtol=0, atol=1e-9)
+    apart = ref.values > 1e-6  # closest points are unique there (random sets: no parallels)
+    np.testing.assert_allclose(got.link_points[apart], ref.link_points[apart], rtol=0,
+                               atol=1e-7)
+    meet = ~apart  # any common point: the two points coincide
+    np.testing.assert_allclose(got.link_points[meet], got.obstacle_points[meet], atol=1e-9)
+    assert (got.values <= 1e-12).any() and (got.values > 0.1).any()  # both kinds were drawn
+    if p == 2:
+        for i, h in enumerate(links):
+            for j, f in enumerate(obstacles):
+                assert abs(got.values[i, j] - polygon_distance(h, f)) <= 1e-9
