@@ -95,14 +95,16 @@ def load_library(key: str, names: tuple[str, ...]) -> list[ca.Function] | None:
 
 def compile_functions(functions: list[ca.Function], key: str | None = None, *,
                       include_dirs: Sequence[str] = (), link: Sequence[str] = (),
-                      patch: Callable[[str], str] | None = None) -> list[ca.Function]:
+                      patch: Callable[[str], str] | None = None, optimize: str = "-O2"
+                      ) -> list[ca.Function]:
     """Code-generate ``functions`` into one C file, compile it and load it back.
 
     The library is cached in :func:`cache_dir` under ``key`` (see :func:`library_key`) or,
     without one, a hash of the generated code, so a second rollout of the same problem does
     not compile again (in any process). ``include_dirs`` and ``link`` (libraries or archives)
     are passed to the compiler for generated code that calls a native solver (CasADi's daqp);
-    ``patch`` rewrites the generated source before it is compiled.
+    ``patch`` rewrites the generated source before it is compiled; ``optimize`` is the
+    compiler's optimisation flag.
     """
     compiler = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
     if compiler is None:
@@ -119,7 +121,7 @@ def compile_functions(functions: list[ca.Function], key: str | None = None, *,
         lib = cache_dir() / f"step_{name}.so"
         if not lib.exists():
             part = lib.with_suffix(f".{os.getpid()}.tmp")
-            cmd = [compiler, "-O2", "-fPIC", "-shared", *(f"-I{d}" for d in include_dirs),
+            cmd = [compiler, optimize, "-fPIC", "-shared", *(f"-I{d}" for d in include_dirs),
                    str(source), "-o", str(part), *link, "-lm"]
             res = subprocess.run(cmd, capture_output=True, text=True, check=False)
             if res.returncode != 0:

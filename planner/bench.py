@@ -301,8 +301,9 @@ def bench_j(quick: bool) -> list[Row]:
     slow_poses = poses[::10]  # the slow contenders walk the same path in coarser steps
     lps = [[primal_lp(h, f, "paper") for h in links for f in obstacles] for links in slow_poses]
 
-    def ours(links, ws=None, form="paper"):
-        return lambda: describing_matrix(links, obstacles, form=form, workspace=ws)
+    def ours(links, ws=None, form="paper", compiled=False):
+        return lambda: describing_matrix(links, obstacles, form=form, workspace=ws,
+                                         compiled=compiled)
 
     def with_linprog(lp):
         return lambda: [linprog(c, A_eq=a, b_eq=b, bounds=(0, None), method="highs")
@@ -320,7 +321,10 @@ def bench_j(quick: bool) -> list[Row]:
              "linprog": "scipy linprog(highs) on the same 12 primal LPs (per pair)",
              "casadi": "describing_matrix(backend='casadi:highs') (per pair)",
              "conic": "casadi conic highs solver call only, data prebuilt (per pair)",
-             "coal": "coal GJK distance, same segment-box pairs (per pair)"}
+             "coal": "coal GJK distance, same segment-box pairs (per pair)",
+             "cold_c": "  the same cold call, compiled=True (generated C)",
+             "warm_c": "  the same warm loop, DescribingWorkspace(compiled=True)",
+             "cold_l1_c": "  the same l1 cold call, compiled=True"}
     fast, slow = (5, 1) if quick else (20, 1)
     contenders = {
         "cold": (_cycle([ours(links) for links in poses]), fast),
@@ -330,6 +334,18 @@ def bench_j(quick: bool) -> list[Row]:
         "casadi": (_cycle([with_casadi(links) for links in slow_poses]), slow),
     }
     notes = []
+    workspace_c = DescribingWorkspace("paper", compiled=True)
+    try:  # compiled once per shape (seconds), before the timing; needs a C compiler
+        describing_matrix(poses[0], obstacles, compiled=True)
+        describing_matrix(poses[0], obstacles, form="l1", compiled=True)
+        describing_matrix(poses[0], obstacles, workspace=DescribingWorkspace("paper",
+                                                                             compiled=True))
+        contenders["cold_c"] = (_cycle([ours(links, compiled=True) for links in poses]), fast)
+        contenders["warm_c"] = (_cycle([ours(links, workspace_c) for links in poses]), fast)
+        contenders["cold_l1_c"] = (_cycle([ours(links, form="l1", compiled=True)
+                                          for links in poses]), fast)
+    except Exception as exc:  # e.g. no C compiler: the VM rows stand alone
+        notes.append(f"compiled rows skipped: {type(exc).__name__}: {exc}")
     # The bare solver call, through the private helpers that describing's casadi back-end uses
     # (skipped with a note should they be renamed).
     solver = getattr(describing, "_casadi_solver", None)
@@ -370,6 +386,15 @@ def bench_j(quick: bool) -> list[Row]:
     cold_l1 = _row("j", names["cold_l1"], t["cold_l1"], per=pairs, ref=cold, note=_target(
         float(np.median(t["cold_l1"])) / 1e3 / pairs, "<=", 3, "us", "target"))
     rows = [cold, warm, cold_l1]
+    compiled_rows: dict[str, Row] = {}
+    for name, ref in (("cold_c", cold), ("warm_c", warm), ("cold_l1_c", cold_l1)):
+        if name in t:
+            value = float(np.median(t[name])) / 1e3 / pairs
+            note = _target(value, "<=", 3, "us") if name != "warm_c" else \
+                "ratio to coal: see the coal row"
+            compiled_rows[name] = _row("j", names[name], t[name], per=pairs, ref=ref,
+                                       note=note)
+            rows.append(compiled_rows[name])
     for name in ("linprog", "casadi", "conic"):
         if name not in t:
             continue
@@ -387,6 +412,9 @@ def bench_j(quick: bool) -> list[Row]:
                                       + _target(vs_warm, ">=", 300, "x", "target vs warm")
                                       + f"; {row.median / cold_l1.median:.3g}x vs cold l1 "
                                       "(the paper form's LPs; the l1 form's are as large)"
+                                      + (f"; {row.median / compiled_rows['cold_c'].median:.3g}x"
+                                         " vs cold compiled" if "cold_c" in compiled_rows
+                                         else "")
                                       + f"; max |J - J_linprog| = {agree:.1e}")
         rows.append(row)
     if "coal" in t:
@@ -402,6 +430,15 @@ def bench_j(quick: bool) -> list[Row]:
                     + f" (ratio of minima {min(t['cold']) / min(t['coal']):.3g}x); l1 form "
                     f"{vs_l1:.3g}x, " + _target(vs_l1, "<=", 3, "x", "target")
                     + f"; warm J {vs_warm:.3g}x, " + _target(vs_warm, "<=", 1.5, "x", "target")
+                    + "".join(
+                        f"; {label} {compiled_rows[key].median / coal_row.median:.3g}x "
+                        + _target(compiled_rows[key].median / coal_row.median, "<=", limit,
+                                  "x", "target") + f" (ratio of minima "
+                        f"{min(t[key]) / min(t['coal']):.3g}x)"
+                        for key, label, limit in (("cold_c", "compiled cold J", 3),
+                                                  ("cold_l1_c", "compiled l1", 3),
+                                                  ("warm_c", "compiled warm J", 1.5))
+                        if key in compiled_rows)
                     + "; Euclidean distance, a different quantity; max |d - closed form| = "
                     f"{np.abs(gjk - exact).max():.1e} mm"))
     return rows
@@ -483,24 +520,45 @@ def bench_batch(quick: bool) -> list[Row]:
     pairs = problem.robot.n * len(problem.obstacles)
     clearance(problem, qs[:64], distance=False)  # build the Functions outside the timing
     rows: list[Row] = []
+    compiled = not quick  # quick mode (the tests): no compiles
+    if compiled:
+        try:  # compiled once per chunk size (seconds), before the timing
+            for size in (1, 8, 64):
+                clearance(problem, qs[:size], distance=False, compiled=True)
+        except Exception as exc:  # e.g. no C compiler: the VM rows stand alone
+            compiled = False
+            failed = f"compiled rows skipped: {type(exc).__name__}: {exc}"
     one = None
     for size in sizes:
         reps = max(3, min(50, 2000 // size)) if not quick else 2
-        t = _interleaved({size: (functools.partial(clearance, problem, qs[:size],
-                                                   distance=False), 1)}, rounds=reps,
-                         warmup=1 if size >= 1000 else 3)[size]
-        note = [f"{size * pairs} pair-queries a call"]
-        if size == max(sizes):
-            total = float(np.median(t)) / 1e9
-            note.append(_target(total, "<", 0.5, "s", "target for K = 10000")
-                        if size == 10000 else "quick mode: K = 10000 not run")
-            note.append(f"{size * pairs / total:.3g} pair-queries/s, "
-                        + _target(size * pairs / total, ">=", 1e5, "/s"))
-        row = _row("batch", f"clearance(), J only, K = {size} configurations x {pairs} pairs "
-                   "(per pair-query)", t, per=size * pairs, ref=one, note="; ".join(note))
-        if one is None:
-            one = row
-        rows.append(row)
+        contenders = {"vm": (functools.partial(clearance, problem, qs[:size], distance=False),
+                             1)}
+        if compiled:
+            contenders["c"] = (functools.partial(clearance, problem, qs[:size], distance=False,
+                                                 compiled=True), 1)
+        t = _interleaved(contenders, rounds=reps, warmup=1 if size >= 1000 else 3)
+        for name in t:
+            note = [f"{size * pairs} pair-queries a call"]
+            if size == max(sizes):
+                total = float(np.median(t[name])) / 1e9
+                note.append(_target(total, "<", 0.5, "s", "target for K = 10000")
+                            if size == 10000 else "quick mode: K = 10000 not run")
+                note.append(f"{size * pairs / total:.3g} pair-queries/s, "
+                            + _target(size * pairs / total, ">=", 1e5, "/s"))
+            if name == "vm":
+                what = (f"clearance(), J only, K = {size} configurations x {pairs} pairs "
+                        "(per pair-query)")
+                row = _row("batch", what, t[name], per=size * pairs, ref=one,
+                           note="; ".join(note))
+                vm_row = row
+                if one is None:
+                    one = row
+            else:
+                row = _row("batch", f"  the same, compiled=True, K = {size}", t[name],
+                           per=size * pairs, ref=vm_row, note="; ".join(note))
+            rows.append(row)
+    if not quick and not compiled:
+        rows[-1] = dataclasses.replace(rows[-1], note=f"{rows[-1].note}; {failed}")
     # The same answers as one describing_matrix call per configuration (checked, not timed).
     from planner.rollout import build_arm
 
@@ -511,14 +569,19 @@ def bench_batch(quick: bool) -> list[Row]:
     diff = max(float(np.abs(describing_matrix([v / problem.scale for v in arm.link_vertices(q)],
                                               obstacles).values - batch.values[c]).max())
                for c, q in enumerate(sample))
+    if compiled:
+        again = clearance(problem, sample, distance=False, compiled=True)
+        diff = max(diff, float(np.abs(again.values - batch.values).max()))
     rows[-1] = dataclasses.replace(rows[-1], note=rows[-1].note + f"; max |J - one call per "
-                                   f"configuration| = {diff:.1e} over {len(sample)}")
+                                   f"configuration| = {diff:.1e} over {len(sample)}"
+                                   + (" (VM and compiled)" if compiled else ""))
     size = 1000 if not quick else 100
     t = _interleaved({"jd": (functools.partial(clearance, problem, qs[:size]), 1)},
                      rounds=3 if not quick else 1, warmup=1)["jd"]
     rows.append(_row("batch", f"clearance(), J and D, K = {size} (per pair-query)", t,
                      per=size * pairs, ref=one, note="D from one distance_matrix call over "
-                     "all K n links: the slower half"))
+                     "all K n links: separated pairs by a vectorised face enumeration, the "
+                     "pairs that meet by daqp"))
     return rows
 
 
@@ -581,6 +644,7 @@ def bench_hulls(quick: bool) -> list[Row]:
     coal_ok = importlib.util.find_spec("coal") is not None
     rows: list[Row] = []
     medians: dict[str, list[float]] = {"J": [], "D": []}
+    compile_note = ""
     for size in sizes:
         scenes = []
         for _ in range(8 if not quick else 1):  # 4 hulls a scene, random sizes and places
@@ -590,6 +654,14 @@ def bench_hulls(quick: bool) -> list[Row]:
             "J": (_cycle([functools.partial(describing_matrix, h, boxes) for h in scenes]), 3),
             "D": (_cycle([functools.partial(distance_matrix, h, boxes) for h in scenes]), 3),
         }
+        if not quick:  # quick mode (the tests): no compiles
+            try:  # compiled once per hull size (seconds to a minute), before the timing
+                describing_matrix(scenes[0], boxes, compiled=True)
+                contenders["Jc"] = (_cycle([functools.partial(describing_matrix, h, boxes,
+                                                              compiled=True) for h in scenes]), 3)
+            except Exception as exc:  # e.g. no C compiler
+                medians.pop("Jc", None)
+                compile_note = f"compiled J skipped: {type(exc).__name__}: {exc}"
         note = ""
         if coal_ok:
             try:
@@ -605,7 +677,10 @@ def bench_hulls(quick: bool) -> list[Row]:
             ref = _row("hulls", f"coal GJK distance, {size}-vertex hull vs box (per pair)",
                        t["coal"], per=pairs)
         for name, label in (("J", "J (paper form), describing_matrix, cold"),
+                            ("Jc", "  J, the same, compiled=True"),
                             ("D", "D, distance_matrix, cold")):
+            if name not in t:
+                continue
             if ref is not None:
                 ratio = float(np.median(t[name])) / float(np.median(t["coal"]))
                 text = _target(ratio, "<=", 3, "x", "target vs coal")
@@ -613,13 +688,18 @@ def bench_hulls(quick: bool) -> list[Row]:
                 text = note
             row = _row("hulls", f"{label}, {size}-vertex hulls x boxes, 3D (per pair)",
                        t[name], per=pairs, ref=ref, note=text)
-            medians[name].append(row.median)
+            medians.setdefault(name, []).append(row.median)
             rows.append(row)
         if ref is not None:
             rows.append(ref)
-    for name in ("J", "D"):
+    if compile_note:
+        rows[-1] = dataclasses.replace(rows[-1], note=f"{rows[-1].note}; {compile_note}")
+    for name in ("J", "Jc", "D"):
+        if len(medians.get(name, [])) != len(sizes):
+            continue
         slope = _slope(sizes, medians[name])
-        rows.append(Row("hulls", f"growth exponent of {name} with the hull's vertex count "
+        label = {"Jc": "J compiled"}.get(name, name)
+        rows.append(Row("hulls", f"growth exponent of {label} with the hull's vertex count "
                         f"({sizes[0]}-{sizes[-1]})", slope, slope, slope, "", None, None,
                         "least squares of log time against log vertices; "
                         + _target(slope, "<=", 0.5, "")))

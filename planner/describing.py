@@ -1322,8 +1322,10 @@ def _compiled(name: str, key: tuple[Any, ...], build: Callable[[], ca.Function])
             ins = inner.mx_in()
             outer = ca.Function(name, ins, inner.call(ins), inner.name_in(), inner.name_out())
             include, link = _native_build_flags()
+            # -O1: the hulls' long straight-line Functions compile ~2x faster than at -O2
+            # (as the control step's, planner.step), and these small ones run as fast.
             loaded = compile_functions([outer], lib, include_dirs=include, link=link,
-                                       patch=_solver_failure_kept)
+                                       patch=_solver_failure_kept, optimize="-O1")
         fn = _COMPILED[(name, key)] = loaded[0]
         return fn
 

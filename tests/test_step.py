@@ -144,10 +144,9 @@ def test_a_failing_daqp_solve_in_the_fused_step_is_redone_exactly(monkeypatch, p
 @pytest.mark.parametrize("engine", ["compiled", "horizon"])
 def test_engines_that_compile_say_so_without_a_c_compiler(engine, monkeypatch):
     import dataclasses
+    import shutil
 
-    import planner.step as step
-
-    monkeypatch.setattr(step.shutil, "which", lambda name: None)
+    monkeypatch.setattr(shutil, "which", lambda name: None)  # planner._compile looks it up
     p = load("paper-fig4")
     p = p.replace(simulation=dataclasses.replace(p.simulation, duration=0.0123))  # not cached
     with pytest.raises(PlannerError, match="C compiler"):
