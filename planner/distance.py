@@ -56,6 +56,11 @@ or the certificate below rejected the answer); error = max |D - polygon_distance
 
 The default, ``"daqp"``, calls daqp directly through reusable ``daqp.Model`` workspaces, all
 pairs of a :func:`distance_matrix` call from one vectorised data build: that is the fast path.
+Without a workspace (cold calls: batches of configurations, a clearance map) the pairs that
+are apart are first answered by an enumeration of small face pairs vectorised over all pairs
+(:func:`_closest_candidates`, up to 64 face pairs a pair: segments and boxes), certified the
+same way; daqp runs only on the pairs it leaves (those that meet, larger sets). Measured on
+12000 segment-box pairs of random Fig. 4 configurations: 0.16 s instead of 0.47 s.
 ``"qpsolvers:<name>"`` solves the same dual through ``qpsolvers.solve_problem``, the uniform API,
 with any installed solver. Larger default-path scans: 8000 random pairs (as above) and 64000
 pairs in batched calls, none needed the fallback, max 2D error 1.2e-11 / 3e-13; 16000
