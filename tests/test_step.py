@@ -149,10 +149,9 @@ def test_a_failing_daqp_solve_in_the_fused_step_is_redone_exactly(monkeypatch, p
 @pytest.mark.parametrize("engine", ["compiled", "horizon"])
 def test_engines_that_compile_say_so_without_a_c_compiler(engine, monkeypatch):
     import dataclasses
+    import shutil
 
-    import planner.step as step
-
-    monkeypatch.setattr(step.shutil, "which", lambda name: None)
+    monkeypatch.setattr(shutil, "which", lambda name: None)  # planner._compile looks it up
     p = load("paper-fig4")
     p = p.replace(simulation=dataclasses.replace(p.simulation, duration=0.0123))  # not cached
     with pytest.raises(PlannerError, match="C compiler"):
@@ -312,14 +311,14 @@ def test_a_compiled_problem_is_loaded_from_the_cache_without_building_anything(
 def test_the_compiled_cache_keeps_the_newest_libraries(tmp_path, monkeypatch):
     import os
 
-    import planner.step as step
+    import planner._compile as compile_  # planner.step's cache machinery lives there
 
-    monkeypatch.setattr(step, "_CACHE_FILES", 3)
+    monkeypatch.setattr(compile_, "_CACHE_FILES", 3)
     for i in range(6):
         f = tmp_path / f"step_{i}.so"
         f.write_bytes(b"x")
         os.utime(f, (1000 + i, 1000 + i))
-    step._evict(tmp_path, keep=tmp_path / "step_0.so")  # the one just made stays
+    compile_._evict(tmp_path, keep=tmp_path / "step_0.so")  # the one just made stays
     assert sorted(f.name for f in tmp_path.glob("*.so")) == ["step_0.so", "step_3.so",
                                                             "step_4.so", "step_5.so"]
 
