@@ -126,3 +126,19 @@ def test_a_urdf_file_loads_relative_to_the_problem_file(tmp_path):
     arm = build_arm(p)
     assert arm.n == 7 and arm.tip == "panda_hand"
     fails(variant("robot", {"urdf": "missing.urdf", "q0": Q0}), "robot.urdf", "no such file")
+
+
+def test_the_readmes_spatial_example_loads_with_what_it_says(tmp_path):
+    from pathlib import Path
+
+    from planner.problem import load
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme[readme.index("### Spatial problems"):]
+    (tmp_path / "shelf.toml").write_text(section.split("```toml\n", 1)[1].split("```", 1)[0])
+    p = load(tmp_path / "shelf.toml")
+    assert isinstance(p.robot, SpatialRobotSpec) and p.robot.model == "panda"
+    assert p.avoidance.metric == "l1" and p.avoidance.self_collision
+    assert p.joint_limits.enabled and p.joint_limits.threshold == 0.2
+    assert p.trajectory.orientation == "free" and p.control.frequency == 60.0
+    assert np.asarray(p.obstacles[0].vertices).shape == (8, 3)
