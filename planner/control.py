@@ -81,9 +81,13 @@ __all__ = [
     "ConfigurationController",
     "ControlOutput",
     "Gains",
+    "JointLimitChannels",
     "LawSymbols",
     "LinePath",
+    "PairSpec",
+    "PostureTask",
     "SelfMotionDamping",
+    "TaskSpace",
     "TrackingTask",
     "adaptive_update",
     "control_law",
@@ -101,7 +105,8 @@ GAIN_CAP = 2.0  # Kp and Kv adapt within [K(0), GAIN_CAP K(0)]
 
 
 def kinematics_function(arm) -> ca.Function:
-    """``(q) -> (P, Je, V)``: joint positions (2, n+1), Je (2, n) and link vertices (2, n v).
+    """``(q) -> (P, Je, V)``: joint positions (p, n+1), Je (p, n) and the bodies' vertices
+    (p, B v), p = 2 (planar) or 3 (spatial), B bodies of v vertices.
 
     Composed from the arm's kinematic Functions only; the controller never sees the dynamics.
     """
@@ -118,9 +123,9 @@ class Kinematics:
 
     q: FloatArray  # (n,) rad
     qd: FloatArray  # (n,) rad/s
-    joints: FloatArray  # (n+1, 2) m: base, joints, tip
-    jacobian: FloatArray  # (2, n) m/rad, Je (eq. 2)
-    vertices: FloatArray  # (n, v, 2) m, the link vertex sets h_i(q)
+    joints: FloatArray  # (n+1, p) m: joints (on their axes), tip
+    jacobian: FloatArray  # (p, n) m/rad, Je (eq. 2)
+    vertices: FloatArray  # (B, v, p) m, the body vertex sets h_i(q)
 
     @property
     def end_effector(self) -> FloatArray:
@@ -131,7 +136,8 @@ class KinematicsEvaluator:
     """Evaluates :func:`kinematics_function` through ``Function.buffer`` (about 1 us a call)."""
 
     def __init__(self, arm, function: ca.Function | None = None) -> None:
-        self.n, self.v = arm.n, arm.vertices_per_link
+        self.v, self.dim = arm.vertices_per_link, arm.dim
+        self.bodies = len(arm.bodies)
         self.function = function if function is not None else kinematics_function(arm)
         self._f = Buffered(self.function)
 
@@ -139,7 +145,7 @@ class KinematicsEvaluator:
         self._f.args[0][:] = q
         p, je, v = self._f()
         return Kinematics(q.copy(), qd.copy(), p.copy(), je.T.copy(),
-                          v.reshape(self.n, self.v, 2).copy())
+                          v.reshape(self.bodies, self.v, self.dim).copy())
 
 
 def planar_point_jacobian(joints, link: int, x):
@@ -164,8 +170,9 @@ def planar_point_jacobian(joints, link: int, x):
 
 @dataclass(frozen=True)
 class LinePath:
-    """X_d(t) (m): an optional approach from ``origin`` to ``start`` (quintic, rest to rest)
-    over ``approach`` s, then ``start`` to ``end`` over ``duration`` s, then held at ``end``.
+    """X_d(t) (m, 2D or 3D): an optional approach from ``origin`` to ``start`` (quintic, rest
+    to rest) over ``approach`` s, then ``start`` to ``end`` over ``duration`` s, then held at
+    ``end``.
 
     ``profile`` "linear" moves at constant velocity v = (end - start) / duration (the paper's
     X_d(t) = [282, 50 t]); "quintic" starts and stops at rest. ``blend`` (s, linear only, at
@@ -198,10 +205,11 @@ class LinePath:
         """(X_d, dX_d/dt, d2X_d/dt2) as CasADi expressions of time t (s)."""
         start, end = ca.DM(self.start), ca.DM(self.end)
         span = end - start
+        dim = start.shape[0]
         tau = (t - self.approach) / self.duration
         if self.profile == "linear":
             v = span / self.duration
-            line = (start + tau * span, v, ca.DM.zeros(2))
+            line = (start + tau * span, v, ca.DM.zeros(dim))
             if self.blend > 0.0:
                 b, since = self.blend, t - self.approach
                 s, ds, dds = _quintic(since / b)
@@ -217,7 +225,7 @@ class LinePath:
             s, ds, dds = _quintic(tau)
             line = (start + s * span, ds / self.duration * span,
                     dds / self.duration**2 * span)
-        held = (end, ca.DM.zeros(2), ca.DM.zeros(2))
+        held = (end, ca.DM.zeros(dim), ca.DM.zeros(dim))
         out = [ca.if_else(tau > 1.0, h, x) for h, x in zip(held, line, strict=True)]
         if self.approach > 0.0:
             origin = start if self.origin is None else ca.DM(self.origin)
@@ -281,6 +289,11 @@ class Gains:
     floor_speed: float = 1.0
     floor_integral: float = 0.0
     kn: float = 0.0
+    kq: float = 0.0
+    d1_q: float = 0.0
+    a1_q: float = 0.0
+    kq_l: float = 0.0
+    kv_l: float = 0.0
 
     @classmethod
     def for_arm(cls, total_mass: float, reach: float, spec, n_links: int = 1) -> Gains:
@@ -300,10 +313,15 @@ class Gains:
         e^(-w t / 2), slower than the tracking loop settles; excesses up to l_c w; its integral
         grows at 3 w K_b per m/s of excess (doubling the force in about 1 / (3 w)). Self-motion
         clearance: K_n = clearance_damping Kv(0), a gentle brake from far away, in the null
-        space only.
+        space only. Posture (:class:`PostureTask`, spatial arms): the tracking law's structure
+        in joint space on a typical link's inertia m l^2 at ``spec.posture`` rad/s (w_q):
+        Kq = m l^2 w_q^2, integral rate d1_q = m l^2 w_q^3 / (8 w_p); 0 switches it off.
+        Joint-limit channels (:class:`JointLimitChannels`): K = avoidance_gain m l^2 w^2,
+        D = avoidance_damping 2 m l^2 w (N m/rad, N m s/rad).
         """
         m, r = float(total_mass) / n_links, float(reach)
         w, z = spec.frequency, spec.damping_ratio
+        wq = float(getattr(spec, "posture", 0.0))
         kp, kv = m * w**2, 2 * z * m * w
         e_ref = 0.01 * r
         v_ref, a_ref = e_ref * w, e_ref * w**2
@@ -319,6 +337,10 @@ class Gains:
             null=spec.null_damping * m * (r / n_links) ** 2, regularisation=1e-3 * r,
             kb=spec.floor_damping * kv, floor_time=2.0 / w, floor_speed=0.1 * r * w,
             floor_integral=3.0 * w, kn=spec.clearance_damping * kv,
+            kq=m * (r / n_links) ** 2 * wq**2,
+            d1_q=rate * m * (r / n_links) ** 2 * wq**3 / (8 * wp),
+            kq_l=spec.avoidance_gain * m * (r / n_links) ** 2 * w**2,
+            kv_l=spec.avoidance_damping * 2 * m * (r / n_links) ** 2 * w,
         )
 
 
@@ -352,20 +374,67 @@ def smoothstep_weight(value, j_min: float, band: float):
 
 
 @dataclass(frozen=True)
+class TaskSpace:
+    """The coordinates the tracking task controls, and their Jacobian (m, n).
+
+    Without ``orientation``: the end-effector position X (m = p, Je, eq. 2). With
+    ``orientation`` R_d (3 x 3, world from frame, held): also the end-effector frame's
+    orientation error e_o = 1/2 sum r_k x d_k (:func:`planner.robots.orientation_error`),
+    as the length ``length`` l_o times e_o (m), so that one set of Cartesian gains serves all
+    six coordinates: its rows of the task Jacobian are l_o L Jw (de_o/dt = -L Jw qd while R_d
+    is held), and a force F_o on them is the moment l_o L^T F_o (a stiffness Kp on l_o e_o is
+    Kp l_o^2 N m/rad). l_o is the arm's typical link length (reach / n): then the rotational
+    stiffness is the tracking stiffness of a typical link's mass at that radius.
+    """
+
+    orientation: FloatArray | None = None
+    length: float = 1.0
+
+    def dimension(self, dim: int) -> int:
+        """m: the position's dimension, plus 3 with an orientation held."""
+        return dim + (0 if self.orientation is None else 3)
+
+    def terms(self, arm, q):
+        """(J_task (m, n), extra error (m - p, 1)): the task Jacobian and the coordinates'
+        errors beyond the position (l_o e_o; none without an orientation)."""
+        f = arm.functions
+        je = f.jacobian(q)
+        if self.orientation is None:
+            return je, ca.SX(0, 1)
+        from planner.robots.base import orientation_error  # a kinematic helper, no model
+
+        e, lmat = orientation_error(f.end_effector_rotation(q), ca.DM(self.orientation))
+        return ca.vertcat(je, self.length * lmat @ f.angular_jacobian(q)), self.length * e
+
+
+@dataclass(frozen=True)
 class LawSymbols:
-    """The symbols every task may read (world frame, SI; pairs numbered i * K + j)."""
+    """The symbols every task may read (world frame, SI; pairs in the law's order, see
+    :class:`PairSpec`).
+
+    ``jacobian`` is the task Jacobian (m, n) of :class:`TaskSpace`: Je for a position task,
+    with the orientation rows l_o L Jw appended when one is held; its null space is the
+    self-motion. ``task_error`` holds the task coordinates' errors beyond the position
+    (l_o e_o, or none). ``axes`` (a, n) are the joint axes (a = 1 planar: e_z; 3 spatial);
+    ``others`` the other side's critical points of every pair (an obstacle's, or a self
+    pair's second body's); ``frames`` (3, 4n) a spatial arm's joint frames [R_j | o_j].
+    """
 
     q: ca.SX  # (n, 1) rad
     qd: ca.SX  # (n, 1) rad/s
     t: ca.SX  # s
     dt: ca.SX  # s
-    joints: ca.SX  # (n+1, 2) m
-    jacobian: ca.SX  # (2, n) m/rad
-    values: ca.SX  # (nK, 1) clearance of every pair in the metric's unit
-    points: ca.SX  # (nK, 2) link critical points, m
-    directions: ca.SX  # (nK, 2) unit "away" directions, 0 where unknown
-    located: ca.SX  # (nK, 1) 1 where the pair's critical points exist
-    slopes: ca.SX  # (nK, 1) |d value / d x|: the measure's rate per m the link point moves
+    joints: ca.SX  # (n+1, p) m
+    jacobian: ca.SX  # (m, n) m/rad: the task Jacobian
+    values: ca.SX  # (P, 1) clearance of every pair in the metric's unit
+    points: ca.SX  # (P, p) link critical points, m
+    directions: ca.SX  # (P, p) unit "away" directions, 0 where unknown
+    located: ca.SX  # (P, 1) 1 where the pair's critical points exist
+    slopes: ca.SX  # (P, 1) |d value / d x|: the measure's rate per m the link point moves
+    axes: ca.SX | None = None  # (a, n) joint axes in the world
+    task_error: ca.SX | None = None  # (m - p, 1) m
+    others: ca.SX | None = None  # (P, p) m: the other side's critical points
+    frames: ca.SX | None = None  # (3, 4n) spatial arms: [R_j | o_j] world from joint j
 
     @property
     def end_effector(self) -> ca.SX:
@@ -382,26 +451,28 @@ class TaskTerm:
 
 
 class TrackingTask:
-    """End-effector tracking of X_d(t) with the adaptive law of eq. 9; torque Je^T F (eq. 6).
+    """End-effector tracking of X_d(t) with the adaptive law of eq. 9; torque J^T F (eq. 6).
 
-    States: (f, Kp, Kv, Kj) for each of the m task coordinates (x, then y).
+    The task's m coordinates (:class:`TaskSpace`): the end-effector position (x, y or x, y,
+    z), then, with an orientation held, l_o e_o; errors e = (X_d - X, l_o e_o), rates
+    de = (dX_d/dt, 0) - J qd, feed-forward (d2X_d/dt2, 0). States: (f, Kp, Kv, Kj) per
+    coordinate, in that order.
 
-    With a ``policy`` of the "nullspace" law and the pairs' ``links`` (the link of each pair)
-    and ``velocities`` (m/s), the task gives way where a pair holds its floor (its yield
-    weight sigma > 0, computed from the measured clearance as :class:`ClearanceFloor` does):
-    the integral adaptation is held (it would wind up against the floor), and the part of
-    the torque that pushes that pair's critical point towards the obstacle is taken out
-    (:meth:`AvoidancePolicy.relieve`); the task goes on along the obstacle.
+    With a ``policy`` of the "nullspace" law and the law's ``pairs`` (:class:`PairSpec`),
+    the task gives way where a pair holds its floor (its yield weight sigma > 0, computed from
+    the measured clearance as :class:`ClearanceFloor` does): the integral adaptation is held
+    (it would wind up against the floor), and the part of the torque that pushes that pair's
+    critical point towards the obstacle is taken out (:meth:`AvoidancePolicy.relieve`); the
+    task goes on along the obstacle.
     """
 
     name = "tracking"
 
     def __init__(self, path: LinePath, gains: Gains, policy: AvoidancePolicy | None = None,
-                 *, dimension: int = 2, links: Sequence[int] = (),
-                 velocities: Sequence = (), point_jacobian=None) -> None:
+                 *, dimension: int = 2, pairs: Sequence[PairSpec] = (),
+                 limits: JointLimitChannels | None = None) -> None:
         self.path, self.gains, self.policy, self.dimension = path, gains, policy, dimension
-        self.links, self.velocities = list(links), list(velocities)
-        self.point_jacobian = point_jacobian or planar_point_jacobian
+        self.pairs, self.limits = list(pairs), limits
 
     def initial_state(self) -> FloatArray:
         g = self.gains
@@ -409,17 +480,24 @@ class TrackingTask:
 
     def _held(self) -> int:
         """How many held yield weights the task keeps (one per pair, nullspace law)."""
-        return len(self.links) if self.policy is not None and self.policy.law != "paper" else 0
+        return len(self.pairs) if self.policy is not None and self.policy.law != "paper" else 0
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
         g = self.gains
         x_d, v_d, a_d = self.path.expressions(s.t)
-        e = x_d - s.end_effector
-        de = v_d - s.jacobian @ s.qd
-        yielding = self.policy is not None and self.policy.law != "paper" and bool(self.links)
+        extra = s.task_error if s.task_error is not None else ca.SX(0, 1)
+        zeros = ca.DM.zeros(extra.shape[0], 1)
+        e = ca.vertcat(x_d - s.end_effector, extra)
+        de = ca.vertcat(v_d, zeros) - s.jacobian @ s.qd
+        a_d = ca.vertcat(a_d, zeros)
+        yielding = self.policy is not None and self.policy.law != "paper" and bool(self.pairs)
         hold = 1.0
         if yielding:
-            hold = 1.0 - ca.mmax(self.policy.yield_weight(s.values) * s.located)
+            count = len(self.pairs)
+            hold = 1.0 - ca.mmax(self.policy.yield_weight(s.values[:count]) * s.located[:count])
+        weights = self.limits.weights(s) if self.limits is not None else []
+        if weights:  # a joint at its limit: the integrators hold (they would wind up)
+            hold = hold * (1.0 - ca.mmax(ca.vertcat(*[w for _, _, w in weights])))
         forces, nxt = [], []
         for c in range(self.dimension):
             force, new = adaptive_update(
@@ -433,9 +511,11 @@ class TrackingTask:
         if yielding:
             base = 4 * self.dimension
             torque, held = self.policy.relieve(
-                s, torque, self.links, self.velocities, self.point_jacobian,
-                [state[base + p] for p in range(len(self.links))])
+                s, torque, self.pairs, [state[base + p] for p in range(len(self.pairs))])
             nxt.extend(held)
+        for j, side, w in weights:  # the task gives way where it pushes a joint into a limit
+            inwards = ca.fmin(side * torque[j], 0.0)
+            torque[j] = torque[j] - w * side * inwards
         return TaskTerm(torque, ca.vertcat(*nxt), {"desired": x_d, "tracking_force": force})
 
 
@@ -454,6 +534,125 @@ class SelfMotionDamping:
         k = damped_pseudo_inverse_rows(s.jacobian, self.gains.regularisation)
         pinv_rate = k.T @ (s.jacobian @ s.qd)  # Je^+ Je qd, the part the end effector sees
         return TaskTerm(-self.gains.null * (s.qd - pinv_rate), ca.SX(0, 1))
+
+
+class PostureTask:
+    """Holds the self-motion at a reference pose: T_h = N^T F_q (the homogeneous solution).
+
+    Gravity (and any other torque the end-effector task does not see) pushes a redundant arm
+    along its self-motion; the tracking law's f absorbs only what reaches the end effector.
+    This task adds, per joint, the adaptive law of eq. 9 in joint space on e_q = q_ref - q,
+    de_q = -qd, F_q = f_q + Kq e_q (f_q integrating r = w_p e_q + de_q, no damping term: that
+    is :class:`SelfMotionDamping`'s), and projects it into the task's null space with the
+    kinematic projector N^T = I - J^T (J J^T + lambda^2 I)^-1 J: it holds the self-motion
+    against gravity without reading g(q). States: (f, Kq, 0, 0) per joint.
+
+    The self-motion is also what the avoidance uses, so the posture gives way to it: with a
+    ``policy`` and the law's ``pairs`` pairs, a = max over pairs of a weight rising from 0 at
+    the policy's influence (2 J_min) to 1 at J_min; the spring is (1 - a) Kq e_q and the
+    integral's rate (1 - a) d1: near an obstacle f_q stays what it had learnt (it holds the
+    gravity), and neither winds up against the avoidance nor pulls the arm back into it.
+    """
+
+    name = "posture"
+
+    def __init__(self, reference: FloatArray, gains: Gains,
+                 policy: AvoidancePolicy | None = None, pairs: int = 0) -> None:
+        self.reference, self.gains = np.asarray(reference, dtype=float), gains
+        self.policy, self.pairs = policy, pairs
+
+    def initial_state(self) -> FloatArray:
+        return np.tile([0.0, self.gains.kq, 0.0, 0.0], self.reference.size)
+
+    def activity(self, s: LawSymbols):
+        """a in [0, 1]: how near the closest pair is (0 beyond 2 J_min, 1 at J_min)."""
+        if self.policy is None or not self.pairs:
+            return 0.0
+        pol = self.policy
+        weights = [smoothstep_weight(s.values[p], pol.influence, 0.5) * s.located[p]
+                   for p in range(self.pairs)]
+        return ca.mmax(ca.vertcat(*weights))
+
+    def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
+        g = self.gains
+        e, de = ca.DM(self.reference) - s.q, -s.qd
+        free = 1.0 - self.activity(s)
+        forces, nxt = [], []
+        for j in range(self.reference.size):
+            st = [state[4 * j + k] for k in range(4)]
+            _, new = adaptive_update(
+                st, e[j], de[j], 0.0, free, s.dt,
+                kp0=g.kq, kv0=0.0, kj0=0.0, kj_max=0.0, wp=g.wp, d1=g.d1_q, a1=g.a1_q, b1=0.0,
+                g1=0.0)
+            forces.append(st[0] + free * st[1] * e[j])
+            nxt.extend(new)
+        je = s.jacobian
+        force = ca.vertcat(*forces)
+        lam2 = self.gains.regularisation**2
+        ranged = je.T @ ca.solve(je @ je.T + lam2 * ca.DM.eye(je.shape[0]), je @ force)
+        return TaskTerm(force - ranged, ca.vertcat(*nxt))
+
+
+@dataclass(frozen=True)
+class PairSpec:
+    """One clearance pair of the law: collision body ``body`` (moved by joints 0..``joint``)
+    against obstacle ``obstacle`` (``centroid`` at t = 0, m, and ``velocity``, m/s) or, a
+    spatial arm's self pair, against body ``other`` (moved by joints 0..``other_joint``).
+
+    The pair's critical points are x_a on ``body`` and x_b on the other side; along the unit
+    "away" direction n its row is a^T = Jc_a(x_a)^T n for an obstacle and
+    (Jc_a(x_a) - Jc_b(x_b))^T n for a self pair (the other body's point moves too: the same
+    LP, the second body standing for the obstacle, and a torque a^T F pushes both apart); its
+    speed away along n is n . (Jc_a qd - v_obstacle), resp. a qd.
+    """
+
+    body: int
+    joint: int
+    obstacle: int = -1
+    centroid: tuple[float, ...] = ()
+    velocity: tuple[float, ...] = ()
+    other: int = -1
+    other_joint: int = -1
+
+    @property
+    def own(self) -> bool:
+        return self.other >= 0
+
+
+def point_jacobian_of(s: LawSymbols, joint: int, x):
+    """Jc (p, n) of the world point x moved by joints 0..joint (eq. 32-35, any arm)."""
+    if s.joints.shape[1] == 2:
+        return planar_point_jacobian(s.joints, joint, x)
+    from planner.robots.base import point_jacobian  # a kinematic formula, no model
+
+    return point_jacobian(s.joints.T, s.axes, joint, x)
+
+
+def pair_row(s: LawSymbols, spec: PairSpec, x_a, x_b, n_dir):
+    """(a^T (n, 1), speed away along n (m/s)) of a pair with critical points x_a, x_b (see
+    :class:`PairSpec`)."""
+    jc = point_jacobian_of(s, spec.joint, x_a)
+    if spec.own:
+        jc = jc - point_jacobian_of(s, spec.other_joint, x_b)
+        row = jc.T @ n_dir
+        return row, ca.dot(row, s.qd)
+    return jc.T @ n_dir, ca.dot(n_dir, jc @ s.qd - ca.DM(spec.velocity))
+
+
+def law_pairs(arm, paired: Sequence[int], obstacles: Sequence[tuple[FloatArray, FloatArray]],
+              self_pairs: Sequence[tuple[int, int]], scale: float) -> list[PairSpec]:
+    """The :class:`PairSpec` of every pair in the law's order: each body of ``paired``
+    against each obstacle (vertices (k, p) and velocity in the problem's unit), then the self
+    pairs."""
+    joints = arm.body_joints
+    out = []
+    for b in paired:
+        for j, (v, u) in enumerate(obstacles):
+            centroid = np.mean(np.asarray(v, float), axis=0) * scale
+            out.append(PairSpec(b, joints[b], j, tuple(centroid),
+                                tuple(np.asarray(u, float) * scale)))
+    out += [PairSpec(a, joints[a], other=b, other_joint=joints[b]) for a, b in self_pairs]
+    return out
 
 
 LAWS = ("nullspace", "paper")
@@ -569,8 +768,7 @@ class AvoidancePolicy:
         held = ca.fmax(rate, ca.if_else(decayed > 0.01, decayed, 0.0))  # ends, not fades
         return ca.fmax(self.yield_weight(value), held), held
 
-    def relieve(self, s: LawSymbols, torque, links: Sequence[int], velocities: Sequence,
-                point_jacobian, held):
+    def relieve(self, s: LawSymbols, torque, pairs: Sequence[PairSpec], held):
         """(``torque`` less, for each pair p giving way, sigma_p times its push inwards;
         the pairs' next held yield weights, see :meth:`pair_yield`).
 
@@ -580,12 +778,12 @@ class AvoidancePolicy:
         """
         lam2 = self.regularisation**2
         held_next = []
-        for p, link in enumerate(links):
+        for p, spec in enumerate(pairs):
             value, d = s.values[p], s.directions[p, :].T
             valid = ca.logic_and(ca.logic_and(ca.norm_2(d) > 0, value > self.contact),
                                  s.located[p] > 0)
-            row = point_jacobian(s.joints, link, s.points[p, :].T).T @ d  # a_p^T (n, 1)
-            speed = ca.dot(row, s.qd) - ca.dot(d, ca.DM(velocities[p]))
+            other = s.others[p, :].T if s.others is not None else None
+            row, speed = pair_row(s, spec, s.points[p, :].T, other, d)  # a_p^T (n, 1)
             sigma, kept = self.pair_yield(value, s.slopes[p], speed, held[p], s.dt)
             sigma = ca.if_else(valid, sigma, 0.0)
             held_next.append(ca.if_else(valid, kept, held[p]))
@@ -621,67 +819,98 @@ class _Pair:
     kept: list  # what to remember for the next sample (``_PairTask.memory`` numbers)
 
 
-def _pair(s: LawSymbols, policy: AvoidancePolicy, p: int, link: int, memory, centroid,
-          velocity, point_jacobian) -> _Pair:
+def _memory_size(dim: int) -> int:
+    """Numbers a pair remembers (``_pair``): its last direction (p), critical point(s) and
+    slope. Planar: the point's fraction along its link and offset across it (2); spatial: the
+    point in its body's joint frame (3) and, for a self pair, the other body's (3)."""
+    return dim + 3 if dim == 2 else 2 * dim + 4
+
+
+def _frame(s: LawSymbols, joint: int):
+    """(R, o) of a spatial arm's joint frame (world from frame); the world for -1."""
+    if joint < 0:
+        return ca.DM.eye(3), ca.DM.zeros(3, 1)
+    return s.frames[:, 4 * joint : 4 * joint + 3], s.frames[:, 4 * joint + 3]
+
+
+def _pair(s: LawSymbols, policy: AvoidancePolicy, p: int, spec: PairSpec, memory) -> _Pair:
     """Pair p's critical point, direction n, Jacobian row and speed.
 
     Clear of contact they are the LP's. In contact (J = 0) the LP's optimum is a whole face
     (every point of the overlap is a critical point, every w of a cone a direction), so which
     one a solver returns depends on rounding and on its warm start, and two engines would
-    part there: the pair then keeps its last direction, slope and critical point, held in the
-    link's frame (``memory``: direction, then the point's fraction along the link axis and, in
-    the plane, its offset across it, then the slope). With no memory, the direction points
-    from the obstacle's centroid.
+    part there: the pair then keeps its last direction, slope and critical point(s), held in
+    the body's frame (``memory``, :func:`_memory_size`: direction; in the plane the point's
+    fraction along the link axis and its offset across it, in space its coordinates in the
+    body's joint frame and, for a self pair, the other body's point's in its own; then the
+    slope). With no memory, the direction points from the obstacle's centroid (a self pair:
+    from the other body's critical point).
     """
     dim = s.points.shape[1]
-    mem_dir, alpha, offset = memory[:dim], memory[dim], memory[dim + 1]
-    mem_slope = memory[dim + 2]
-    start, end = s.joints[link, :].T, s.joints[link + 1, :].T
-    axis = end - start
-    length2 = ca.fmax(ca.dot(axis, axis), 1e-30)
-    across = ca.vertcat(-axis[1], axis[0]) / ca.sqrt(length2) if dim == 2 else ca.DM.zeros(dim)
+    mem_dir, mem_slope = memory[:dim], memory[_memory_size(dim) - 1]
     lp_point = s.points[p, :].T
+    lp_other = s.others[p, :].T if s.others is not None else lp_point
     clear = ca.logic_and(s.values[p] > policy.contact, s.located[p] > 0)
     has_mem = ca.norm_2(mem_dir) > 0
-    held = start + alpha * axis + offset * across
-    x_c = ca.if_else(ca.logic_or(clear, ca.logic_not(has_mem)), lp_point, held)
+    use_lp = ca.logic_or(clear, ca.logic_not(has_mem))
     d = s.directions[p, :].T
-    away = x_c - (ca.DM(centroid) + s.t * ca.DM(velocity))
-    away = away / ca.fmax(ca.norm_2(away), 1e-12)
     has_d = ca.logic_and(ca.norm_2(d) > 0, clear)
+    if dim == 2:
+        link = spec.joint
+        alpha, offset = memory[dim], memory[dim + 1]
+        start, end = s.joints[link, :].T, s.joints[link + 1, :].T
+        axis = end - start
+        length2 = ca.fmax(ca.dot(axis, axis), 1e-30)
+        across = ca.vertcat(-axis[1], axis[0]) / ca.sqrt(length2)
+        x_c = ca.if_else(use_lp, lp_point, start + alpha * axis + offset * across)
+        x_b = lp_other
+        rel = lp_point - start
+        kept_point = [ca.if_else(has_d, ca.dot(rel, axis) / length2, alpha),
+                      ca.if_else(has_d, ca.dot(rel, across), offset)]
+    else:
+        rot, org = _frame(s, spec.joint)
+        mem_a = memory[dim : 2 * dim]
+        x_c = ca.if_else(use_lp, lp_point, rot @ mem_a + org)
+        kept_point = list(ca.vertsplit(ca.if_else(has_d, rot.T @ (lp_point - org), mem_a)))
+        mem_b = memory[2 * dim : 3 * dim]
+        if spec.own:
+            rot_b, org_b = _frame(s, spec.other_joint)
+            x_b = ca.if_else(use_lp, lp_other, rot_b @ mem_b + org_b)
+            kept_point += list(ca.vertsplit(ca.if_else(has_d, rot_b.T @ (lp_other - org_b),
+                                                       mem_b)))
+        else:
+            x_b = lp_other
+            kept_point += [mem_b[k] for k in range(dim)]
+    if spec.own:
+        away = x_c - x_b
+    else:
+        away = x_c - (ca.DM(spec.centroid) + s.t * ca.DM(spec.velocity))
+    away = away / ca.fmax(ca.norm_2(away), 1e-12)
     n_dir = ca.if_else(has_d, d, ca.if_else(has_mem, mem_dir, away))
-    rel = lp_point - start
     kept_dir = ca.if_else(has_d, d, mem_dir)
     slope = ca.if_else(has_d, s.slopes[p], mem_slope)
-    kept = [kept_dir[k] for k in range(dim)] + [
-        ca.if_else(has_d, ca.dot(rel, axis) / length2, alpha),
-        ca.if_else(has_d, ca.dot(rel, across), offset), slope]
-    jc = point_jacobian(s.joints, link, x_c)
-    return _Pair(s.values[p], n_dir, jc.T @ n_dir, ca.dot(n_dir, jc @ s.qd - ca.DM(velocity)),
-                 slope, kept)
+    kept = [kept_dir[k] for k in range(dim)] + kept_point + [slope]
+    row, speed = pair_row(s, spec, x_c, x_b, n_dir)
+    return _Pair(s.values[p], n_dir, row, speed, slope, kept)
 
 
 class _PairTask:
-    """Shared set-up of the tasks that act per link-obstacle pair (pairs numbered i K + j)."""
+    """Shared set-up of the tasks that act per pair (:class:`PairSpec`, the law's order)."""
 
-    def __init__(self, n: int, obstacles: Sequence[tuple[FloatArray, FloatArray]],
-                 policy: AvoidancePolicy, gains: Gains, point_jacobian=None) -> None:
-        self.n, self.obstacles, self.policy, self.gains = n, list(obstacles), policy, gains
-        self.dim = int(np.asarray(obstacles[0][0]).size) if obstacles else 2
-        self.point_jacobian = point_jacobian or planar_point_jacobian
+    def __init__(self, pairs: Sequence[PairSpec], policy: AvoidancePolicy, gains: Gains,
+                 dim: int = 2) -> None:
+        self.specs, self.policy, self.gains, self.dim = list(pairs), policy, gains, dim
+        self.n = None
         self.j_min = policy.j_min
-        self.memory = self.dim + 3  # per pair: last direction, critical point, slope (_pair)
+        self.memory = _memory_size(dim)  # per pair: direction, critical point(s), slope
 
     @property
     def pairs(self) -> int:
-        return self.n * len(self.obstacles)
+        return len(self.specs)
 
     def _pairs(self):
-        """(pair index, link, centroid, velocity) of every pair."""
-        nk = len(self.obstacles)
-        for i in range(self.n):
-            for j, (centroid, velocity) in enumerate(self.obstacles):
-                yield i * nk + j, i, centroid, velocity
+        """(pair index, its PairSpec) of every pair."""
+        yield from enumerate(self.specs)
 
 
 class AvoidanceChannels(_PairTask):
@@ -698,12 +927,11 @@ class AvoidanceChannels(_PairTask):
 
     name = "avoidance"
 
-    def __init__(self, n: int, obstacles: Sequence[tuple[FloatArray, FloatArray]],
-                 policy: AvoidancePolicy, band: float, gains: Gains, *,
-                 point_jacobian=None) -> None:
+    def __init__(self, pairs: Sequence[PairSpec], policy: AvoidancePolicy, band: float,
+                 gains: Gains, dim: int = 2) -> None:
         if not 0 < band <= 1:
             raise InputError(f"band: must be in (0, 1], got {band}")
-        super().__init__(n, obstacles, policy, gains, point_jacobian)
+        super().__init__(pairs, policy, gains, dim)
         self.band = band
 
     def initial_state(self) -> FloatArray:
@@ -714,10 +942,9 @@ class AvoidanceChannels(_PairTask):
         g, pol, width = self.gains, self.policy, 3 + self.memory
         leak = ca.exp(-s.dt / g.leak)
         nxt, forces, active, torques = [], [], [], []
-        for p, link, centroid, velocity in self._pairs():
+        for p, spec in self._pairs():
             st = [state[width * p + k] for k in range(width)]
-            pair = _pair(s, pol, p, link, ca.vertcat(*st[3:]), centroid, velocity,
-                         self.point_jacobian)
+            pair = _pair(s, pol, p, spec, ca.vertcat(*st[3:]))
             w = smoothstep_weight(pair.value, self.j_min, self.band)
             on = ca.logic_and(w > 0, s.located[p] > 0)
             e = (self.j_min - pair.value) / self.j_min * g.length
@@ -766,11 +993,10 @@ class SelfMotionClearance(_PairTask):
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
         g, pol, dim = self.gains, self.policy, self.memory
         k = damped_pseudo_inverse_rows(s.jacobian, pol.regularisation)
-        torque = ca.SX.zeros(self.n, 1)
+        torque = ca.SX.zeros(s.q.shape[0], 1)
         nxt = []
-        for p, link, centroid, velocity in self._pairs():
-            pair = _pair(s, pol, p, link, state[dim * p : dim * (p + 1)], centroid, velocity,
-                         self.point_jacobian)
+        for p, spec in self._pairs():
+            pair = _pair(s, pol, p, spec, state[dim * p : dim * (p + 1)])
             nxt += pair.kept
             excess = ca.fmin(ca.fmax(-pair.speed, 0.0), g.floor_speed)
             # From 0 at 12 J_min to 1 at J_min: weak far away, where a tie moves the critical
@@ -818,10 +1044,9 @@ class ClearanceFloor(_PairTask):
         width = dim + 2
         leak = ca.exp(-s.dt / g.leak)
         nxt, torques, sigmas, forces, yields = [], [], [], [], []
-        for p, link, centroid, velocity in self._pairs():
+        for p, spec in self._pairs():
             integral = state[width * p + dim]
-            pair = _pair(s, pol, p, link, state[width * p : width * p + dim], centroid,
-                         velocity, self.point_jacobian)
+            pair = _pair(s, pol, p, spec, state[width * p : width * p + dim])
             allowed = pol.allowed_speed(pair.value, pair.slope)
             excess = ca.fmin(ca.fmax(-allowed - pair.speed, 0.0), g.floor_speed)
             w = smoothstep_weight(pair.value, pol.influence, 0.25)
@@ -841,22 +1066,85 @@ class ClearanceFloor(_PairTask):
                          "yielding": ca.mmax(ca.vertcat(*yields)) if yields else ca.DM(0.0)})
 
 
+class JointLimitChannels:
+    """One channel per joint with position limits, in the spirit of eq. 26-30 (a limit, not in
+    the paper; Seraji's configuration control treats joint limits as extra task coordinates).
+
+    Joint j's measure is its distance to the nearer URDF limit, v_j = min(q_j - lower_j,
+    upper_j - q_j) (rad). Below ``threshold`` theta the channel pushes the joint away from
+    that limit with a torque on joint j alone (Jc = e_j^T): eq. 30's structure on
+    e = theta - v_j and de = -s_j qd_j (s_j = +1 away from the lower limit, -1 from the upper),
+    F_j = w (K e + D de), never pulling (F_j >= 0), faded in by the smoothstep weight w over
+    the last ``band`` of theta as the obstacle channels are. Gains in joint space on a typical
+    link's inertia m l^2 at the tracking bandwidth w_t: K = avoidance_gain m l^2 w_t^2,
+    D = avoidance_damping 2 m l^2 w_t (the posture task's scale; a Cartesian damper on a lever
+    was measured unstable on the Panda's 0.007 kg m^2 last joint). Not projected: a joint at
+    its limit must stop whatever the end effector wants. No states.
+    """
+
+    name = "joint limits"
+
+    def __init__(self, lower: FloatArray, upper: FloatArray, threshold: float, band: float,
+                 stiffness: float, damping: float) -> None:
+        if not threshold > 0:
+            raise InputError(f"threshold: must be positive, got {threshold}")
+        lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+        self.joints = [j for j in range(lower.size)
+                       if np.isfinite(lower[j]) and np.isfinite(upper[j])]
+        self.lower, self.upper, self.threshold, self.band = lower, upper, threshold, band
+        self.stiffness, self.damping = stiffness, damping
+
+    def initial_state(self) -> FloatArray:
+        return np.zeros(0)
+
+    def weights(self, s: LawSymbols) -> list:
+        """(joint, side, weight) of every limited joint: side +1 away from the lower limit,
+        -1 from the upper; the weight from 0 at the threshold to 1 at (1 - band) of it. The
+        tracking task reads them to give way (:class:`TrackingTask`)."""
+        out = []
+        for j in self.joints:
+            low, high = s.q[j] - self.lower[j], self.upper[j] - s.q[j]
+            side = ca.if_else(low <= high, 1.0, -1.0)
+            out.append((j, side, smoothstep_weight(ca.fmin(low, high), self.threshold,
+                                                    self.band)))
+        return out
+
+    def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
+        n = s.q.shape[0]
+        torque, active = ca.SX.zeros(n, 1), []
+        for j in self.joints:
+            low, high = s.q[j] - self.lower[j], self.upper[j] - s.q[j]
+            side = ca.if_else(low <= high, 1.0, -1.0)
+            value = ca.fmin(low, high)
+            w = smoothstep_weight(value, self.threshold, self.band)
+            force = ca.fmax(0.0, w * (self.stiffness * (self.threshold - value)
+                                      - self.damping * side * s.qd[j]))
+            torque[j] = side * force
+            active.append(ca.if_else(w > 0, 1.0, 0.0))
+        return TaskTerm(torque, ca.SX(0, 1),
+                        {"joint_channels": ca.sum1(ca.vertcat(*active)) if active
+                         else ca.DM(0.0)})
+
+
 # --------------------------------------------------------------------------- the law
 
 
 LAW_INPUTS = ["q", "qd", "t", "dt", "state", "values", "points", "directions", "located",
-              "slopes"]
+              "slopes", "others"]
 
 
-def control_law(arm, tasks: Sequence, pairs: int) -> ca.Function:
+def control_law(arm, tasks: Sequence, pairs: int, task_space: TaskSpace | None = None
+                ) -> ca.Function:
     """The whole law of eq. 12 as one Function: every task's torque, summed.
 
     Inputs: q (n), qd (n), t, dt, state (all tasks' states, concatenated), and the clearance of
-    ``pairs`` link-obstacle pairs: values (pairs), points (pairs x p), directions (pairs x
-    p), located (pairs), slopes (pairs). Outputs: tau (n), state_next, desired (m), active
-    (1), avoidance_forces (pairs), yielding (1: how far the avoidance may move the end
-    effector now, 0 to 1, see :class:`AvoidancePolicy`), and one torque output per task
-    (``torque_<name>``).
+    ``pairs`` pairs (:class:`PairSpec`): values (pairs), points (pairs x p), directions (pairs
+    x p), located (pairs), slopes (pairs), others (pairs x p: the other side's critical
+    points); p = 2 or 3, the arm's dimension. Outputs: tau (n), state_next, desired (p),
+    active (1), avoidance_forces (pairs), yielding (1: how far the avoidance may move the end
+    effector now, 0 to 1, see :class:`AvoidancePolicy`), joint_channels (1: active joint-limit
+    channels), and one torque output per task (``torque_<name>``). ``task_space`` gives the
+    tracked coordinates (default: the end-effector position).
     """
     n = arm.n
     q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
@@ -864,26 +1152,32 @@ def control_law(arm, tasks: Sequence, pairs: int) -> ca.Function:
     sizes = [task.initial_state().size for task in tasks]
     state = ca.SX.sym("state", sum(sizes))
     f = arm.functions
-    joints, jacobian = f.joint_positions(q).T, f.jacobian(q)
-    m, dim = jacobian.shape[0], joints.shape[1]
+    joints = f.joint_positions(q).T
+    jacobian, task_error = (task_space or TaskSpace()).terms(arm, q)
+    dim = joints.shape[1]
     pts, dirs = ca.SX.sym("points", pairs, dim), ca.SX.sym("directions", pairs, dim)
     values, located = ca.SX.sym("values", pairs), ca.SX.sym("located", pairs)
     slopes = ca.SX.sym("slopes", pairs)
-    sym = LawSymbols(q, qd, t, dt, joints, jacobian, values, pts, dirs, located, slopes)
+    others = ca.SX.sym("others", pairs, dim)
+    frames = arm.joint_frames()(q) if hasattr(arm, "joint_frames") else None
+    axes = f.joint_axes(q) if hasattr(f, "joint_axes") else None
+    sym = LawSymbols(q, qd, t, dt, joints, jacobian, values, pts, dirs, located, slopes, axes,
+                     task_error, others, frames)
     terms, offset = [], 0
     for task, size in zip(tasks, sizes, strict=True):
         terms.append(task.term(sym, state[offset : offset + size]))
         offset += size
-    extra = {"desired": ca.DM.zeros(m), "active": ca.DM(0.0),
-             "avoidance_forces": ca.DM.zeros(pairs), "yielding": ca.DM(0.0)}
+    extra = {"desired": ca.DM.zeros(dim), "active": ca.DM(0.0),
+             "avoidance_forces": ca.DM.zeros(pairs), "yielding": ca.DM(0.0),
+             "joint_channels": ca.DM(0.0)}
     for term in terms:
         extra.update({k: v for k, v in term.outputs.items() if k in extra})
     tau = sum((term.torque for term in terms), ca.SX.zeros(n))
     names_out = ["tau", "state_next", *extra, *(f"torque_{_slug(t.name)}" for t in tasks)]
     outs = [tau, ca.vertcat(*(term.next_state for term in terms)), *extra.values(),
             *(term.torque for term in terms)]
-    return ca.Function("control_law", [q, qd, t, dt, state, values, pts, dirs, located, slopes],
-                       outs, LAW_INPUTS, names_out, {"cse": True})
+    return ca.Function("control_law", [q, qd, t, dt, state, values, pts, dirs, located, slopes,
+                                        others], outs, LAW_INPUTS, names_out, {"cse": True})
 
 
 def _slug(name: str) -> str:
@@ -895,14 +1189,32 @@ def _slug(name: str) -> str:
 
 @dataclass(frozen=True)
 class Clearance:
-    """Clearance of every link-obstacle pair (n, K) with critical points and directions."""
+    """Clearance of every body-obstacle pair (B, K) with critical points and directions.
+
+    Bodies are the arm's collision bodies with obstacle pairs (a planar arm: its links; a
+    spatial arm: those its joints move, :attr:`ClearanceEvaluator.bodies`). ``own``: the
+    spatial arm's self pairs the same way, shape (S, 1), the pair's second body standing for
+    the obstacle (``obstacle_points`` on it); None without self pairs.
+    """
 
     values: FloatArray  # in the metric's unit (J dimensionless, or a length in length_unit)
-    link_points: FloatArray  # (n, K, 2) m
-    obstacle_points: FloatArray  # (n, K, 2) m
+    link_points: FloatArray  # (B, K, p) m
+    obstacle_points: FloatArray  # (B, K, p) m
     located: NDArray[np.bool_]
-    directions: FloatArray  # (n, K, 2) unit vectors along which the link point raises J; 0: none
-    slopes: FloatArray  # (n, K) |dJ/dx| along them, measure units per metre
+    directions: FloatArray  # (B, K, p) unit vectors along which the link point raises J; 0: none
+    slopes: FloatArray  # (B, K) |dJ/dx| along them, measure units per metre
+    own: Clearance | None = None
+
+    def flat(self) -> tuple[FloatArray, ...]:
+        """(values (P,), link points (P, p), other points (P, p), located (P,), directions
+        (P, p), slopes (P,)): the obstacle pairs body-major, then the self pairs, as the law
+        takes them."""
+        parts = [self] + ([self.own] if self.own is not None else [])
+        dim = self.link_points.shape[-1]
+        return tuple(np.concatenate([np.reshape(getattr(c, name), (-1, dim) if d else (-1,))
+                                     for c in parts])
+                     for name, d in (("values", 0), ("link_points", 1), ("obstacle_points", 1),
+                                     ("located", 0), ("directions", 1), ("slopes", 0)))
 
 
 @dataclass(frozen=True)
@@ -920,32 +1232,63 @@ class ControlOutput:
 
 
 class ClearanceEvaluator:
-    """Clearance of every link-obstacle pair from link vertices (m) at time t, per metric.
+    """Clearance of every body-obstacle pair from body vertices (m) at time t, per metric,
+    and of a spatial arm's self pairs.
 
-    ``obstacles``: per obstacle (vertices (k, 2), velocity (2,)) in the problem's length unit;
+    ``obstacles``: per obstacle (vertices (k, p), velocity (p,)) in the problem's length unit;
     J is evaluated in that unit (``scale`` metres per unit), as the paper's J depends on it.
+    ``bodies``: the indices of the bodies paired with every obstacle (default all ``links``);
+    ``self_pairs``: body index pairs (a, b) measured against each other, b as the "obstacle"
+    (the same LP: J between two vertex sets).
     """
 
     def __init__(self, obstacles: Sequence[tuple[FloatArray, FloatArray]], metric: str,
-                 scale: float, links: int, vertices_per_link: int) -> None:
+                 scale: float, links: int, vertices_per_link: int, *,
+                 bodies: Sequence[int] | None = None,
+                 self_pairs: Sequence[tuple[int, int]] = ()) -> None:
         if metric not in ("describing", "l1", "distance"):
             raise InputError(f"metric: must be describing, l1 or distance, got {metric!r}")
         self.metric, self.scale = metric, scale
+        self.bodies = tuple(range(links)) if bodies is None else tuple(bodies)
+        self.self_pairs = tuple((int(a), int(b)) for a, b in self_pairs)
+        self.v = vertices_per_link
         verts = [np.asarray(v, dtype=float) for v, _ in obstacles]
+        self.form = "paper" if metric == "describing" else "l1"
+        # A spatial arm's answers are exact LP vertices also where daqp renewed a basis, as
+        # the fused step's (planner.rigid_lp) are: the engines then agree to rounding.
+        exact = len(verts[0][0]) == 3 if verts else bool(self.self_pairs)
+        self.workspace = (DescribingWorkspace(self.form, exact=exact)
+                          if metric != "distance" and verts else None)
+        self.self_workspace = (DescribingWorkspace(self.form, exact=exact)
+                               if metric != "distance" and self.self_pairs else None)
+        self.own_sizes = ((vertices_per_link,) * links, (vertices_per_link,) * links)
+        if not verts:
+            self.base, self.velocity, self.sizes = None, None, ((), ())
+            return
         k_max = max(v.shape[0] for v in verts)
         self.base = np.stack([np.vstack([v, np.repeat(v[-1:], k_max - v.shape[0], axis=0)])
                               for v in verts])
         self.velocity = np.array([np.asarray(u, dtype=float) for _, u in obstacles])
-        self.sizes = ((vertices_per_link,) * links, tuple(v.shape[0] for v in verts))
-        self.form = "paper" if metric == "describing" else "l1"
-        self.workspace = DescribingWorkspace(self.form) if metric != "distance" else None
+        self.sizes = ((vertices_per_link,) * len(self.bodies), tuple(v.shape[0] for v in verts))
+
+    @property
+    def pairs(self) -> int:
+        """Body-obstacle pairs then self pairs: the law's pair count."""
+        k = 0 if self.base is None else self.base.shape[0]
+        return len(self.bodies) * k + len(self.self_pairs)
 
     def obstacles_at(self, t: float) -> FloatArray:
-        """Padded obstacle vertices (K, k_max, 2) at time t, in the problem's unit."""
+        """Padded obstacle vertices (K, k_max, p) at time t, in the problem's unit."""
         return self.base + t * self.velocity[:, None, :]
 
     def __call__(self, vertices: FloatArray, t: float) -> Clearance:
-        links = vertices / self.scale
+        own = self._own(vertices) if self.self_pairs else None
+        if self.base is None:
+            b, dim = len(self.bodies), vertices.shape[-1]
+            return Clearance(np.zeros((b, 0)), np.zeros((b, 0, dim)), np.zeros((b, 0, dim)),
+                             np.zeros((b, 0), dtype=bool), np.zeros((b, 0, dim)),
+                             np.zeros((b, 0)), own)
+        links = vertices[list(self.bodies)] / self.scale
         obstacles = self.obstacles_at(t)
         if self.metric == "distance":
             from planner.distance import distance_matrix
@@ -958,26 +1301,51 @@ class ClearanceEvaluator:
             m = solve_padded(links, obstacles, self.sizes, form=self.form,
                              workspace=self.workspace)
             located, gradient = m.located, m.gradient
+        return self._clearance(m.values, m.link_points, m.obstacle_points, located, gradient,
+                               own)
+
+    def _clearance(self, values, link, other, located, gradient, own=None) -> Clearance:
         norm = np.linalg.norm(gradient, axis=-1, keepdims=True)
         directions = np.where(norm > 0, gradient / np.where(norm > 0, norm, 1.0), 0.0)
         # Per metre of the link point's motion: the LP's sensitivity is per problem unit; D
         # grows at 1 unit per unit along the closest points' direction.
-        slopes = (np.ones(m.values.shape) if self.metric == "distance" else norm[..., 0]
+        slopes = (np.ones(values.shape) if self.metric == "distance" else norm[..., 0]
                   ) / self.scale
-        return Clearance(m.values, m.link_points * self.scale, m.obstacle_points * self.scale,
-                         located, directions, slopes)
+        return Clearance(values, link * self.scale, other * self.scale, located, directions,
+                         slopes, own)
+
+    def _own(self, vertices: FloatArray) -> Clearance:
+        """The self pairs: J (or D) between body a and body b, b standing for the obstacle."""
+        bodies = vertices / self.scale
+        if self.metric == "distance":
+            from planner.distance import distance_matrix
+
+            parts = [distance_matrix([bodies[a]], [bodies[b]]) for a, b in self.self_pairs]
+            values = np.array([m.values[0, 0] for m in parts])[:, None]
+            link = np.stack([m.link_points[0] for m in parts])
+            other = np.stack([m.obstacle_points[0] for m in parts])
+            located = np.ones(values.shape, dtype=bool)
+            gradient = link - other
+        else:
+            m = solve_padded(bodies, bodies, self.own_sizes, form=self.form,
+                             workspace=self.self_workspace, pairs=self.self_pairs)
+            values, link, other, located, gradient = (m.values, m.link_points,
+                                                      m.obstacle_points, m.located, m.gradient)
+        return self._clearance(values, link, other, located, gradient)
 
 
 class ConfigurationController:
     """The configuration controller with its states: the tracking task (eq. 9), self-motion
     damping, the avoidance channels (eq. 26-30) and, under the "nullspace" law, the
-    self-motion clearance and the clearance floor; the law sums their torques (eq. 12).
+    self-motion clearance and the clearance floor; a spatial arm's posture hold and
+    joint-limit channels; the law sums their torques (eq. 12).
 
     Args:
-        arm: a :class:`planner.robots.PlanarArm`; only its kinematic Functions are used.
+        arm: a :class:`planner.robots.PlanarArm` or :class:`~planner.robots.SpatialArm`;
+            only its kinematic Functions are used.
         path: the desired end-effector path (m).
         gains: resolved gains.
-        obstacles: per obstacle (vertices (k, 2), velocity (2,)) in the problem's unit.
+        obstacles: per obstacle (vertices (k, p), velocity (p,)) in the problem's unit.
         metric, j_min, band, law, margin: the clearance measure, its threshold, and how the
             avoidance acts (see :class:`planner.problem.AvoidanceSpec` and
             :class:`AvoidancePolicy`); ``avoid=False`` disables the channels (the clearance
@@ -985,6 +1353,15 @@ class ConfigurationController:
         scale: metres per problem length unit.
         functions: optional replacements for the (kinematics, law) Functions, e.g. compiled
             ones (:mod:`planner.compiled`); they must have the same signatures.
+        task_space: the tracked coordinates (default the end-effector position).
+        posture: the reference pose q_ref (rad) of :class:`PostureTask` (default none).
+        self_collision: also pair the arm's bodies with each other
+            (``arm.self_collision_pairs``).
+        joint_limits: (lower, upper, threshold rad) for :class:`JointLimitChannels`, or None.
+
+    Pairs: every body a joint moves (``arm.body_joints`` >= 0: a body fixed to the base has
+    Jc = 0 and no channel could move it) against every obstacle, body-major, then the self
+    pairs (:class:`PairSpec`).
     """
 
     def __init__(self, arm, path: LinePath, gains: Gains, *,
@@ -992,30 +1369,52 @@ class ConfigurationController:
                  metric: str = "describing", j_min: float = 0.05, band: float = 0.25,
                  law: str = "nullspace", margin: float = 0.2, avoid: bool = True,
                  scale: float = 1.0,
-                 functions: tuple[ca.Function, ca.Function] | None = None) -> None:
+                 functions: tuple[ca.Function, ca.Function] | None = None,
+                 task_space: TaskSpace | None = None, posture: FloatArray | None = None,
+                 self_collision: bool = False,
+                 joint_limits: tuple[FloatArray, FloatArray, float] | None = None) -> None:
         self.n, self.k = arm.n, len(obstacles)
+        self.body_joints = tuple(getattr(arm, "body_joints", range(arm.n)))
+        self.paired = tuple(b for b, j in enumerate(self.body_joints) if j >= 0)
+        self.bodies = len(self.paired)
+        self.self_pairs = tuple(arm.self_collision_pairs) if self_collision else ()
+        self.dim = getattr(arm, "dim", 2)
         self.scale = scale
-        self.clearance = (ClearanceEvaluator(obstacles, metric, scale, arm.n,
-                                             arm.vertices_per_link) if obstacles else None)
+        self.task_space = task_space or TaskSpace()
+        self.clearance = (ClearanceEvaluator(obstacles, metric, scale, len(self.body_joints),
+                                             arm.vertices_per_link, bodies=self.paired,
+                                             self_pairs=self.self_pairs)
+                          if obstacles or self.self_pairs else None)
         self.policy = AvoidancePolicy(law, j_min, margin, gains.regularisation,
                                       gains.floor_time)
-        avoiding = bool(avoid and obstacles)
-        links = [i for i in range(arm.n) for _ in range(self.k)]
-        velocities = [np.asarray(u, float) * scale for _ in range(arm.n) for _, u in obstacles]
+        self.specs = law_pairs(arm, self.paired, obstacles, self.self_pairs, scale) \
+            if hasattr(arm, "body_joints") else [
+                PairSpec(i, i, j, tuple(np.mean(np.asarray(v, float), axis=0) * scale),
+                         tuple(np.asarray(u, float) * scale))
+                for i in range(arm.n) for j, (v, u) in enumerate(obstacles)]
+        avoiding = bool(avoid and self.specs)
+        dimension = self.task_space.dimension(self.dim)
+        limits = None
+        if joint_limits is not None:
+            lower, upper, threshold = joint_limits
+            limits = JointLimitChannels(lower, upper, threshold, band, gains.kq_l, gains.kv_l)
         self.tasks = [TrackingTask(path, gains, self.policy if avoiding else None,
-                                   links=links if avoiding else (), velocities=velocities),
+                                   dimension=dimension, pairs=self.specs if avoiding else (),
+                                   limits=limits),
                       SelfMotionDamping(gains)]
+        if posture is not None and gains.kq > 0:
+            self.tasks.append(PostureTask(posture, gains, self.policy if avoiding else None,
+                                          len(self.specs) if avoiding else 0))
         if avoiding:
-            centroids = [np.mean(np.asarray(v, float), axis=0) * scale for v, _ in obstacles]
-            motion = [(c, np.asarray(u, float) * scale)
-                      for c, (_, u) in zip(centroids, obstacles, strict=True)]
-            self.tasks.append(AvoidanceChannels(arm.n, motion, self.policy, band, gains))
+            self.tasks.append(AvoidanceChannels(self.specs, self.policy, band, gains, self.dim))
             if law != "paper":
-                self.tasks += [SelfMotionClearance(arm.n, motion, self.policy, gains),
-                               ClearanceFloor(arm.n, motion, self.policy, gains)]
-        self.pairs = max(self.n * self.k, 1)
+                self.tasks += [SelfMotionClearance(self.specs, self.policy, gains, self.dim),
+                               ClearanceFloor(self.specs, self.policy, gains, self.dim)]
+        if limits is not None:
+            self.tasks.append(limits)
+        self.pairs = max(self.clearance.pairs if self.clearance is not None else 0, 1)
         kin_f, law_f = functions or (kinematics_function(arm),
-                                     control_law(arm, self.tasks, self.pairs))
+                                     control_law(arm, self.tasks, self.pairs, self.task_space))
         self.kinematics = KinematicsEvaluator(arm, kin_f)
         self.law = law_f
         self._law = Buffered(law_f)
@@ -1031,16 +1430,19 @@ class ConfigurationController:
         args[0][:], args[1][:], args[2][...], args[3][...] = q, qd, t, dt
         args[4][:] = self.state
         if clearance is not None:
-            args[5][:] = clearance.values.ravel()
-            args[6][:] = clearance.link_points.reshape(-1, 2).T  # column-major (pairs x 2)
-            args[7][:] = clearance.directions.reshape(-1, 2).T
-            args[8][:] = clearance.located.ravel()
-            args[9][:] = clearance.slopes.ravel()
+            values, points, others, located, directions, slopes = clearance.flat()
+            args[5][:] = values
+            args[6][:] = points.T  # column-major (pairs x p)
+            args[7][:] = directions.T
+            args[8][:] = located
+            args[9][:] = slopes
+            args[10][:] = others.T
         res = dict(zip(self._outputs, self._law(), strict=True))
         self.state = res["state_next"].copy()
         parts = {name.removeprefix("torque_"): res[name].copy() for name in self._outputs
                  if name.startswith("torque_")}
-        forces = res["avoidance_forces"].copy()[: self.n * self.k].reshape(self.n, self.k)
+        forces = res["avoidance_forces"].copy()[: self.bodies * self.k].reshape(self.bodies,
+                                                                                self.k)
         return ControlOutput(res["tau"].copy(), parts, clearance, res["desired"].copy(),
                              round(float(res["active"][0])), forces, kin,
                              float(res["yielding"][0]))

@@ -13,6 +13,7 @@ value depends on the unit (see :mod:`planner.describing`).
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 import sys
@@ -24,8 +25,8 @@ from typing import Any
 import numpy as np
 
 from planner.errors import InputError, ProblemFileError
-from planner.geometry import check_convex_polygon, convex_hulls_intersect
-from planner.robots import PlanarArm, cached_arm
+from planner.geometry import check_convex_polygon, convex_hull, convex_hulls_intersect
+from planner.robots import ROBOTS, PlanarArm, SpatialArm, cached_arm, named_arm
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -35,10 +36,12 @@ else:  # pragma: no cover
 __all__ = [
     "AvoidanceSpec",
     "ControlSpec",
+    "JointLimitSpec",
     "ObstacleSpec",
     "Problem",
     "RobotSpec",
     "SimulationSpec",
+    "SpatialRobotSpec",
     "TrajectorySpec",
     "build_arm",
     "bundled_problems",
@@ -50,6 +53,14 @@ UNITS: dict[str, float] = {"m": 1.0, "mm": 1e-3}
 METRICS = ("describing", "l1", "distance")
 LAWS = ("nullspace", "paper")  # planner.control.LAWS
 PROFILES = ("linear", "quintic")
+ORIENTATIONS = ("free", "hold")
+# A spatial arm's default tracking bandwidth (rad/s). The gains scale with a typical link's
+# mass M / n, but a spatial arm's end effector feels more: the Panda's Cartesian inertia is
+# 2.6-8.4 kg at its usual poses against M / n = 2.4 kg, so 40 rad/s (the planar default, whose
+# Fig. 4 arm feels 0.3-1.3 kg against 1 kg) would be 21-38 rad/s there; 60 restores about
+# the planar arms' 35-70 rad/s. Measured on the bundled Panda lines: RMS tracking error
+# 1.16 mm at 40 rad/s, 0.35 mm at 60 (README, "Spatial arms").
+SPATIAL_FREQUENCY = 60.0
 # The default blend of a linear profile is this many tracking time constants (1 / frequency):
 # a critically damped loop has settled to 9% after 4 of them.
 BLEND_SETTLING = 4.0
@@ -75,6 +86,54 @@ class RobotSpec:
     def n(self) -> int:
         return len(self.lengths)
 
+    @property
+    def dim(self) -> int:
+        """The world's dimension: 2."""
+        return 2
+
+
+@dataclass(frozen=True)
+class SpatialRobotSpec:
+    """A spatial arm from a URDF (:class:`planner.robots.SpatialArm`), in SI units.
+
+    Either ``model``, a named robot (:data:`planner.robots.ROBOTS`, e.g. ``"panda"``: its URDF,
+    SRDF, fixed fingers and tip come with it), or ``urdf``, a file (with an optional ``srdf``
+    whose disabled pairs are not self-collision pairs, ``fixed_joints`` name -> value held
+    fixed, ``package_dirs`` where ``package://`` meshes resolve); paths are absolute (the
+    loader resolves them against the problem file's folder). ``tip``: the end-effector frame
+    (a URDF link; default the robot's). ``q0``, ``dq0``: rad, rad/s, in the URDF chain order.
+    ``gravity``: m/s^2 along world -z. ``gravity_compensation``: the plant adds g(q) to the
+    commanded torque, as a real Panda's torque interface does (off by default: the controller
+    then holds the arm against gravity itself, without a model). ``hull_vertices``: the most
+    vertices of each body's convex set (see :mod:`planner.robots.hulls`).
+    """
+
+    q0: tuple[float, ...]
+    dq0: tuple[float, ...]
+    model: str | None = None
+    urdf: str | None = None
+    srdf: str | None = None
+    tip: str | None = None
+    fixed_joints: tuple[tuple[str, float], ...] = ()
+    package_dirs: tuple[str, ...] = ()
+    gravity: float = 9.81
+    gravity_compensation: bool = False
+    hull_vertices: int = 24
+
+    @property
+    def n(self) -> int:
+        return len(self.q0)
+
+    @property
+    def dim(self) -> int:
+        """The world's dimension: 3."""
+        return 3
+
+    @property
+    def label(self) -> str:
+        """The named robot, or the URDF file's name."""
+        return self.model if self.model is not None else Path(str(self.urdf)).name
+
 
 @dataclass(frozen=True)
 class TrajectorySpec:
@@ -86,14 +145,19 @@ class TrajectorySpec:
     desired velocity has no step (see :class:`planner.control.LinePath`). None (the default)
     is :meth:`resolved_blend`: 4 / control.frequency, the tracking loop's settling time (0.1 s
     at the default 40 rad/s), at most duration / 4. 0 restores the bare step.
+
+    Points have the robot's dimension (2 planar, 3 spatial). ``orientation``: "free" (the
+    default: a position task, m = 2 or 3) or "hold" (spatial arms: the end-effector frame also
+    keeps the orientation it has at q0, a 6-D task; see :class:`planner.control.TrackingTask`).
     """
 
-    start: tuple[float, float]
-    end: tuple[float, float]
+    start: tuple[float, ...]
+    end: tuple[float, ...]
     duration: float
     profile: str = "linear"
     approach: float = 0.0
     kind: str = "line"
+    orientation: str = "free"  # "hold": keep the start pose's end-effector orientation (3D)
     blend: float | None = None
 
     def resolved_blend(self, frequency: float) -> float:
@@ -107,14 +171,20 @@ class TrajectorySpec:
 
 @dataclass(frozen=True)
 class ObstacleSpec:
-    """A convex polygon (vertices in order, either way round) moving at ``velocity``."""
+    """A convex obstacle moving at ``velocity`` (length_unit/s): in the plane a convex polygon
+    (vertices in order, either way round), in space a convex polyhedron (the vertices of the
+    convex hull of the file's points, or of a box given by ``centre`` and ``size``)."""
 
     name: str
-    vertices: tuple[tuple[float, float], ...]
-    velocity: tuple[float, float] = (0.0, 0.0)
+    vertices: tuple[tuple[float, ...], ...]
+    velocity: tuple[float, ...] = (0.0, 0.0)
+
+    @property
+    def dim(self) -> int:
+        return len(self.vertices[0])
 
     def vertices_at(self, t: float) -> np.ndarray:
-        """Vertices (k, 2) at time t (s), in the problem's length unit."""
+        """Vertices (k, p) at time t (s), in the problem's length unit."""
         return np.asarray(self.vertices) + t * np.asarray(self.velocity)
 
 
@@ -140,6 +210,20 @@ class AvoidanceSpec:
     band: float = 0.25
     law: str = "nullspace"
     margin: float = 0.2
+    self_collision: bool = False  # spatial arms (default on there): body pairs are channels too
+
+
+@dataclass(frozen=True)
+class JointLimitSpec:
+    """The joint-limit channels of a spatial arm (one per joint, in the spirit of eq. 26-30):
+    a joint nearer than ``threshold`` (rad) to one of its URDF limits is pushed away from it by
+    a torque on that joint alone; the measure is the distance to the nearer limit and the
+    channel keeps it above the same floor the avoidance channels keep, (1 - margin) threshold
+    (:class:`planner.control.AvoidancePolicy`). Leaving a limit counts as a failure of the run,
+    like a collision."""
+
+    enabled: bool = True
+    threshold: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -153,6 +237,7 @@ class ControlSpec:
 
     rate_hz: float = 1000.0
     frequency: float = 40.0  # rad/s, tracking bandwidth: Kp(0) = M w^2, Kv(0) = 2 zeta M w
+    # (a spatial arm's default is SPATIAL_FREQUENCY, 60 rad/s)
     damping_ratio: float = 1.0
     weight_ratio: float = 10.0  # w_p / w_v (1/s) in the adaptation signal r = w_p e + w_v de
     adaptation: float = 1.0  # scales all adaptation rates (0 freezes the gains: plain PD)
@@ -161,12 +246,14 @@ class ControlSpec:
     avoidance_damping: float = 1.0  # Kv_c(0) = avoidance_damping * 2 M w (N s/m)
     floor_damping: float = 2.0  # K_b = floor_damping * Kv(0): the clearance floor's damper
     clearance_damping: float = 0.03  # K_n = clearance_damping * Kv(0): the self-motion's brake
+    posture: float = 20.0  # rad/s, spatial arms: the null-space posture hold (0: off)
 
 
 @dataclass(frozen=True)
 class SimulationSpec:
     duration: float
     substeps: int = 2  # RK4 substeps per control period
+    check_stride: int = 10  # spatial arms: the mesh check measures every k-th sample (and more)
 
 
 @dataclass(frozen=True)
@@ -174,7 +261,7 @@ class Problem:
     """A validated problem; a rollout is a pure function of it (:func:`planner.rollout.rollout`)."""
 
     name: str
-    robot: RobotSpec
+    robot: RobotSpec | SpatialRobotSpec
     trajectory: TrajectorySpec
     obstacles: tuple[ObstacleSpec, ...]
     avoidance: AvoidanceSpec
@@ -183,11 +270,22 @@ class Problem:
     description: str = ""
     length_unit: str = "m"
     source: str = "<dict>"
+    joint_limits: JointLimitSpec = JointLimitSpec(enabled=False)
 
     @property
     def scale(self) -> float:
         """Metres per length unit."""
         return UNITS[self.length_unit]
+
+    @property
+    def spatial(self) -> bool:
+        """True for a spatial arm from a URDF (:class:`SpatialRobotSpec`)."""
+        return isinstance(self.robot, SpatialRobotSpec)
+
+    @property
+    def dim(self) -> int:
+        """The world's dimension p: 2 (planar) or 3 (spatial)."""
+        return self.robot.dim
 
     def with_avoidance(self, enabled: bool) -> Problem:
         """The same problem with avoidance switched on or off."""
@@ -302,12 +400,82 @@ class _Reader:
             raise self.fail(unknown[0], "unknown key (misspelt?)")
 
 
-def _point(reader: _Reader, name: str, value: Any = ...) -> tuple[float, float]:
-    pts = reader.numbers(name, value, length=2)
-    return (pts[0], pts[1])
+def _point(reader: _Reader, name: str, value: Any = ..., dim: int = 2) -> tuple[float, ...]:
+    pts = reader.numbers(name, value, length=dim)
+    return tuple(pts)
 
 
-def _robot(r: _Reader) -> RobotSpec:
+def _robot(r: _Reader) -> RobotSpec | SpatialRobotSpec:
+    """The planar chain of the paper (``lengths``, ``masses``) or a spatial arm from a URDF
+    (``model`` or ``urdf``)."""
+    if "model" in r.table or "urdf" in r.table:
+        return _spatial_robot(r)
+    return _planar_robot(r)
+
+
+def _folder(file: str) -> Path:
+    """Where paths in the problem file are relative to: its folder (a dict: the working
+    directory)."""
+    path = Path(file)
+    return path.parent if path.is_file() else Path.cwd()
+
+
+def _path(r: _Reader, name: str) -> str | None:
+    value = r.get(name, None)
+    if value is None:
+        return None
+    if not isinstance(value, str) or not value.strip():
+        raise r.fail(name, f"expected a file path, got {value!r}")
+    path = (_folder(r.file) / value).resolve()
+    if not path.is_file():
+        raise r.fail(name, f"no such file: {path}")
+    return str(path)
+
+
+def _spatial_robot(r: _Reader) -> SpatialRobotSpec:
+    model = r.get("model", None)
+    urdf = _path(r, "urdf")
+    if model is not None and urdf is not None:
+        raise r.fail("urdf", "give either model (a named robot) or urdf (a file), not both")
+    if model is not None:
+        if not isinstance(model, str) or model not in ROBOTS:
+            raise r.fail("model", f"unknown robot {model!r} (known: {', '.join(sorted(ROBOTS))};"
+                         " or give urdf = \"my_arm.urdf\")")
+        for key in ("srdf", "fixed_joints", "package_dirs"):
+            if key in r.table:
+                raise r.fail(key, f"only with urdf = ...: the named robot {model!r} comes "
+                             "with its own")
+    srdf = _path(r, "srdf")
+    tip = r.get("tip", None)
+    if tip is not None and (not isinstance(tip, str) or not tip):
+        raise r.fail("tip", f"expected a URDF link name, got {tip!r}")
+    raw_fixed = r.get("fixed_joints", {})
+    if not isinstance(raw_fixed, Mapping):
+        raise r.fail("fixed_joints", "expected a table of joint name = value (rad or m)")
+    fixed = tuple((str(k), r.check_number(f"fixed_joints.{k}", v))
+                  for k, v in sorted(raw_fixed.items()))
+    raw_dirs = r.get("package_dirs", [])
+    if not isinstance(raw_dirs, list) or not all(isinstance(d, str) for d in raw_dirs):
+        raise r.fail("package_dirs", "expected a list of folder paths")
+    dirs = tuple(str((_folder(r.file) / d).resolve()) for d in raw_dirs)
+    q0_raw = r.get("q0", required=True)
+    if not isinstance(q0_raw, list) or not q0_raw:
+        raise r.fail("q0", "expected a list of joint angles (rad), one per moving joint")
+    q0 = tuple(parse_angle(v, r.key(f"q0[{i}]"), r.file) for i, v in enumerate(q0_raw))
+    n = len(q0)
+    dq0 = r.numbers("dq0", [0.0] * n, length=n)
+    hull = r.get("hull_vertices", SpatialRobotSpec.hull_vertices)
+    if isinstance(hull, bool) or not isinstance(hull, int) or hull < 8:
+        raise r.fail("hull_vertices", f"expected a whole number >= 8, got {hull!r}")
+    spec = SpatialRobotSpec(
+        q0=q0, dq0=dq0, model=model, urdf=urdf, srdf=srdf, tip=tip, fixed_joints=fixed,
+        package_dirs=dirs, gravity=r.number("gravity", SpatialRobotSpec.gravity, low=0.0),
+        gravity_compensation=r.boolean("gravity_compensation", False), hull_vertices=hull)
+    r.done()
+    return spec
+
+
+def _planar_robot(r: _Reader) -> RobotSpec:
     lengths = r.numbers("lengths", low=0.0, strict=True)
     n = len(lengths)
     masses = r.numbers("masses", length=n, low=0.0, strict=True)
@@ -330,14 +498,18 @@ def _robot(r: _Reader) -> RobotSpec:
     return spec
 
 
-def _trajectory(r: _Reader) -> TrajectorySpec:
+def _trajectory(r: _Reader, dim: int = 2) -> TrajectorySpec:
     spec = TrajectorySpec(
         kind=r.string("kind", "line", choices=("line",)),
-        start=_point(r, "start"), end=_point(r, "end"),
+        start=_point(r, "start", dim=dim), end=_point(r, "end", dim=dim),
         duration=r.number("duration", low=0.0, strict=True, required=True),
         profile=r.string("profile", "linear", choices=PROFILES),
         approach=r.number("approach", 0.0, low=0.0),
+        orientation=r.string("orientation", "free", choices=ORIENTATIONS),
     )
+    if spec.orientation == "hold" and dim != 3:
+        raise r.fail("orientation", "\"hold\" needs a spatial arm ([robot] model or urdf); "
+                     "a planar arm's task is its end-effector position")
     if "blend" in r.table:
         blend = r.number("blend", low=0.0)
         if spec.profile != "linear":
@@ -351,7 +523,9 @@ def _trajectory(r: _Reader) -> TrajectorySpec:
     return spec
 
 
-def _obstacle(r: _Reader, j: int) -> ObstacleSpec:
+def _obstacle(r: _Reader, j: int, dim: int = 2) -> ObstacleSpec:
+    if dim == 3:
+        return _polyhedron(r, j)
     raw = r.get("vertices", required=True)
     if not isinstance(raw, list) or not all(isinstance(v, list) for v in raw):
         raise r.fail("vertices", "expected a list of [x, y] points")
@@ -364,6 +538,41 @@ def _obstacle(r: _Reader, j: int) -> ObstacleSpec:
     spec = ObstacleSpec(name=r.string("name", f"obstacle{j}"),
                         vertices=tuple((float(x), float(y)) for x, y in verts),
                         velocity=_point(r, "velocity", [0.0, 0.0]))
+    r.done()
+    return spec
+
+
+def _polyhedron(r: _Reader, j: int) -> ObstacleSpec:
+    """A 3D obstacle: ``vertices`` (any points: their convex hull) or a box, ``centre`` and
+    ``size`` (its edge lengths along x, y, z)."""
+    if "vertices" in r.table and ("centre" in r.table or "size" in r.table):
+        raise r.fail("vertices", "give either vertices or a box (centre and size), not both")
+    if "vertices" in r.table:
+        raw = r.get("vertices")
+        if not isinstance(raw, list) or not all(isinstance(v, list) for v in raw):
+            raise r.fail("vertices", "expected a list of [x, y, z] points")
+        pts = np.array([_point(r, f"vertices[{i}]", v, dim=3) for i, v in enumerate(raw)])
+        try:
+            hull = convex_hull(pts, name="vertices")
+        except InputError as exc:
+            raise r.fail("vertices", str(exc).removeprefix("vertices: ")) from None
+        if hull.dim < 3:
+            raise r.fail("vertices", f"the points span only {hull.dim} dimension(s): an "
+                         "obstacle must be a solid (four points not in one plane at least)")
+        verts = np.asarray(hull.vertices)
+    elif "centre" in r.table or "size" in r.table:
+        centre = np.array(_point(r, "centre", r.get("centre", required=True), dim=3))
+        size = np.array(r.numbers("size", r.get("size", required=True), length=3, low=0.0,
+                                  strict=True))
+        corners = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5)
+                            for z in (-0.5, 0.5)])
+        verts = centre + corners * size
+    else:
+        raise r.fail("vertices", "missing (required): the obstacle's points, or a box's centre "
+                     "and size")
+    spec = ObstacleSpec(name=r.string("name", f"obstacle{j}"),
+                        vertices=tuple(tuple(float(c) for c in v) for v in verts),
+                        velocity=_point(r, "velocity", [0.0, 0.0, 0.0], dim=3))
     r.done()
     return spec
 
@@ -389,17 +598,23 @@ def _dataclass_table(r: _Reader, cls: type, **fixed: Any) -> Any:
     return cls(**fixed, **values)
 
 
-def _avoidance(r: _Reader) -> AvoidanceSpec:
+def _avoidance(r: _Reader, spatial: bool = False) -> AvoidanceSpec:
+    # A spatial scene sits in metres far from the origin, where the paper's J is not a
+    # distance (docs: J depends on the origin and the unit): its default is the L1 distance.
     spec = AvoidanceSpec(
         enabled=r.boolean("enabled", True),
-        metric=r.string("metric", "describing", choices=METRICS),
+        metric=r.string("metric", "l1" if spatial else "describing", choices=METRICS),
         j_min=r.number("j_min", AvoidanceSpec.j_min, low=0.0, strict=True),
         band=r.number("band", AvoidanceSpec.band, low=0.0, strict=True),
         law=r.string("law", AvoidanceSpec.law, choices=LAWS),
         margin=r.number("margin", AvoidanceSpec.margin, low=0.0, strict=True),
+        self_collision=r.boolean("self_collision", spatial),
     )
     if spec.margin >= 1.0:
         raise r.fail("margin", f"must be in (0, 1), got {spec.margin:g}")
+    if spec.self_collision and not spatial:
+        raise r.fail("self_collision", "only spatial arms avoid their own links (a planar "
+                     "arm's links move in one plane)")
     if spec.metric == "describing" and spec.j_min >= 2.0:
         raise r.fail("j_min", "the paper's J never exceeds 2: j_min must be < 2")
     if spec.band > 1.0:
@@ -408,8 +623,10 @@ def _avoidance(r: _Reader) -> AvoidanceSpec:
     return spec
 
 
-def _control(r: _Reader) -> ControlSpec:
+def _control(r: _Reader, spatial: bool = False) -> ControlSpec:
     spec = _dataclass_table(r, ControlSpec)
+    if spatial and "frequency" not in r.table:
+        spec = replace(spec, frequency=SPATIAL_FREQUENCY)
     for name in ("rate_hz", "frequency", "damping_ratio", "weight_ratio"):
         if getattr(spec, name) <= 0:
             raise r.fail(name, f"must be > 0, got {getattr(spec, name):g}")
@@ -425,38 +642,54 @@ def from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Problem:
     description = top.string("description", "")
     unit = top.string("length_unit", "m", choices=tuple(UNITS))
     robot = _robot(_Reader(top.get("robot", required=True), "robot", source))
-    trajectory = _trajectory(_Reader(top.get("trajectory", required=True), "trajectory", source))
+    dim, spatial = robot.dim, isinstance(robot, SpatialRobotSpec)
+    trajectory = _trajectory(_Reader(top.get("trajectory", required=True), "trajectory", source),
+                             dim)
     raw_obstacles = top.get("obstacles", [])
     if not isinstance(raw_obstacles, list):
         raise top.fail("obstacles", "expected an array of tables ([[obstacles]])")
-    obstacles = tuple(_obstacle(_Reader(o, f"obstacles[{j}]", source), j)
+    obstacles = tuple(_obstacle(_Reader(o, f"obstacles[{j}]", source), j, dim)
                       for j, o in enumerate(raw_obstacles))
     raw_avoidance = top.get("avoidance", {})
-    avoidance = _avoidance(_Reader(raw_avoidance, "avoidance", source))
-    if avoidance.enabled and not obstacles:
+    avoidance = _avoidance(_Reader(raw_avoidance, "avoidance", source), spatial)
+    if avoidance.enabled and not obstacles and not avoidance.self_collision:
         avoidance = replace(avoidance, enabled=False)
     if avoidance.enabled and "j_min" not in raw_avoidance:
-        raise ProblemFileError(source, "avoidance.j_min", _j_min_missing(avoidance.metric, unit,
-                                                                        robot.lengths))
-    control = _control(_Reader(top.get("control", {}), "control", source))
+        raise ProblemFileError(source, "avoidance.j_min", _j_min_missing(
+            avoidance.metric, unit, None if spatial else robot.lengths))
+    limits_r = _Reader(top.get("joint_limits", {}), "joint_limits", source)
+    if limits_r.table and not spatial:
+        raise top.fail("joint_limits", "only spatial arms have joint limits (a planar arm's "
+                       "joints turn freely)")
+    joint_limits = JointLimitSpec(
+        enabled=limits_r.boolean("enabled", spatial),
+        threshold=limits_r.number("threshold", JointLimitSpec.threshold, low=0.0, strict=True))
+    limits_r.done()
+    control = _control(_Reader(top.get("control", {}), "control", source), spatial)
     sim_r = _Reader(top.get("simulation", {}), "simulation", source)
     total = trajectory.approach + trajectory.duration
-    sim = SimulationSpec(duration=sim_r.number("duration", total, low=0.0, strict=True),
-                         substeps=_dataclass_table(sim_r, SimulationSpec, duration=0.0).substeps)
+    sim = _dataclass_table(sim_r, SimulationSpec,
+                           duration=sim_r.number("duration", total, low=0.0, strict=True))
     top.done()
     problem = Problem(name=name, description=description, length_unit=unit, robot=robot,
                       trajectory=trajectory, obstacles=obstacles, avoidance=avoidance,
-                      control=control, simulation=sim, source=source)
+                      control=control, simulation=sim, source=source, joint_limits=joint_limits)
     _check_scene(problem)
     return problem
 
 
-def _j_min_missing(metric: str, unit: str, lengths: tuple[float, ...]) -> str:
+def _j_min_missing(metric: str, unit: str, lengths: tuple[float, ...] | None) -> str:
     """Why a scene with obstacles must state its threshold, and a value that would make sense:
-    5% of the mean link length (the paper's J_min = 0.05 keeps about 5 mm with 100 mm links)."""
-    mean = sum(lengths) / len(lengths)
-    hint = float(f"{0.05 * mean:.1g}")
-    suggestion = f"j_min = {hint:g} ({unit}: 5% of the mean link length, {mean:g} {unit})"
+    5% of the mean link length (the paper's J_min = 0.05 keeps about 5 mm with 100 mm links);
+    for a spatial arm (``lengths`` None) 3 cm, the bundled Panda scenes' value."""
+    if lengths is None:
+        hint = 0.03 / UNITS[unit]
+        suggestion = (f"j_min = {hint:g} ({unit}: what the bundled Panda scenes keep; the "
+                      "bodies' convex sets stand off their meshes by up to ~2 cm more)")
+    else:
+        mean = sum(lengths) / len(lengths)
+        hint = float(f"{0.05 * mean:.1g}")
+        suggestion = f"j_min = {hint:g} ({unit}: 5% of the mean link length, {mean:g} {unit})"
     if metric == "describing":
         return ("missing; a scene with obstacles must state its threshold. With metric = "
                 "\"describing\" (the default) j_min is the paper's dimensionless J, whose "
@@ -468,13 +701,19 @@ def _j_min_missing(metric: str, unit: str, lengths: tuple[float, ...]) -> str:
 
 
 def _check_scene(problem: Problem) -> None:
-    """Reject scenes no controller can start: an arm inside an obstacle, a line out of reach."""
+    """Reject scenes no controller can start: an arm inside an obstacle, a line out of reach
+    (and, for a spatial arm, a start pose outside its joint limits)."""
     src, rb = problem.source, problem.robot
     try:
         arm = build_arm(problem)
     except InputError as exc:  # e.g. "inertias: link 4 has no inertia about its joint ..."
         key, _, what = str(exc).partition(": ")
         raise ProblemFileError(src, f"robot.{key}", what) from None
+    except ImportError as exc:  # a named robot without example-robot-data
+        raise ProblemFileError(src, "robot.model", str(exc)) from None
+    if isinstance(rb, SpatialRobotSpec):
+        _check_spatial_scene(problem, arm)
+        return
     links = [v / problem.scale for v in arm.link_vertices(np.asarray(rb.q0))]
     for j, obs in enumerate(problem.obstacles):
         for i, link in enumerate(links):
@@ -482,18 +721,7 @@ def _check_scene(problem: Problem) -> None:
                 raise ProblemFileError(src, f"obstacles[{j}].vertices",
                                        f"overlaps link {i + 1} of the arm (numbered from 1 "
                                        "at the base) at t = 0 (robot.q0)")
-    tr = problem.trajectory
-    gap = float(np.linalg.norm(arm.end_effector(np.asarray(rb.q0)) / problem.scale
-                               - np.asarray(tr.start)))
-    mean = sum(rb.lengths) / rb.n
-    if tr.approach == 0.0 and gap > START_GAP * mean:
-        x0 = arm.end_effector(np.asarray(rb.q0)) / problem.scale
-        raise ProblemFileError(src, "trajectory.start", (
-            f"{gap:.3g} {problem.length_unit} from where robot.q0 puts the end effector "
-            f"({x0[0]:.6g}, {x0[1]:.6g}): X_d(0) would jump there at t = 0 (a torque spike). "
-            "Set trajectory.approach (s) to move there first, or start the line at the end "
-            f"effector (allowed gap {START_GAP:.0%} of the mean link, "
-            f"{START_GAP * mean:.3g} {problem.length_unit})"))
+    _check_start_gap(problem, arm, sum(rb.lengths) / rb.n)
     reach = sum(rb.lengths)
     for key in ("start", "end"):
         point = np.asarray(getattr(problem.trajectory, key))
@@ -503,14 +731,90 @@ def _check_scene(problem: Problem) -> None:
                                    f"reach {reach:g} {problem.length_unit}")
 
 
-def build_arm(problem: Problem) -> PlanarArm:
-    """The plant's arm in SI units (lengths scaled by ``problem.scale``).
+def _check_start_gap(problem: Problem, arm: PlanarArm | SpatialArm, mean: float) -> None:
+    """With no approach, the line must start where q0 puts the end effector (``mean``: the
+    mean link length in the problem's unit)."""
+    tr, rb = problem.trajectory, problem.robot
+    x0 = arm.end_effector(np.asarray(rb.q0)) / problem.scale
+    gap = float(np.linalg.norm(x0 - np.asarray(tr.start)))
+    if tr.approach == 0.0 and gap > START_GAP * mean:
+        where = ", ".join(f"{c:.6g}" for c in x0)
+        raise ProblemFileError(problem.source, "trajectory.start", (
+            f"{gap:.3g} {problem.length_unit} from where robot.q0 puts the end effector "
+            f"({where}): X_d(0) would jump there at t = 0 (a torque spike). "
+            "Set trajectory.approach (s) to move there first, or start the line at the end "
+            f"effector (allowed gap {START_GAP:.0%} of the mean link, "
+            f"{START_GAP * mean:.3g} {problem.length_unit})"))
+
+
+def _check_spatial_scene(problem: Problem, arm: SpatialArm) -> None:
+    """A spatial arm's start: q0 has one angle per joint, inside the URDF's limits; no
+    obstacle overlaps a body's convex set (the controller's, which contains the collision
+    mesh) at t = 0; the line's ends lie within the chain's reach of its first joint."""
+    from planner.geometry import polyhedra_intersect
+
+    src, rb, unit = problem.source, problem.robot, problem.length_unit
+    if rb.n != arm.n:
+        raise ProblemFileError(src, "robot.q0", f"expected {arm.n} angles (joints "
+                               f"{', '.join(arm.joint_names)}), got {rb.n}")
+    q0 = np.asarray(rb.q0)
+    low, high = arm.limits.lower, arm.limits.upper
+    for i, name in enumerate(arm.joint_names):
+        if not low[i] <= q0[i] <= high[i]:
+            raise ProblemFileError(src, f"robot.q0[{i}]", f"{q0[i]:g} rad is outside joint "
+                                   f"{name}'s limits [{low[i]:g}, {high[i]:g}] rad")
+    bodies = arm.link_vertices(q0)
+    for j, obs in enumerate(problem.obstacles):
+        verts = obs.vertices_at(0.0) * problem.scale
+        for b, body in enumerate(bodies):
+            if polyhedra_intersect(body, verts):
+                raise ProblemFileError(src, f"obstacles[{j}]", f"overlaps body "
+                                       f"{arm.bodies[b]} of the arm at t = 0 (robot.q0; the "
+                                       "body's convex set, which contains its collision mesh)")
+    if problem.avoidance.self_collision:
+        for a, b in arm.self_collision_pairs:
+            if polyhedra_intersect(bodies[a], bodies[b]):
+                raise ProblemFileError(src, "robot.q0", f"bodies {arm.bodies[a]} and "
+                                       f"{arm.bodies[b]} overlap at q0 (their convex sets), "
+                                       "and avoidance.self_collision is on")
+    _check_start_gap(problem, arm, arm.reach / arm.n / problem.scale)
+    shoulder = arm.joint_positions(q0)[0]
+    for key in ("start", "end"):
+        point = np.asarray(getattr(problem.trajectory, key)) * problem.scale
+        gap = float(np.linalg.norm(point - shoulder))
+        if gap > arm.reach * (1 - 1e-9):
+            raise ProblemFileError(src, f"trajectory.{key}", (
+                f"out of reach: {gap / problem.scale:g} {unit} from the first joint "
+                f"({', '.join(f'{c / problem.scale:g}' for c in shoulder)}) but the chain "
+                f"reaches {arm.reach / problem.scale:g} {unit}"))
+
+
+def build_arm(problem: Problem) -> PlanarArm | SpatialArm:
+    """The plant's arm in SI units: a :class:`~planner.robots.PlanarArm` (lengths scaled by
+    ``problem.scale``) or a :class:`~planner.robots.SpatialArm` from the problem's URDF.
 
     Arms are immutable, so one is built per distinct robot and reused (building the CasADi
-    model takes tens of milliseconds, more than a short rollout).
+    model takes tens of milliseconds for a planar arm, 1-2 s for the Panda's hulls).
     """
+    if isinstance(problem.robot, SpatialRobotSpec):
+        return spatial_arm(problem.robot, problem.simulation.substeps)
     args, kwargs = _arm_arguments(problem)
     return cached_arm(*args, **kwargs)
+
+
+def spatial_arm(spec: SpatialRobotSpec, substeps: int = 1) -> SpatialArm:
+    """The :class:`~planner.robots.SpatialArm` of a spec, built once per process."""
+    if spec.model is not None:
+        return named_arm(spec.model, tip=spec.tip, gravity=spec.gravity,
+                         hull_vertices=spec.hull_vertices, rk4_substeps=substeps)
+    return _urdf_arm(spec.urdf, spec.tip, spec.srdf, spec.fixed_joints, spec.package_dirs,
+                     spec.gravity, spec.hull_vertices, substeps)
+
+
+@functools.lru_cache(maxsize=16)
+def _urdf_arm(urdf, tip, srdf, fixed, dirs, gravity, hull_vertices, substeps) -> SpatialArm:
+    return SpatialArm(urdf, tip=tip, srdf=srdf, fixed_joints=dict(fixed), gravity=gravity,
+                      hull_vertices=hull_vertices, rk4_substeps=substeps, package_dirs=dirs)
 
 
 def _arm_arguments(problem: Problem) -> tuple[tuple, dict]:
@@ -536,12 +840,25 @@ def bundled_dir() -> Path:
     return Path.cwd() / "problems"
 
 
-def bundled_problems() -> dict[str, Path]:
-    """Bundled problem names (file stem with '_' as '-') and their paths."""
+def bundled_problems(spatial: bool | None = None) -> dict[str, Path]:
+    """Bundled problem names (file stem with '_' as '-') and their paths; ``spatial`` True or
+    False keeps only the spatial (a ``[robot]`` with ``model`` or ``urdf``) or the planar ones
+    (read from the files' ``[robot]`` tables, without loading them)."""
     folder = bundled_dir()
     if not folder.is_dir():
         return {}
-    return {p.stem.replace("_", "-"): p for p in sorted(folder.glob("*.toml"))}
+    found = {p.stem.replace("_", "-"): p for p in sorted(folder.glob("*.toml"))}
+    if spatial is None:
+        return found
+    return {name: path for name, path in found.items() if _spatial_file(path) == spatial}
+
+
+def _spatial_file(path: Path) -> bool:
+    try:
+        robot = tomllib.loads(path.read_text(encoding="utf-8")).get("robot", {})
+    except (OSError, tomllib.TOMLDecodeError):
+        return False
+    return isinstance(robot, Mapping) and ("model" in robot or "urdf" in robot)
 
 
 def resolve(path_or_name: str | Path) -> Path:

@@ -18,7 +18,7 @@ import functools
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -26,9 +26,10 @@ from numpy.typing import NDArray
 
 from planner._casadi import Buffered
 from planner._io import atomic_write
-from planner.control import ConfigurationController, Gains, LinePath
+from planner.control import ConfigurationController, Gains, LinePath, TaskSpace
 from planner.errors import InputError
 from planner.geometry import planar_clearance
+from planner.plant import plant_step
 from planner.problem import Problem, build_arm
 from planner.robots import PlanarArm
 
@@ -39,11 +40,19 @@ FloatArray = NDArray[np.float64]
 
 
 @functools.lru_cache(maxsize=16)
+def plant_function(problem: Problem):
+    """The problem's plant step (:func:`planner.plant.plant_step`), built once per problem."""
+    arm = build_arm(problem)
+    comp = problem.spatial and problem.robot.gravity_compensation
+    return plant_step(arm, gravity_compensation=comp)
+
+
+@functools.lru_cache(maxsize=16)
 def _functions(problem: Problem, engine: str):
     """The CasADi Functions of a problem's loop, built once per problem and engine (they hold
     no state): (kinematics, law) for the controller and, unless the engine is "plain" or the
     problem cannot be fused, (lp_data, closed_loop) for the fused step."""
-    from planner.step import FusedStep, library_key, load_library
+    from planner.step import FusedStep, function_names, library_key, load_library
 
     arm = build_arm(problem)
     ctl = build_controller(problem, arm, functions=None)
@@ -55,29 +64,48 @@ def _functions(problem: Problem, engine: str):
     compiled, block = engine in ("compiled", "horizon"), HORIZON_BLOCK if engine == "horizon" \
         else 0
     key = library_key(repr(problem), f"block={block}") if compiled else None
-    names = ("lp_data", "closed_loop", "warm_loop", "horizon")[: 4 if block else 3]
+    names = function_names(arm, block)
     fused = load_library(key, names) if key is not None and fusable else None
     if fused is None:  # built (and, compiled, cached on disk for the next process)
-        fused = FusedStep(arm, ctl, compiled=compiled, block=block, library_key=key).functions
+        fused = FusedStep(arm, ctl, compiled=compiled, block=block, library_key=key,
+                          plant_function=plant_function(problem)).functions
     return law, tuple(fused)
 
 
 def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = None,
                      functions=None) -> ConfigurationController:
-    """The configuration controller of a problem (gains resolved for its arm)."""
+    """The configuration controller of a problem (gains resolved for its arm).
+
+    A spatial arm's gains scale with the mass its joints move (``arm.masses``, the URDF's
+    links) and its reach; it also gets the posture hold (``control.posture``) at q0, its
+    joint-limit channels (``joint_limits``, kept also with avoidance off: they are the arm's,
+    not the scene's) and, with ``trajectory.orientation = "hold"``, the 6-D task that keeps
+    q0's hand orientation.
+    """
     s = problem.scale
     tr = problem.trajectory
-    x0 = arm.end_effector(np.asarray(problem.robot.q0))
+    q0 = np.asarray(problem.robot.q0, dtype=float)
+    x0 = arm.end_effector(q0)
     path = LinePath(np.asarray(tr.start) * s, np.asarray(tr.end) * s, tr.duration, tr.profile,
                     tr.approach, x0, blend=tr.resolved_blend(problem.control.frequency))
-    gains = Gains.for_arm(float(np.sum(problem.robot.masses)), arm.reach, problem.control,
+    spatial = problem.spatial
+    masses = arm.masses if spatial else problem.robot.masses
+    gains = Gains.for_arm(float(np.sum(masses)), arm.reach,
+                          problem.control if spatial else replace(problem.control, posture=0.0),
                           arm.n)
+    task = TaskSpace()
+    if spatial and tr.orientation == "hold":
+        task = TaskSpace(arm.end_effector_rotation(q0), arm.reach / arm.n)
     av = problem.avoidance
     return ConfigurationController(
         arm, path, gains,
         obstacles=[(np.asarray(o.vertices), np.asarray(o.velocity)) for o in problem.obstacles],
         metric=av.metric, j_min=av.j_min, band=av.band, law=av.law, margin=av.margin,
         avoid=av.enabled if avoid is None else avoid, scale=s, functions=functions,
+        task_space=task, posture=q0 if spatial else None,
+        self_collision=spatial and av.self_collision,
+        joint_limits=((arm.limits.lower, arm.limits.upper, problem.joint_limits.threshold)
+                      if spatial and problem.joint_limits.enabled else None),
     )
 
 
@@ -119,6 +147,18 @@ class Summary:
     gave_way_from: float | None = None  # s, the first such sample
     min_ratio: float = math.inf  # min J / J_min
     floor: float = 0.0  # the law's stated floor of min J (0: the paper's law states none)
+    settle: float = 0.2  # s: tracking errors count from here
+    # Spatial arms (the mesh check, planner.verdict): inf / 0 / None for a planar arm.
+    min_self_clearance: float = math.inf  # length_unit, between the arm's own bodies
+    min_joint_margin: float = math.inf  # rad to the nearest joint limit (< 0: left it)
+    left_limits: bool = False
+    saturated: int = 0  # samples with at least one torque clipped at its effort limit
+
+    @property
+    def failed(self) -> bool:
+        """A collision (with an obstacle or, spatial, itself) or a joint outside its limits:
+        what ``--fail-on-collision`` exits 3 on."""
+        return self.collided or self.left_limits
 
 
 @dataclass(frozen=True)
@@ -138,6 +178,16 @@ class Trajectory:
     ``wall_time`` is the whole :func:`rollout` call (s), ``setup_time`` the part of it before
     the first sample (building arm, controller and the engine's Functions: cached per problem
     and process, so mostly a first run's cost), ``engine`` the engine that ran.
+
+    Spatial arms: ``x``, ``x_d`` have three columns; ``clearance`` is measured on the URDF's
+    collision meshes (:mod:`planner.verdict`, coal, certified; never the controller's convex
+    sets), ``self_clearance`` between the arm's own bodies, ``joint_margin`` the distance
+    (rad) of the nearest joint to its nearest limit, ``saturated`` how many joints' torque
+    the plant clipped at the URDF's effort limit (``tau`` is the command);
+    ``clearance_pairs`` / ``self_pairs`` name the pair attaining each sample's minimum.
+    The mesh check measures every ``simulation.check_stride``-th sample and every other one
+    it cannot prove farther than the run's minimum (``measured``); elsewhere the two
+    clearance columns hold its certified lower bound (below the true distance).
     """
 
     problem: Problem
@@ -156,12 +206,24 @@ class Trajectory:
     setup_time: float = 0.0
     engine: str = "plain"
     link_vertices: FloatArray = field(default_factory=lambda: np.zeros(0), repr=False)
+    self_clearance: FloatArray = field(default_factory=lambda: np.zeros(0))
+    joint_margin: FloatArray = field(default_factory=lambda: np.zeros(0))
+    saturated: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    measured: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=bool),
+                                        repr=False)
+    clearance_pairs: tuple[tuple[str, str], ...] = field(default=(), repr=False)
+    self_pairs: tuple[tuple[str, str], ...] = field(default=(), repr=False)
     pair_clearance: FloatArray = field(default_factory=lambda: np.zeros((0, 0, 0)), repr=False)
+    spatial_contacts: tuple[Contact, ...] = field(default=(), repr=False)
     yielding: FloatArray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def n(self) -> int:
         return self.q.shape[1]
+
+    @property
+    def spatial(self) -> bool:
+        return self.problem.spatial
 
     @property
     def ok(self) -> bool:
@@ -174,12 +236,22 @@ class Trajectory:
 
     @property
     def collided(self) -> bool:
-        """True when some link touched an obstacle (geometric clearance <= 0)."""
-        return bool(np.any(self.clearance <= 0.0))
+        """True when some link touched an obstacle (geometric clearance <= 0), or, spatial,
+        two of the arm's bodies touched."""
+        own = self.self_clearance
+        return bool(np.any(self.clearance <= 0.0) or (own.size and np.any(own <= 0.0)))
+
+    @property
+    def left_limits(self) -> bool:
+        """True when a joint left its URDF position range (spatial arms)."""
+        return bool(self.joint_margin.size and np.any(self.joint_margin < 0.0))
 
     def contacts(self) -> tuple[Contact, ...]:
         """Every link-obstacle pair that touched (geometric clearance <= 0), ordered by the
-        time of its first contact."""
+        time of its first contact; a spatial arm's also its self contacts (``obstacle`` the
+        other body's link, ``obstacle_index`` -1), from the mesh check."""
+        if self.spatial:
+            return self.spatial_contacts
         if self.pair_clearance.size == 0 or self.t.size < 1:
             return ()
         dt = float(self.t[1] - self.t[0]) if self.t.size > 1 else 0.0
@@ -192,17 +264,40 @@ class Trajectory:
                                last=float(self.t[hits[-1]]), duration=hits.size * dt))
         return tuple(sorted(out, key=lambda c: (c.first, c.link, c.obstacle_index)))
 
-    def summary(self, settle: float = 0.2) -> Summary:
+    def summary(self, settle: float | None = None) -> Summary:
+        """The run's numbers; tracking errors count from ``settle`` s (default 0.2 s, a
+        spatial arm's the end of the approach move if that is later)."""
+        if settle is None:
+            settle = 0.2
+            if self.spatial:
+                settle = max(settle, self.problem.trajectory.approach)
         err = self.error
         late = err[self.t >= settle] if np.any(self.t >= settle) else err
-        hits = np.flatnonzero(self.clearance <= 0.0)
+        own = self.self_clearance if self.self_clearance.size else np.full(self.t.shape,
+                                                                          math.inf)
+        touching = (self.clearance <= 0.0) | (own <= 0.0)
+        hits = np.flatnonzero(touching)
+        spatial = {}
+        clearance = self.clearance
+        if self.spatial:
+            # The least measured distances (exact where below planner.verdict.NEAR; the
+            # skipped samples hold certified lower bounds, not distances).
+            seen = self.measured if self.measured.size else np.ones(self.t.shape, dtype=bool)
+            clearance, own = self.clearance[seen], own[seen]
+            spatial = dict(
+                min_self_clearance=float(np.min(own)) if own.size else math.inf,
+                min_joint_margin=float(np.min(self.joint_margin)) if self.joint_margin.size
+                else math.inf,
+                left_limits=self.left_limits,
+                saturated=int(np.count_nonzero(self.saturated)))
         av = self.problem.avoidance
         on = av.enabled and bool(self.problem.obstacles)
         gave = np.flatnonzero(self.yielding > 0.0) if self.yielding.size else np.zeros(0, int)
         dt = float(self.t[1] - self.t[0]) if self.t.size > 1 else 0.0
         return Summary(
+            settle=settle, **spatial,
             min_j=float(np.min(self.J)) if self.J.size else math.inf,
-            min_clearance=float(np.min(self.clearance)) if self.clearance.size else math.inf,
+            min_clearance=float(np.min(clearance)) if clearance.size else math.inf,
             collided=self.collided,
             first_contact=float(self.t[hits[0]]) if hits.size else None,
             rms_error=float(np.sqrt(np.mean(late**2))) if late.size else 0.0,
@@ -217,11 +312,19 @@ class Trajectory:
 
     def columns(self) -> list[str]:
         n = self.n
-        return (["t"] + [f"q{i + 1}" for i in range(n)] + [f"dq{i + 1}" for i in range(n)]
-                + [f"tau{i + 1}" for i in range(n)]
-                + ["x", "y", "x_d", "y_d", "J", "clearance", "yielding", "active"])
+        head = (["t"] + [f"q{i + 1}" for i in range(n)] + [f"dq{i + 1}" for i in range(n)]
+                + [f"tau{i + 1}" for i in range(n)])
+        if self.spatial:
+            return head + ["x", "y", "z", "x_d", "y_d", "z_d", "J", "clearance",
+                           "self_clearance", "joint_margin", "saturated", "yielding", "active"]
+        return head + ["x", "y", "x_d", "y_d", "J", "clearance", "yielding", "active"]
 
     def rows(self) -> FloatArray:
+        if self.spatial:
+            return np.column_stack([self.t, self.q, self.dq, self.tau, self.x, self.x_d,
+                                    self.J, self.clearance, self.self_clearance,
+                                    self.joint_margin, self.saturated, self.yielding,
+                                    self.active])
         return np.column_stack([self.t, self.q, self.dq, self.tau, self.x, self.x_d, self.J,
                                 self.clearance, self.yielding, self.active])
 
@@ -248,9 +351,13 @@ def csv_header(traj: Trajectory) -> list[str]:
     j_min = f"{av.j_min:g}" + ("" if av.metric == "describing" else f" {unit}")
     units = ["t s"] + [f"{c}{i + 1} {u}" for c, u in (("q", "rad"), ("dq", "rad/s"),
                                                      ("tau", "N m")) for i in range(traj.n)]
-    units += [f"{c} {unit}" for c in ("x", "y", "x_d", "y_d")]
+    axes = ("x", "y", "z")[: p.dim]
+    units += [f"{c} {unit}" for c in (*axes, *(f"{a}_d" for a in axes))]
     j_unit = "dimensionless" if av.metric == "describing" else unit
-    units += [f"J {j_unit}", f"clearance {unit}", "active count"]
+    units += [f"J {j_unit}", f"clearance {unit}"]
+    if p.spatial:
+        units += [f"self_clearance {unit}", "joint_margin rad", "saturated count"]
+    units += ["yielding fraction", "active count"]
     lines = {
         "planner trajectory": f"planner {__version__}; read with {CSV_READ}",
         "problem": p.name,
@@ -259,6 +366,14 @@ def csv_header(traj: Trajectory) -> list[str]:
         "length_unit": unit,
         "avoidance": (f"on, metric {av.metric} ({measure}), j_min {j_min}" if av.enabled
                       else "off"),
+        **({"robot": (f"{p.robot.label}, {p.robot.n} joints, gravity {p.robot.gravity:g} "
+                      "m/s^2 along -z" + (", compensated by the plant"
+                                          if p.robot.gravity_compensation else "")),
+            "clearance": ("measured on the URDF's collision meshes (coal, certified), "
+                          "obstacles and the arm's own bodies, every "
+                          f"{p.simulation.check_stride}th sample and wherever it could be "
+                          "below the run's minimum; elsewhere a certified lower bound")}
+           if p.spatial else {}),
         "engine": traj.engine,
         "status": traj.status + (f": {traj.message}" if traj.message else ""),
         "units": ", ".join(units),
@@ -302,10 +417,11 @@ def write_csv(traj: Trajectory, path: str | Path) -> Path:
 
 
 class _Plant:
-    """x_{k+1} = step(x_k, tau_k, dt), the arm's CasADi RK4 step on preallocated buffers."""
+    """x_{k+1} = plant_step(x_k, tau_k, dt) (:mod:`planner.plant`: the arm's RK4 step on the
+    applied torque), on preallocated buffers."""
 
-    def __init__(self, arm: PlanarArm, dt: float) -> None:
-        self._f = Buffered(arm.functions.step)
+    def __init__(self, arm: PlanarArm, dt: float, function=None) -> None:
+        self._f = Buffered(function if function is not None else plant_step(arm))
         self._f.args[2][...] = dt
         self.n = arm.n
 
@@ -357,14 +473,17 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
     dt = 1.0 / problem.control.rate_hz
     total = round(problem.simulation.duration / dt)
     n = arm.n
-    plant = _Plant(arm, dt)
+    bodies, dim = len(arm.bodies), arm.dim
+    plant = _Plant(arm, dt, plant_function(problem))
     fused = None
     if fused_functions is not None:
         from planner.step import FusedStep
 
         fused = FusedStep(arm, controller, functions=fused_functions)
     x = np.concatenate([problem.robot.q0, problem.robot.dq0]).astype(float)
-    rec = _Recorder(total + 1, n, arm.vertices_per_link)
+    # A spatial rollout is judged on q (planner.verdict): its vertex sets are not recorded.
+    keep = 0 if problem.spatial else arm.vertices_per_link
+    rec = _Recorder(total + 1, n, keep, bodies, dim)
     status, message = "completed", ""
     ran = "plain" if fused is None else engine if engine != "auto" else "fused"
     rec.setup(ran, time.perf_counter() - start_wall)
@@ -379,7 +498,7 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                 count, outs = fused.run_block(x, k, dt, controller.state)
                 count = min(count, total + 1 - k)
                 if count:
-                    x, k = _record_block(rec, outs, x, count, k, dt, s, n, controller)
+                    x, k = _record_block(rec, outs, x, count, k, dt, s, bodies, controller)
                     if progress is not None:
                         progress(k, total + 1)
                     if k > total:
@@ -398,14 +517,14 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                 x_next, state_next, tau, desired, active, values, _, ee, verts, yld = out
                 yld = float(yld[()]) if np.ndim(yld) == 0 else float(np.ravel(yld)[0])
                 controller.state = state_next.copy()
-                j_min, vertices = float(values.min()), verts.reshape(n, -1, 2)
+                j_min, vertices = float(values.min()), verts.reshape(bodies, -1, dim)
             else:  # the plain path; also redoes a fused sample whose certificate failed
                 step = controller.step(t, x[:n], x[n:], dt)
                 tau, desired, active, ee = step.torque, step.desired, step.active, \
                     step.kinematics.end_effector
                 yld = step.yielding
-                vertices = step.kinematics.vertices
-                j_min = float(np.min(step.clearance.values)) if step.clearance is not None \
+                vertices = step.kinematics.vertices[:, :keep]
+                j_min = float(np.min(step.clearance.flat()[0])) if step.clearance is not None \
                     else math.inf
                 x_next = plant(x, tau) if k < total else x
             if not np.all(np.isfinite(tau)):
@@ -424,14 +543,15 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
     return rec.trajectory(problem, status, message, start_wall)
 
 
-def _record_block(rec, outs, x, count, k, dt, s, n, controller):
+def _record_block(rec, outs, x, count, k, dt, s, bodies, controller):
     """Record ``count`` accepted samples of a horizon call; returns (state, next sample)."""
     x_next, state_next, tau, desired, active, values, _, ee, verts, yld = outs
     states = np.vstack([x[None], x_next[: count - 1]])
+    dim = rec.dim
     rec.add_block(np.arange(k, k + count) * dt, states, tau[:count], ee[:count] / s,
                   desired[:count] / s, values[:count].min(axis=1), active[:count],
-                  verts.reshape(-1, n, verts.shape[0] // (n * x_next.shape[0]), 2)[:count] / s,
-                  np.reshape(yld, (-1,))[:count])
+                  verts.reshape(x_next.shape[0], bodies, rec.vertices.shape[2], dim)[:count]
+                  / s, np.reshape(yld, (-1,))[:count])
     controller.state = state_next[count - 1].copy()
     return x_next[count - 1].copy(), k + count
 
@@ -439,17 +559,18 @@ def _record_block(rec, outs, x, count, k, dt, s, n, controller):
 class _Recorder:
     """Preallocated rows of a rollout."""
 
-    def __init__(self, rows: int, n: int, v: int) -> None:
-        self.count, self.n = 0, n
+    def __init__(self, rows: int, n: int, v: int, bodies: int | None = None, dim: int = 2
+                 ) -> None:
+        self.count, self.n, self.dim = 0, n, dim
         self.engine, self.setup_time = "plain", 0.0
         self.t = np.zeros(rows)
         self.x = np.zeros((rows, 2 * n))
         self.tau = np.zeros((rows, n))
-        self.ee = np.zeros((rows, 2))
-        self.xd = np.zeros((rows, 2))
+        self.ee = np.zeros((rows, dim))
+        self.xd = np.zeros((rows, dim))
         self.j = np.zeros(rows)
         self.active = np.zeros(rows, dtype=np.int64)
-        self.vertices = np.zeros((rows, n, v, 2))
+        self.vertices = np.zeros((rows, n if bodies is None else bodies, v, dim))
         self.yielding = np.zeros(rows)
 
     def add(self, t, x, tau, ee, xd, j, active, vertices, yielding) -> None:
@@ -479,17 +600,51 @@ class _Recorder:
         k, n = self.count, self.n
         t = self.t[:k].copy()
         verts = self.vertices[:k].copy()
-        pairs = pair_clearance(problem, t, verts)
-        clearance = pairs.min(axis=(1, 2)) if pairs.size else np.full(t.shape, math.inf)
+        q, tau = self.x[:k, :n].copy(), self.tau[:k].copy()
+        extra: dict = {}
+        if problem.spatial:
+            extra = _spatial_record(problem, t, q, tau)
+            clearance = extra.pop("clearance")
+        else:
+            pairs = pair_clearance(problem, t, verts)
+            clearance = pairs.min(axis=(1, 2)) if pairs.size else np.full(t.shape, math.inf)
+            extra["pair_clearance"] = pairs
         return Trajectory(
-            problem=problem, t=t, q=self.x[:k, :n].copy(), dq=self.x[:k, n:].copy(),
-            tau=self.tau[:k].copy(), x=self.ee[:k].copy(), x_d=self.xd[:k].copy(),
+            problem=problem, t=t, q=q, dq=self.x[:k, n:].copy(),
+            tau=tau, x=self.ee[:k].copy(), x_d=self.xd[:k].copy(),
             J=self.j[:k].copy(), clearance=clearance, active=self.active[:k].copy(),
             status=status, message=message, wall_time=time.perf_counter() - start_wall,
             setup_time=self.setup_time, engine=self.engine, link_vertices=verts,
-            pair_clearance=pairs,
-            yielding=self.yielding[:k].copy(),
+            yielding=self.yielding[:k].copy(), **extra,
         )
+
+
+def _spatial_record(problem: Problem, t: FloatArray, q: FloatArray, tau: FloatArray) -> dict:
+    """The verdict columns of a spatial rollout (:mod:`planner.verdict`): mesh clearances in
+    the problem's unit, joint-limit margins, saturation counts."""
+    from planner.plant import saturated_joints
+    from planner.verdict import spatial_verdict
+
+    arm = build_arm(problem)
+    s = problem.scale
+    obstacles = [(np.asarray(o.vertices)[None] + t[:, None, None] * np.asarray(o.velocity)) * s
+                 for o in problem.obstacles]
+    verdict = spatial_verdict(problem.robot, arm, q, obstacles,
+                              [o.name for o in problem.obstacles],
+                              self_collision=True, stride=problem.simulation.check_stride)
+    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
+    contacts = tuple(Contact(link=arm.bodies.index(body) + 1, obstacle=other,
+                             obstacle_index=index, first=float(t[hits[0]]),
+                             last=float(t[hits[-1]]), duration=hits.size * dt)
+                     for body, other, index, hits in verdict.contacts)
+    return dict(clearance=verdict.clearance / s, self_clearance=verdict.self_clearance / s,
+                spatial_contacts=contacts,
+                joint_margin=verdict.joint_margin,
+                saturated=saturated_joints(arm, q, tau,
+                                           gravity_compensation=problem.robot.
+                                           gravity_compensation),
+                clearance_pairs=verdict.pair, self_pairs=verdict.self_pair,
+                measured=verdict.measured)
 
 
 def geometric_clearance(problem: Problem, t: FloatArray, link_vertices: FloatArray

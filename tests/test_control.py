@@ -33,10 +33,12 @@ class KinematicsOnly:
 
     def __init__(self, arm):
         self.n, self.vertices_per_link, self.reach = arm.n, arm.vertices_per_link, arm.reach
+        self.dim, self.bodies, self.body_joints = arm.dim, arm.bodies, arm.body_joints
+        self.self_collision_pairs = arm.self_collision_pairs
         f = arm.functions
-        self.functions = type("F", (), {"joint_positions": f.joint_positions,
-                                        "jacobian": f.jacobian,
-                                        "link_vertices": f.link_vertices})()
+        self.functions = type("F", (), {name: getattr(f, name) for name in (
+            "joint_positions", "joint_axes", "jacobian", "link_vertices", "angular_jacobian",
+            "end_effector_rotation", "link_point_jacobians")})()
 
 
 def test_controller_never_reads_the_dynamic_model():
@@ -317,7 +319,7 @@ def test_relief_takes_out_only_the_tasks_push_towards_the_obstacle():
     sym = law_inputs(ctl, q, np.zeros(4))
     import casadi as ca
 
-    from planner.control import LawSymbols
+    from planner.control import LawSymbols, PairSpec
 
     args = {k: ca.DM(np.atleast_1d(v)) for k, v in sym.items()}
     s = LawSymbols(args["q"], args["qd"], args["t"], args["dt"],
@@ -325,14 +327,12 @@ def test_relief_takes_out_only_the_tasks_push_towards_the_obstacle():
                    ca.DM(sym["points"]), ca.DM(sym["directions"]), args["located"],
                    args["slopes"])
     inward, outward = -row, row + np.array([0.0, -0.2, 0.1, 0.05])  # a_p . outward > 0
-    links, vel = [0, 1, 2, 3], [np.zeros(2)] * 4
+    pairs = [PairSpec(i, i, 0, (0.0, 0.0), (0.0, 0.0)) for i in range(4)]
     held = [0.0] * 4
-    relieved = np.array(ctl.policy.relieve(s, ca.DM(inward), links, vel,
-                                           planar_point_jacobian, held)[0]).ravel()
+    relieved = np.array(ctl.policy.relieve(s, ca.DM(inward), pairs, held)[0]).ravel()
     # no push inwards left, up to the damping lambda^2 / |a|^2 (1e-4 here) of the division
     assert abs(row @ relieved) < 1e-3 * np.linalg.norm(row) ** 2
-    kept = np.array(ctl.policy.relieve(s, ca.DM(outward), links, vel,
-                                       planar_point_jacobian, held)[0]).ravel()
+    kept = np.array(ctl.policy.relieve(s, ca.DM(outward), pairs, held)[0]).ravel()
     assert np.allclose(kept, outward)  # pushing away: untouched
 
 
