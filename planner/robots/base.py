@@ -18,6 +18,7 @@ from planner.errors import InputError
 
 __all__ = [
     "ArmFunctions",
+    "ArmMethods",
     "JointLimits",
     "ModelBuffer",
     "orientation_error",
@@ -151,6 +152,107 @@ def point_jacobian(joints, axes, joint: int, x):
             cols.append(ca.vertcat(a[1] * r[2] - a[2] * r[1], a[2] * r[0] - a[0] * r[2],
                                    a[0] * r[1] - a[1] * r[0]))
     return ca.horzcat(*cols)
+
+
+class ArmMethods:
+    """The NumPy methods every arm shares, read from its :class:`ArmFunctions` (``_functions``)
+    with ``n`` joints (``_n``): the dynamics of eq. 4, the Cartesian quantities of eq. 7-8 and
+    the RK4 plant. d below is the workspace's dimension (2 planar, 3 spatial); lengths in m,
+    angles in rad, torques in N m. Inputs are checked (shape, finiteness) and a bad one is an
+    :class:`~planner.errors.InputError` naming the argument."""
+
+    _functions: ArmFunctions
+    _n: int
+
+    def _q(self, q: ArrayLike) -> FloatArray:
+        return _vector("q", q, self._n)
+
+    def _qd(self, qd: ArrayLike) -> FloatArray:
+        return _vector("qd", qd, self._n)
+
+    def joint_positions(self, q: ArrayLike) -> FloatArray:
+        """Base (planar) or joint origins on their axes (spatial), the joints and the end
+        effector in the world frame (m), shape (n+1, d); the last row is the end effector."""
+        return _matrix(self._functions.joint_positions(self._q(q))).T.copy()
+
+    def joint_axes(self, q: ArrayLike) -> FloatArray:
+        """The joints' unit rotation axes, world frame: shape (n, 3) spatial; a planar arm's
+        are e_z, given as their e_z components, shape (n, 1) of ones."""
+        return _matrix(self._functions.joint_axes(self._q(q))).T.copy()
+
+    def end_effector(self, q: ArrayLike) -> FloatArray:
+        """End effector position X (m), world frame, shape (d,) (eq. 31 for the planar arm)."""
+        return _column(self._functions.end_effector(self._q(q)))
+
+    def end_effector_rotation(self, q: ArrayLike) -> FloatArray:
+        """The end-effector frame's rotation (world from frame), shape (d, d); planar: by the
+        last link's absolute angle q_1 + ... + q_n."""
+        return _matrix(self._functions.end_effector_rotation(self._q(q)))
+
+    def jacobian(self, q: ArrayLike) -> FloatArray:
+        """End effector Jacobian Je = dX/dq (m/rad), world-aligned, shape (d, n), eq. 2."""
+        return _matrix(self._functions.jacobian(self._q(q)))
+
+    def angular_jacobian(self, q: ArrayLike) -> FloatArray:
+        """The end-effector frame's angular-velocity Jacobian Jw (rad/s per rad/s, world
+        frame): shape (3, n) spatial, (1, n) of ones planar."""
+        return _matrix(self._functions.angular_jacobian(self._q(q)))
+
+    def jacobian_dot_qd(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
+        """(dJe/dt) qd (m/s^2), shape (d,), the velocity term of eq. 3."""
+        return _column(self._functions.jacobian_dot_qd(self._q(q), self._qd(qd)))
+
+    def mass_matrix(self, q: ArrayLike) -> FloatArray:
+        """Joint-space inertia matrix H(q) (kg m^2), shape (n, n), eq. 4."""
+        return _matrix(self._functions.mass_matrix(self._q(q)))
+
+    def coriolis(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
+        """Centrifugal and Coriolis torques l(q, qd) (N m), shape (n,), eq. 4."""
+        return _column(self._functions.coriolis(self._q(q), self._qd(qd)))
+
+    def gravity_torque(self, q: ArrayLike) -> FloatArray:
+        """Gravity torques g(q) (N m), shape (n,), eq. 4."""
+        return _column(self._functions.gravity_torque(self._q(q)))
+
+    def bias(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
+        """l(q, qd) + g(q) (N m), shape (n,), eq. 4."""
+        return _column(self._functions.bias(self._q(q), self._qd(qd)))
+
+    def forward_dynamics(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike) -> FloatArray:
+        """Joint accelerations qdd = H^-1 (tau - l - g) (rad/s^2), shape (n,), from eq. 4."""
+        tau_ = _vector("tau", tau, self._n)
+        return _column(self._functions.forward_dynamics(self._q(q), self._qd(qd), tau_))
+
+    def cartesian_inertia(self, q: ArrayLike) -> FloatArray:
+        """Hx = (Je H^-1 Je^T)^-1 (kg), shape (d, d), eq. 7.
+
+        Defined only where Je has full row rank (away from singular configurations).
+        """
+        return _matrix(self._functions.cartesian_inertia(self._q(q)))
+
+    def cartesian_bias(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
+        """Vx (N), shape (d,), eq. 8; defined where :meth:`cartesian_inertia` is."""
+        return _column(self._functions.cartesian_bias(self._q(q), self._qd(qd)))
+
+    def energy(self, q: ArrayLike, qd: ArrayLike) -> tuple[float, float]:
+        """(kinetic, potential) energy (J); the potential is m g h summed over the links, h
+        the height against gravity (y planar, from the base; z spatial, from z = 0)."""
+        kinetic, potential = self._functions.energy(self._q(q), self._qd(qd))
+        return float(kinetic), float(potential)
+
+    def step(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike, dt: float
+             ) -> tuple[FloatArray, FloatArray]:
+        """Integrate eq. 4 over ``dt`` s with RK4 (``rk4_substeps`` substeps), tau held constant.
+
+        Returns (q_next [rad], qd_next [rad/s]), each shape (n,).
+        """
+        state = np.concatenate([self._q(q), self._qd(qd)])
+        tau_ = _vector("tau", tau, self._n)
+        dt_ = _scalar("dt", dt)
+        if dt_ <= 0:
+            raise InputError(f"dt: must be positive, got {dt_}")
+        x_next = _column(self._functions.step(state, tau_, dt_))
+        return x_next[: self._n].copy(), x_next[self._n :].copy()
 
 
 class ModelBuffer:

@@ -28,11 +28,11 @@ import numpy as np
 from planner.errors import InputError
 from planner.robots.base import (
     ArmFunctions,
+    ArmMethods,
     ArrayLike,
     FloatArray,
     JointLimits,
     ModelBuffer,
-    _column,
     _frozen,
     _function,
     _matrix,
@@ -48,7 +48,7 @@ from planner.robots.base import (
 __all__ = ["PlanarArm", "cached_arm"]
 
 
-class PlanarArm:
+class PlanarArm(ArmMethods):
     """An n-link planar arm with revolute joints, its base at the world origin.
 
     Links are numbered from 0 (link ``i`` is the paper's link ``i + 1``). Joint angles are
@@ -344,12 +344,6 @@ class PlanarArm:
         )
 
     # ----------------------------------------------------------------- NumPy methods
-    def _q(self, q: ArrayLike) -> FloatArray:
-        return _vector("q", q, self._n)
-
-    def _qd(self, qd: ArrayLike) -> FloatArray:
-        return _vector("qd", qd, self._n)
-
     def _link(self, link: int) -> int:
         if isinstance(link, bool):
             raise InputError(f"link: must be an integer, got {link!r}")
@@ -360,35 +354,6 @@ class PlanarArm:
         if not 0 <= index < self._n:
             raise InputError(f"link: must be in 0..{self._n - 1} (0-based), got {index}")
         return index
-
-    def joint_positions(self, q: ArrayLike) -> FloatArray:
-        """Base, joints and tip in the world frame (m), shape (n+1, 2); row 0 is the origin."""
-        return _matrix(self._functions.joint_positions(self._q(q))).T.copy()
-
-    def end_effector(self, q: ArrayLike) -> FloatArray:
-        """End effector position X (m), shape (2,), eq. 31."""
-        return _column(self._functions.end_effector(self._q(q)))
-
-    def jacobian(self, q: ArrayLike) -> FloatArray:
-        """End effector Jacobian Je = dX/dq (m/rad), shape (2, n), eq. 2."""
-        return _matrix(self._functions.jacobian(self._q(q)))
-
-    def joint_axes(self, q: ArrayLike) -> FloatArray:
-        """The joints' rotation axes as their e_z components: ones, shape (n, 1)."""
-        return _matrix(self._functions.joint_axes(self._q(q))).T.copy()
-
-    def end_effector_rotation(self, q: ArrayLike) -> FloatArray:
-        """The tip frame's rotation (world from frame), shape (2, 2): by the last link's
-        absolute angle q_1 + ... + q_n."""
-        return _matrix(self._functions.end_effector_rotation(self._q(q)))
-
-    def angular_jacobian(self, q: ArrayLike) -> FloatArray:
-        """The tip frame's angular-rate Jacobian (rad/s per rad/s), shape (1, n): ones."""
-        return _matrix(self._functions.angular_jacobian(self._q(q)))
-
-    def jacobian_dot_qd(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
-        """(dJe/dt) qd (m/s^2), shape (2,), the velocity term of eq. 3."""
-        return _column(self._functions.jacobian_dot_qd(self._q(q), self._qd(qd)))
 
     def point_jacobian(self, q: ArrayLike, link: int, alpha: float) -> FloatArray:
         """Jacobian (2, n) of the point ``alpha`` m along 0-based ``link`` from its proximal joint.
@@ -414,59 +379,6 @@ class PlanarArm:
         """The vertex sets h_i(q) (m): a list of n arrays of shape (v, 2), link 0 first."""
         flat = _matrix(self._functions.link_vertices(self._q(q))).T
         return [block.copy() for block in flat.reshape(self._n, self.vertices_per_link, 2)]
-
-    def mass_matrix(self, q: ArrayLike) -> FloatArray:
-        """Joint-space inertia matrix H(q) (kg m^2), shape (n, n), eq. 4."""
-        return _matrix(self._functions.mass_matrix(self._q(q)))
-
-    def coriolis(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
-        """Centrifugal and Coriolis torques l(q, qd) (N m), shape (n,), eq. 4."""
-        return _column(self._functions.coriolis(self._q(q), self._qd(qd)))
-
-    def gravity_torque(self, q: ArrayLike) -> FloatArray:
-        """Gravity torques g(q) (N m), shape (n,), eq. 4."""
-        return _column(self._functions.gravity_torque(self._q(q)))
-
-    def bias(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
-        """l(q, qd) + g(q) (N m), shape (n,), eq. 4."""
-        return _column(self._functions.bias(self._q(q), self._qd(qd)))
-
-    def forward_dynamics(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike) -> FloatArray:
-        """Joint accelerations qdd = H^-1 (tau - l - g) (rad/s^2), shape (n,), from eq. 4."""
-        tau_ = _vector("tau", tau, self._n)
-        return _column(self._functions.forward_dynamics(self._q(q), self._qd(qd), tau_))
-
-    def cartesian_inertia(self, q: ArrayLike) -> FloatArray:
-        """Hx = (Je H^-1 Je^T)^-1 (kg), shape (2, 2), eq. 7.
-
-        Defined only where Je has rank 2 (n >= 2, away from singular configurations).
-        """
-        return _matrix(self._functions.cartesian_inertia(self._q(q)))
-
-    def cartesian_bias(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
-        """Vx (N), shape (2,), eq. 8; defined where :meth:`cartesian_inertia` is."""
-        return _column(self._functions.cartesian_bias(self._q(q), self._qd(qd)))
-
-    def energy(self, q: ArrayLike, qd: ArrayLike) -> tuple[float, float]:
-        """(kinetic, potential) energy (J); potential is m g y summed, zero at the base height."""
-        kinetic, potential = self._functions.energy(self._q(q), self._qd(qd))
-        return float(kinetic), float(potential)
-
-    def step(
-        self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike, dt: float
-    ) -> tuple[FloatArray, FloatArray]:
-        """Integrate eq. 4 over ``dt`` s with RK4 (``rk4_substeps`` substeps), tau held constant.
-
-        Returns (q_next [rad], qd_next [rad/s]), each shape (n,).
-        """
-        state = np.concatenate([self._q(q), self._qd(qd)])
-        tau_ = _vector("tau", tau, self._n)
-        dt_ = _scalar("dt", dt)
-        if dt_ <= 0:
-            raise InputError(f"dt: must be positive, got {dt_}")
-        x_next = _column(self._functions.step(state, tau_, dt_))
-        return x_next[: self._n].copy(), x_next[self._n :].copy()
-
 
 
 @functools.lru_cache(maxsize=32)

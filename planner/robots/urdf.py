@@ -38,6 +38,7 @@ import numpy as np
 from planner.errors import InputError
 from planner.robots.base import (
     ArmFunctions,
+    ArmMethods,
     ArrayLike,
     FloatArray,
     JointLimits,
@@ -47,7 +48,6 @@ from planner.robots.base import (
     _function,
     _matrix,
     _non_negative_scalar,
-    _scalar,
     _vector,
     point_jacobian,
     rk4_step,
@@ -85,7 +85,7 @@ class Body:
                 f"volume_excess={self.hull.volume_excess:.3f})")
 
 
-class SpatialArm:
+class SpatialArm(ArmMethods):
     """A fixed-base serial arm with revolute joints, from a URDF.
 
     Args:
@@ -408,12 +408,6 @@ class SpatialArm:
                              "inertia: check the <inertial> elements beyond it)")
 
     # ----------------------------------------------------------------- NumPy methods
-    def _q(self, q: ArrayLike) -> FloatArray:
-        return _vector("q", q, self._n)
-
-    def _qd(self, qd: ArrayLike) -> FloatArray:
-        return _vector("qd", qd, self._n)
-
     def _body(self, body: int | str) -> int:
         if isinstance(body, str):
             names = self.bodies
@@ -429,34 +423,6 @@ class SpatialArm:
         if not 0 <= index < len(self._bodies):
             raise InputError(f"body: must be in 0..{len(self._bodies) - 1}, got {index}")
         return index
-
-    def joint_positions(self, q: ArrayLike) -> FloatArray:
-        """Joint origins (on their axes) and the end effector, world frame (m), shape (n+1, 3)."""
-        return _matrix(self._functions.joint_positions(self._q(q))).T.copy()
-
-    def joint_axes(self, q: ArrayLike) -> FloatArray:
-        """The joints' unit rotation axes in the world frame, shape (n, 3)."""
-        return _matrix(self._functions.joint_axes(self._q(q))).T.copy()
-
-    def end_effector(self, q: ArrayLike) -> FloatArray:
-        """End effector position X (m), world frame, shape (3,)."""
-        return _column(self._functions.end_effector(self._q(q)))
-
-    def end_effector_rotation(self, q: ArrayLike) -> FloatArray:
-        """The end-effector frame's rotation (world from frame), shape (3, 3)."""
-        return _matrix(self._functions.end_effector_rotation(self._q(q)))
-
-    def jacobian(self, q: ArrayLike) -> FloatArray:
-        """End effector Jacobian Je = dX/dq (m/rad), world-aligned, shape (3, n), eq. 2."""
-        return _matrix(self._functions.jacobian(self._q(q)))
-
-    def angular_jacobian(self, q: ArrayLike) -> FloatArray:
-        """The end-effector frame's angular-velocity Jacobian (world frame), shape (3, n)."""
-        return _matrix(self._functions.angular_jacobian(self._q(q)))
-
-    def jacobian_dot_qd(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
-        """(dJe/dt) qd (m/s^2), shape (3,), the velocity term of eq. 3."""
-        return _column(self._functions.jacobian_dot_qd(self._q(q), self._qd(qd)))
 
     def angular_jacobian_dot_qd(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
         """(dJw/dt) qd (rad/s^2), shape (3,)."""
@@ -504,51 +470,3 @@ class SpatialArm:
             turn = np.eye(3) + np.sin(q[i]) * k + (1.0 - np.cos(q[i])) * (k @ k)
             rotation = rotation @ p.rotation @ turn
         return rotation, origin
-
-    def mass_matrix(self, q: ArrayLike) -> FloatArray:
-        """Joint-space inertia matrix H(q) (kg m^2), shape (n, n), eq. 4."""
-        return _matrix(self._functions.mass_matrix(self._q(q)))
-
-    def coriolis(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
-        """Centrifugal and Coriolis torques l(q, qd) (N m), shape (n,), eq. 4."""
-        return _column(self._functions.coriolis(self._q(q), self._qd(qd)))
-
-    def gravity_torque(self, q: ArrayLike) -> FloatArray:
-        """Gravity torques g(q) (N m), shape (n,), eq. 4."""
-        return _column(self._functions.gravity_torque(self._q(q)))
-
-    def bias(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
-        """l(q, qd) + g(q) (N m), shape (n,), eq. 4."""
-        return _column(self._functions.bias(self._q(q), self._qd(qd)))
-
-    def forward_dynamics(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike) -> FloatArray:
-        """Joint accelerations qdd = H^-1 (tau - l - g) (rad/s^2), shape (n,), from eq. 4."""
-        tau_ = _vector("tau", tau, self._n)
-        return _column(self._functions.forward_dynamics(self._q(q), self._qd(qd), tau_))
-
-    def cartesian_inertia(self, q: ArrayLike) -> FloatArray:
-        """Hx = (Je H^-1 Je^T)^-1 (kg), shape (3, 3), eq. 7 (where Je has rank 3)."""
-        return _matrix(self._functions.cartesian_inertia(self._q(q)))
-
-    def cartesian_bias(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
-        """Vx (N), shape (3,), eq. 8; defined where :meth:`cartesian_inertia` is."""
-        return _column(self._functions.cartesian_bias(self._q(q), self._qd(qd)))
-
-    def energy(self, q: ArrayLike, qd: ArrayLike) -> tuple[float, float]:
-        """(kinetic, potential) energy (J); potential is m g z summed, zero at z = 0."""
-        kinetic, potential = self._functions.energy(self._q(q), self._qd(qd))
-        return float(kinetic), float(potential)
-
-    def step(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike, dt: float
-             ) -> tuple[FloatArray, FloatArray]:
-        """Integrate eq. 4 over ``dt`` s with RK4 (``rk4_substeps`` substeps), tau held constant.
-
-        Returns (q_next [rad], qd_next [rad/s]), each shape (n,).
-        """
-        state = np.concatenate([self._q(q), self._qd(qd)])
-        tau_ = _vector("tau", tau, self._n)
-        dt_ = _scalar("dt", dt)
-        if dt_ <= 0:
-            raise InputError(f"dt: must be positive, got {dt_}")
-        x_next = _column(self._functions.step(state, tau_, dt_))
-        return x_next[: self._n].copy(), x_next[self._n :].copy()
