@@ -144,3 +144,110 @@ def scene_seeds(count: int) -> list[int]:
     ones from ``PLANNER_SCENE_SEED`` (an integer offset) to try scenes nobody has seen."""
     base = int(os.environ.get("PLANNER_SCENE_SEED", "0"))
     return list(range(base, base + count))
+
+
+# --------------------------------------------------------------------------- random Panda scenes
+
+PANDA_Q0 = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]  # the README's start pose; hand (0.474, 0, 0.516)
+
+
+def _panda_line(rng) -> tuple[np.ndarray, np.ndarray]:
+    """A line of 15-40 cm in front of the Panda, both ends in the region the bundled scenes
+    use (0.3-0.65 m ahead, within 0.3 m to either side, 0.15-0.55 m up): within reach from the
+    README's start pose without touching a joint limit."""
+    low, high = np.array([0.3, -0.3, 0.15]), np.array([0.65, 0.3, 0.55])
+    while True:
+        start = rng.uniform(low + 0.05, high - 0.05)
+        d = rng.normal(size=3)
+        end = start + rng.uniform(0.15, 0.4) * d / np.linalg.norm(d)
+        if np.all(end >= low) and np.all(end <= high):
+            return start, end
+
+
+def random_panda_scene(seed: int, *, j_min: float = 0.03, boxes: tuple[int, int] = (1, 2)):
+    """A spatial problem dict written the way a new user would from the README's "Spatial
+    problems" (the defaults, j_min = 3 cm as the README suggests), and the run it was drawn on.
+
+    A random line in front of the Panda (:func:`_panda_line`), 2-3 s, quintic, after the 1 s
+    approach from :data:`PANDA_Q0`. The arm is run along it without obstacles (the defaults,
+    engine "fused"); then 1-2 boxes (edges 4-15 cm) are put where a body the redundancy can
+    move (panda_link3 .. panda_link6: the elbow, the forearm, the wrist) passes on that run,
+    cutting 3-6 cm into its convex set at a random sample of the line, from a random side; 30%
+    move (3-8 cm/s) towards the body, placed so as to be there at that sample. So without
+    avoidance the arm sweeps through them. A box is redrawn when, on the free run, it comes
+    within 5 cm of the base bodies (link0-link2: they cannot move away) or within 2 j_min of
+    the hand, the fingers or link7 (the task itself would be blocked), or starts within
+    1.5 j_min of the arm. Distances are between the controller's convex sets
+    (:func:`planner.geometry.polyhedra.polyhedron_distance`), computed here.
+
+    Returns:
+        (problem dict, the obstacle-free :class:`planner.rollout.Trajectory`: the reference
+        for tracking, the same arm, line and defaults without the boxes).
+    """
+    from planner.geometry.polyhedra import polyhedron_distance, polyhedron_signed_distance
+    from planner.problem import from_dict
+    from planner.robots import named_arm
+    from planner.rollout import rollout
+
+    rng = np.random.default_rng(seed)
+    arm = named_arm("panda")
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * 0.5
+    for _ in range(20):
+        start, end = _panda_line(rng)
+        duration = float(rng.uniform(2.0, 3.0))
+        base = {"name": f"panda-random-{seed}", "length_unit": "m",
+                "robot": {"model": "panda", "q0": PANDA_Q0},
+                "trajectory": {"start": start.round(4).tolist(), "end": end.round(4).tolist(),
+                               "duration": round(duration, 3), "profile": "quintic",
+                               "approach": 1.0},
+                "avoidance": {"j_min": j_min},
+                "simulation": {"duration": round(1.0 + duration + 0.5, 3)}}
+        free = rollout(from_dict(base), engine="fused")
+        if not free.ok or free.summary().rms_error > 1e-3 or free.summary().failed:
+            continue  # a line the defaults cannot follow even without obstacles: redraw
+        t = free.t
+        on_line = np.flatnonzero((t >= 1.0) & (t <= 1.0 + duration))
+        checks = np.linspace(0, t.size - 1, 40).astype(int)
+        sets = {k: arm.link_vertices(free.q[k]) for k in checks}
+        q0_sets = arm.link_vertices(np.array(PANDA_Q0))
+        obstacles, placed = [], []
+        wanted = int(rng.integers(boxes[0], boxes[1] + 1))
+        for _ in range(200):
+            if len(obstacles) == wanted:
+                break
+            k = int(rng.choice(on_line))
+            body = int(rng.integers(3, 7))
+            verts = arm.link_vertices(free.q[k])[body]
+            d = rng.normal(size=3)
+            d /= np.linalg.norm(d)
+            size = rng.uniform(0.04, 0.15, 3)
+            depth = float(rng.uniform(0.03, 0.06))
+            # the box's corner nearest the body lies depth inside the body's support plane
+            # along d, below its extreme vertex
+            centre = verts[np.argmax(verts @ d)] - depth * d + np.sign(d) * size / 2
+            if polyhedron_signed_distance(verts, centre + corners * size) > -0.02:
+                continue  # it must cut at least 2 cm into the body's set
+            velocity = (-d * rng.uniform(0.03, 0.08) if rng.random() < 0.3 else np.zeros(3))
+            centre = centre - velocity * t[k]  # there at sample k
+            box = centre + corners * size
+
+            def gap(i, bodies, sets_of=sets, box=box, velocity=velocity, t=t):
+                return min(polyhedron_distance(sets_of[i][b], box + velocity * t[i])
+                           for b in bodies)
+
+            if min(polyhedron_distance(v, box) for v in q0_sets) < 1.5 * j_min:
+                continue
+            if any(gap(i, (0, 1, 2)) < 0.05 or gap(i, (7, 8, 9, 10)) < 2 * j_min
+                   for i in checks):
+                continue
+            if any(polyhedron_distance(box + velocity * t[i], other + v * t[i]) < 0.02
+                   for other, v in placed for i in checks):
+                continue  # keep the boxes apart: one obstacle each
+            placed.append((box, velocity))
+            entry = {"name": f"box {len(obstacles)}", "vertices": box.round(4).tolist()}
+            if velocity.any():
+                entry["velocity"] = velocity.round(4).tolist()
+            obstacles.append(entry)
+        if obstacles:
+            return {**base, "obstacles": obstacles}, free
+    raise RuntimeError(f"random_panda_scene: no scene drawn for seed {seed}")

@@ -463,3 +463,22 @@ def test_the_planar_core_imports_and_runs_without_the_3d_stack():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert 'pip install "planner[spatial]"' in out.stdout
+
+
+def test_with_an_srdf_the_mesh_check_pairs_are_the_controllers_pairs_on_every_named_robot():
+    # The Kinova's SRDF disables no pair: its links on adjacent joints (which meet at the
+    # joint) must still be left out, as planner.robots.SpatialArm leaves them out, or every
+    # Kinova run "self-collides" at t = 0 (found on a scene nobody had tuned for).
+    from planner.problem import SpatialRobotSpec
+    from planner.robots import ROBOTS, named_arm
+    from planner.verdict import collision_model
+
+    for name in ROBOTS:
+        arm = named_arm(name)
+        spec = SpatialRobotSpec(q0=(0.0,) * arm.n, dq0=(0.0,) * arm.n, model=name)
+        check = collision_model(spec)
+        verdict = {frozenset((check.bodies[a].link, check.bodies[b].link))
+                   for a, b in check.self_pairs}
+        controller = {frozenset((arm.bodies[a], arm.bodies[b]))
+                      for a, b in arm.self_collision_pairs}
+        assert verdict == controller, name

@@ -563,16 +563,21 @@ class ArmCollision:
         else:
             model = full
         # Pairs on one joint cannot move relative to each other: addAllCollisionPairs leaves
-        # them out; the SRDF's disable_collisions entries go too.
+        # them out. Links on adjacent joints meet at their joint by construction (MoveIt's
+        # rule, and planner.robots.SpatialArm's: the controller's pairs and these must agree),
+        # whether or not an SRDF says so (the Kinova's lists no pair at all); the SRDF's
+        # disable_collisions entries go too.
         geom.addAllCollisionPairs()
+        objs = geom.geometryObjects
+        kept = [(int(p.first), int(p.second)) for p in geom.collisionPairs
+                if not (model.parents[objs[p.first].parentJoint] == objs[p.second].parentJoint
+                        or model.parents[objs[p.second].parentJoint]
+                        == objs[p.first].parentJoint)]
+        geom.removeAllCollisionPairs()  # (removeCollisionPair one by one misses some)
+        for a, b in kept:
+            geom.addCollisionPair(pin.CollisionPair(a, b))
         if srdf is not None:
             pin.removeCollisionPairs(model, geom, str(srdf))
-        else:  # links on adjacent joints meet at their joint by construction (MoveIt's rule)
-            objs = geom.geometryObjects
-            for pair in list(geom.collisionPairs):
-                ja, jb = objs[pair.first].parentJoint, objs[pair.second].parentJoint
-                if model.parents[ja] == jb or model.parents[jb] == ja:
-                    geom.removeCollisionPair(pair)
         return cls(model=model, geom=geom, joints=tuple(joints), shapes=shapes,
                    convex_tol=convex_tol, source=str(path))
 

@@ -1,0 +1,79 @@
+"""planner.rollout on random Panda scenes nobody tuned the defaults for (issue 11, item 7).
+
+tests/scenes.py's :func:`random_panda_scene` writes a scene as a new user would from the
+README (the defaults; j_min = 3 cm, as the README suggests): a random line in front of the
+Panda, and 1-2 boxes of random sizes, some moving, put where the elbow, forearm or wrist
+passes when the arm follows the line without obstacles, so that avoidance is needed. On the
+first seeds (not chosen: ``PLANNER_SCENE_SEED`` shifts them), with avoidance: collision-free
+against the URDF's collision meshes (planner.verdict: coal, certified; never the controller's
+convex sets or its measure), self-collision-free, inside the joint limits, and, where the law
+did not give way, tracking within 1 mm of the same arm's run without the boxes; without
+avoidance: a collision (the boxes matter). Each Panda run costs 2-4 s of CPU here.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import pytest
+
+pytest.importorskip("pinocchio", reason='the 3D stack: pip install "planner[spatial]"')
+
+from scenes import random_panda_scene, scene_seeds
+
+from planner.problem import from_dict
+from planner.rollout import rollout
+
+SEEDS = scene_seeds(3)
+# Findings on the first seeds (measured, not loosened; strict: a fix shows as XPASS).
+SATURATION = ("seed 0: a box rising at 5 cm/s into panda_link4 while a second one descends; "
+              "the floor's command grows to 5144 N m on panda_joint2 (effort 87) at 2.0 s, the "
+              "saturated law loses the arm: link4 touches the box (-22 mm), the hand its "
+              "fingers (-22 mm), joints leave their limits, RMS 178 mm")
+KNOWN = {0: SATURATION}
+
+
+def seeds(*checks: str):
+    """SEEDS with the known findings of ``checks`` marked xfail (strict)."""
+    return [pytest.param(s, marks=pytest.mark.xfail(strict=True, reason=KNOWN[s]))
+            if s in KNOWN and "avoid" in checks else s for s in SEEDS]
+TRACKING = 1e-3  # m: the issue's bound on the extra tracking error the avoidance may cause
+
+
+@functools.cache
+def drawn(seed: int):
+    return random_panda_scene(seed)
+
+
+@functools.cache
+def run(seed: int, avoid: bool):
+    problem = from_dict(drawn(seed)[0])
+    return rollout(problem if avoid else problem.with_avoidance(False), engine="fused")
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_without_avoidance_the_arm_sweeps_through_a_random_box(seed):
+    s = run(seed, False).summary()
+    assert s.collided and s.min_clearance < 0.0, f"min clearance {s.min_clearance * 1e3:.1f} mm"
+
+
+@pytest.mark.parametrize("seed", seeds("avoid"))
+def test_with_avoidance_a_random_panda_scene_is_collision_free_inside_its_limits(seed):
+    traj = run(seed, True)
+    s = traj.summary()
+    assert traj.ok and s.status == "completed"
+    assert drawn(seed)[0]["avoidance"] == {"j_min": 0.03}  # the defaults, as the README says
+    assert not s.collided and s.min_clearance > 0.0, f"{s.min_clearance * 1e3:.1f} mm"
+    assert s.min_self_clearance > 0.0
+    assert not s.left_limits and s.min_joint_margin > 0.0
+
+
+@pytest.mark.parametrize("seed", seeds("avoid"))
+def test_where_the_law_did_not_give_way_the_tracking_stays_within_1_mm_of_the_free_run(seed):
+    traj, free = run(seed, True), drawn(seed)[1]
+    s, f = traj.summary(), free.summary()
+    if s.gave_way > 0.0:
+        pytest.skip(f"the law gave way for {s.gave_way:.3f} s (from {s.gave_way_from:.2f} s)")
+    assert s.max_error <= f.max_error + TRACKING, (
+        f"max error {s.max_error * 1e3:.2f} mm vs {f.max_error * 1e3:.2f} mm without the boxes")
+    assert s.rms_error <= f.rms_error + TRACKING
