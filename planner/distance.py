@@ -93,6 +93,7 @@ costs ~170 us a pair with daqp.
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -376,10 +377,12 @@ def _closest_candidates(hc: NDArray[np.float64], fc: NDArray[np.float64],
     k_max = fc.shape[2]
     subsets = [(a, b) for a in range(1, min(s_max, p) + 1) for b in range(1, min(k_max, p) + 1)
                if a + b <= p + 1 and a + b - 2 <= 2]
+    # Counted before any is built: a 256-vertex hull has 2.8 million vertex triples, and
+    # listing them took 0.8 s a call (measured) only to be refused here.
+    if sum(math.comb(s_max, a) * math.comb(k_max, b) for a, b in subsets) > _CANDIDATE_COMBOS:
+        return None
     combos = [(np.array(list(itertools.combinations(range(s_max), a))),
                np.array(list(itertools.combinations(range(k_max), b)))) for a, b in subsets]
-    if sum(ia.shape[0] * ib.shape[0] for ia, ib in combos) > _CANDIDATE_COMBOS:
-        return None
     best = np.full((n, nk), np.inf)
     rows = np.zeros((n, nk, s_max + k_max))
     for (a, b), (ia, ib) in zip(subsets, combos, strict=True):
