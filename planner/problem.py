@@ -656,7 +656,7 @@ def from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Problem:
         avoidance = replace(avoidance, enabled=False)
     if avoidance.enabled and "j_min" not in raw_avoidance:
         raise ProblemFileError(source, "avoidance.j_min", _j_min_missing(
-            avoidance.metric, unit, None if spatial else robot.lengths))
+            avoidance.metric, unit, None if spatial else robot.lengths, bool(obstacles)))
     limits_r = _Reader(top.get("joint_limits", {}), "joint_limits", source)
     if limits_r.table and not spatial:
         raise top.fail("joint_limits", "only spatial arms have joint limits (a planar arm's "
@@ -678,8 +678,10 @@ def from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Problem:
     return problem
 
 
-def _j_min_missing(metric: str, unit: str, lengths: tuple[float, ...] | None) -> str:
-    """Why a scene with obstacles must state its threshold, and a value that would make sense:
+def _j_min_missing(metric: str, unit: str, lengths: tuple[float, ...] | None,
+                   obstacles: bool = True) -> str:
+    """Why a scene with obstacles (or a spatial arm's self-collision avoidance, ``obstacles``
+    False) must state its threshold, and a value that would make sense:
     5% of the mean link length (the paper's J_min = 0.05 keeps about 5 mm with 100 mm links);
     for a spatial arm (``lengths`` None) 3 cm, the bundled Panda scenes' value."""
     if lengths is None:
@@ -696,6 +698,11 @@ def _j_min_missing(metric: str, unit: str, lengths: tuple[float, ...] | None) ->
                 "meaning depends on the unit and on where the scene sits (the paper's scenes "
                 "use 0.05, in mm); a distance means the same everywhere: metric = "
                 f"\"distance\", {suggestion}")
+    if not obstacles:  # only a spatial arm avoids with no obstacles: its own bodies
+        return (f"missing; self-collision avoidance is on (avoidance.self_collision, the default "
+                f"for spatial arms), so j_min, the clearance its bodies keep from each other, "
+                f"must be stated: with metric = \"{metric}\" a length in {unit}, for example "
+                f"{suggestion}; or set avoidance.self_collision = false")
     return (f"missing; with metric = \"{metric}\" j_min is the clearance to keep, a length in "
             f"{unit}: for example {suggestion}")
 

@@ -142,3 +142,12 @@ def test_the_readmes_spatial_example_loads_with_what_it_says(tmp_path):
     assert p.joint_limits.enabled and p.joint_limits.threshold == 0.2
     assert p.trajectory.orientation == "free" and p.control.frequency == 60.0
     assert np.asarray(p.obstacles[0].vertices).shape == (8, 3)
+
+
+def test_self_collision_without_obstacles_needs_j_min_and_the_error_says_why():
+    data = variant("obstacles", [])
+    del data["avoidance"]
+    with pytest.raises(ProblemFileError, match=r"avoidance\.j_min.*self-collision avoidance is on"):
+        from_dict(data)
+    data["avoidance"] = {"self_collision": False}
+    assert from_dict(data).avoidance.enabled is False  # nothing left to avoid
