@@ -29,6 +29,7 @@ that is not accepted (its basis went stale) is renewed by daqp on the plain path
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
@@ -96,8 +97,10 @@ class RigidBatch:
         return lower, upper, per_sigma
 
 
-def encode(batch: RigidBatch, basis: FloatArray, out: FloatArray) -> None:
-    """Write the slots of every pair's basis into ``out`` (P, p + 2, width).
+def encode(batch: RigidBatch, basis: FloatArray, out: FloatArray,
+           pairs: Sequence[int] | None = None) -> None:
+    """Write the slots of every pair's basis into ``out`` (P, p + 2, width); with ``pairs``,
+    of those pairs only (the others' slots are left as they are).
 
     ``basis`` (P, p + 2, p + 2 + m) holds the signed one-hot rows of
     :func:`planner.describing.basis_from_solution` (the workspace's). A pair without a basis
@@ -106,15 +109,17 @@ def encode(batch: RigidBatch, basis: FloatArray, out: FloatArray) -> None:
     p, s = batch.p, batch.s
     nz = p + 2
     lower, upper, per_sigma = batch.bounds()
-    out[:] = 0.0
-    col = np.argmax(np.abs(basis), axis=2)  # (P, nz)
-    sign = np.take_along_axis(basis, col[..., None], axis=2)[..., 0]
-    for q, (i, j) in enumerate(batch.pairs):
+    todo = range(len(batch.pairs)) if pairs is None else [int(q) for q in pairs]
+    out[todo] = 0.0
+    for q in todo:
+        i, j = batch.pairs[q]
         link = batch.links[i][1]
         other = batch.others[j]
         local = other[1] if other[0] == "obstacle" else other[2]
+        cols = np.argmax(np.abs(basis[q]), axis=1)  # (nz,)
+        signs = basis[q][np.arange(nz), cols]
         for b in range(nz):
-            sg, c = sign[q, b], int(col[q, b])
+            sg, c = float(signs[b]), int(cols[b])
             slot = out[q, b]
             if sg == 0.0:
                 continue

@@ -73,10 +73,10 @@ class _Group:
     bodies: tuple[int, ...]
     workspace: DescribingWorkspace
     key: tuple
+    count: int = 0  # the batch's pairs (set in __post_init__: read every sample)
 
-    @property
-    def count(self) -> int:
-        return _count(self.n, self.nk, self.pairs)
+    def __post_init__(self) -> None:
+        self.count = _count(self.n, self.nk, self.pairs)
 
     @property
     def m(self) -> int:
@@ -149,7 +149,9 @@ class FusedStep:
             limits), as the plain path integrates it.
 
     The pairs come in groups (body-obstacle pairs, then a spatial arm's self pairs), each an
-    LP batch with its own bases; ``workspace`` is the first group's.
+    LP batch with its own bases; ``workspace`` is the first group's. ``accepted`` says
+    whether the last call's sample was answered by the warm Function with every pair
+    certified (its scores are then all <= 1, and callers need not read them).
     """
 
     def __init__(self, arm, controller: ConfigurationController, *, compiled: bool = False,
@@ -157,6 +159,7 @@ class FusedStep:
                  functions: tuple[ca.Function, ...] | None = None,
                  plant_function: ca.Function | None = None) -> None:
         clr = controller.clearance
+        self.accepted = False
         if clr is None or clr.metric == "distance":
             raise PlannerError("the fused step needs obstacles and an LP metric (describing "
                                "or l1); the distance metric runs on the plain path")
@@ -332,14 +335,16 @@ class FusedStep:
         self._horizon = Buffered(self.functions[1]) if self.block else None
         self.workspace = self.groups[0].workspace
         self._outs = 10
-        self._codes = [np.zeros((g.count, nz, b.width)) for g, b in zip(self.groups,
-                                                                        self.batches,
-                                                                        strict=True)]
+        # Each group's slots live in warm_loop's own input buffer (P, p + 2, width), so a
+        # sample copies nothing; _sync_codes re-encodes the pairs whose basis changed.
+        self._codes = [self._warm.args[4 + i].reshape(g.count, nz, b.width)
+                       for i, (g, b) in enumerate(zip(self.groups, self.batches, strict=True))]
         clr = controller.clearance
         self._scale, self._form, self._v = controller.scale, clr.form, arm.vertices_per_link
         self._vertices = arm.functions.link_vertices
         self._obstacles_at = clr.obstacles_at
         self._encoded: list[tuple | None] = [None] * len(self.groups)
+        self._encoded_bases: list[np.ndarray | None] = [None] * len(self.groups)
 
     def _build_rigid(self, arm, controller, compiled: bool, block: int
                      ) -> tuple[ca.Function, ...]:
@@ -387,16 +392,27 @@ class FusedStep:
         return tuple(functions)
 
     def _sync_codes(self) -> bool:
-        """Re-encode a group's slots where its workspace's bases changed; False where a group
-        has no bases of this shape yet (then the plain path makes them)."""
+        """Re-encode the slots of the pairs whose basis changed in their group's workspace
+        (all of a group whose basis array was replaced); False where a group has no bases of
+        this shape yet (then the plain path makes them)."""
         for i, g in enumerate(self.groups):
             ws = g.workspace
             if ws._key != g.key or ws.basis is None:
                 return False
             version = (id(ws.basis), ws.version)
-            if self._encoded[i] != version:
+            if self._encoded[i] == version:
+                continue
+            last = self._encoded_bases[i]
+            if self._encoded[i] is None or self._encoded[i][0] != version[0] \
+                    or last is None or last.shape != ws.basis.shape:
                 self._encode(self.batches[i], ws.basis, self._codes[i])
-                self._encoded[i] = version
+                self._encoded_bases[i] = ws.basis.copy()
+            else:
+                changed = np.flatnonzero(np.any(ws.basis != last, axis=(1, 2)))
+                if changed.size:
+                    self._encode(self.batches[i], ws.basis, self._codes[i], changed)
+                    last[changed] = ws.basis[changed]
+            self._encoded[i] = version
         return True
 
     def _rigid_call(self, x, t, dt, state):
@@ -408,8 +424,6 @@ class FusedStep:
         for attempt in range(2):
             if not self._sync_codes():
                 return None
-            for i, code in enumerate(self._codes):
-                args[4 + i].reshape(-1)[:] = code.reshape(-1)
             out = self._warm()
             if out[10][()] > 0.5 or attempt == 1:
                 break
@@ -417,6 +431,7 @@ class FusedStep:
             if not self._renew(x[: self.n], t, ok):
                 break
         if out[10][()] > 0.5:
+            self.accepted = True
             for g in self.groups:
                 g.workspace.stats["vertex"] += g.count
         return out[:10]
@@ -459,7 +474,7 @@ class FusedStep:
         args[0][:], args[2][...], args[3][:] = x, dt, state
         args[1].reshape(-1)[:] = np.arange(k0, k0 + self.block) * dt  # k dt, as the loop
         for i, code in enumerate(self._codes):
-            args[4 + i].reshape(-1)[:] = code.reshape(-1)
+            args[4 + i].reshape(-1)[:] = code.reshape(-1)  # the warm buffer's slots
         out = self._horizon()
         bad = np.flatnonzero(out[10] < 0.5)
         count = int(bad[0]) if bad.size else self.block
@@ -479,6 +494,7 @@ class FusedStep:
         ``warm_loop``; otherwise the stale pairs are solved by daqp, which renews their bases,
         and the sample is evaluated by ``lp_data`` and ``closed_loop``.
         """
+        self.accepted = False
         if self.rigid:
             out = self._rigid_call(x, t, dt, state)
             if out is None:  # no bases yet: a failing score sends the sample to the plain path
@@ -494,6 +510,7 @@ class FusedStep:
             out = self._warm()
             k = self._outs
             if out[k][()] > 0.5:
+                self.accepted = True
                 for g in self.groups:
                     g.workspace.stats["vertex"] += g.count
                 return out[:k]
@@ -594,13 +611,13 @@ class FusedController:
         """Torque (N m) for the sample at t (s) from measured q (rad), qd (rad/s); advances
         the adaptation states by dt (s). A sample whose LP answers fail their certificate
         (rare: see the module docstring) is computed by the controller's plain path."""
-        x = np.concatenate([np.ravel(q), np.ravel(qd)]).astype(float)
-        if x.shape != (2 * self.n,) or not np.all(np.isfinite(x)):
+        x = np.concatenate((q, qd), axis=None, dtype=float)
+        if x.shape != (2 * self.n,) or not np.isfinite(x).all():
             raise InputError(f"q, qd: need {self.n} finite joint angles (rad) and rates "
                              f"(rad/s) each, got {np.shape(q)} and {np.shape(qd)}"
                              + ("" if x.shape != (2 * self.n,) else " with NaN or inf"))
         out = self._step(x, t, dt, self.state)
-        if np.all(out[6] <= 1.0):
+        if self._step.accepted or np.all(out[6] <= 1.0):
             self.state = out[1].copy()
             return out[2].copy()
         ctl = self._controller
