@@ -32,6 +32,15 @@ class Buffered:
         for i, r in enumerate(self.results):
             self._buffer.set_res(i, memoryview(r))
 
+    def bind_arg(self, i: int, array: NDArray[np.float64]) -> None:
+        """Read input ``i`` from ``array`` (C-contiguous, ``args[i]``'s shape), e.g. another
+        Buffered's result: one Function's outputs feed the next with no copy."""
+        if array.shape != self.args[i].shape or not array.flags.c_contiguous:
+            raise ValueError(f"input {i}: need a C-contiguous array of shape "
+                             f"{self.args[i].shape}, got {array.shape}")
+        self.args[i] = array
+        self._buffer.set_arg(i, memoryview(array))
+
     def __call__(self) -> list[NDArray[np.float64]]:
         self._trigger()
         return self.results

@@ -109,7 +109,7 @@ def _groups(arm, controller: ConfigurationController, p: int) -> list[_Group]:
 def function_names(arm, block: int) -> tuple[str, ...]:
     """The names of a fused step's Functions (the compiled library holds them)."""
     if rigid_mode(arm):
-        return ("warm_loop", "horizon")[: 2 if block else 1]
+        return ("rigid_lp", "rigid_law", "horizon")[: 3 if block else 2]
     return ("lp_data", "closed_loop", "warm_loop", "horizon")[: 4 if block else 3]
 
 
@@ -328,16 +328,18 @@ class FusedStep:
         nz = self.p + 2
         self.batches = [_rigid_batch(arm, controller, g) for g in self.groups]
         self.functions = functions or self._build_rigid(arm, controller, compiled, block)
-        self.warm_loop = self.functions[0]
-        self.lp_data = self.closed_loop = None
-        self._warm = Buffered(self.warm_loop)
-        self.block = self.functions[1].size_in(1)[1] if len(self.functions) > 1 else 0
-        self._horizon = Buffered(self.functions[1]) if self.block else None
+        self.rigid_lp, self.rigid_law = self.functions[:2]
+        self.lp_data = self.closed_loop = self.warm_loop = None
+        self._lp, self._law = Buffered(self.rigid_lp), Buffered(self.rigid_law)
+        for k, res in enumerate(self._lp.results):  # rigid_law reads rigid_lp's outputs
+            self._law.bind_arg(4 + k, res)
+        self.block = self.functions[2].size_in(1)[1] if len(self.functions) > 2 else 0
+        self._horizon = Buffered(self.functions[2]) if self.block else None
         self.workspace = self.groups[0].workspace
         self._outs = 10
-        # Each group's slots live in warm_loop's own input buffer (P, p + 2, width), so a
+        # Each group's slots live in rigid_lp's own input buffer (P, p + 2, width), so a
         # sample copies nothing; _sync_codes re-encodes the pairs whose basis changed.
-        self._codes = [self._warm.args[4 + i].reshape(g.count, nz, b.width)
+        self._codes = [self._lp.args[2 + i].reshape(g.count, nz, b.width)
                        for i, (g, b) in enumerate(zip(self.groups, self.batches, strict=True))]
         clr = controller.clearance
         self._scale, self._form, self._v = controller.scale, clr.form, arm.vertices_per_link
@@ -348,6 +350,12 @@ class FusedStep:
 
     def _build_rigid(self, arm, controller, compiled: bool, block: int
                      ) -> tuple[ca.Function, ...]:
+        """``rigid_lp`` (x, t, codes) -> every pair's re-solve on its basis (ok, values,
+        link, other, gradient, located) and ``rigid_law`` (x, t, dt, state, those) -> the
+        sample's outputs and "accepted": two Functions, so that a sample whose bases went
+        stale evaluates the law once, on the renewed answers. ``horizon`` is the two
+        composed, accumulated over ``block`` samples. Not compiled, both are expanded to SX
+        (fewer instructions: the law's unread outputs dropped, no MX calls)."""
         from planner.plant import plant_step
         from planner.rigid_lp import _rigid_outputs
 
@@ -360,8 +368,15 @@ class FusedStep:
                  for i, (g, b) in enumerate(zip(self.groups, self.batches, strict=True))]
         parts = [_rigid_outputs(b, frames, t, c) for b, c in zip(self.batches, codes,
                                                                  strict=True)]
-        ok, values, located = (ca.vertcat(*[o[k] for o in parts]) for k in (0, 1, 5))
-        link, other, grad = (ca.horzcat(*[o[k] for o in parts]) for k in (2, 3, 4))
+        lp_outs = [ca.vertcat(*[o[0] for o in parts]), ca.vertcat(*[o[1] for o in parts]),
+                   *(ca.horzcat(*[o[k] for o in parts]) for k in (2, 3, 4)),
+                   ca.vertcat(*[o[5] for o in parts])]
+        lp_names = ["ok", "pair_values", "link", "other", "gradient", "located"]
+        code_names = [f"code{i}" for i in range(len(codes))]
+        rigid_lp = ca.Function("rigid_lp", [x, t, *codes], lp_outs, ["x", "t", *code_names],
+                               lp_names)
+        lp_in = [ca.MX.sym(nm, o.sparsity()) for nm, o in zip(lp_names, lp_outs, strict=True)]
+        ok, values, link, other, grad, located = lp_in
         norm = ca.sqrt(ca.sum1(grad**2))
         directions = grad / ca.repmat(ca.fmax(norm, 1e-300), p, 1) * ca.repmat(norm > 0, p, 1)
         law = controller.law(q=q, qd=qd, t=t, dt=dt, state=state, values=values,
@@ -377,10 +392,15 @@ class FusedStep:
                 score, arm.functions.end_effector(q), ca.DM.zeros(p, 0), law["yielding"]]
         out_names = ["x_next", "state_next", "tau", "desired", "active", "values", "score", "ee",
                      "vertices", "yielding"]
-        names = ["x", "t", "dt", "state", *[f"code{i}" for i in range(len(codes))]]
-        warm = ca.Function("warm_loop", [x, t, dt, state, *codes], [*outs, accepted, ok],
-                           names, [*out_names, "accepted", "ok"])
-        functions = [warm]
+        rigid_law = ca.Function("rigid_law", [x, t, dt, state, *lp_in], [*outs, accepted],
+                                ["x", "t", "dt", "state", *lp_names], [*out_names, "accepted"])
+        names = ["x", "t", "dt", "state", *code_names]
+        warm = ca.Function("warm_loop", [x, t, dt, state, *codes],
+                           rigid_law(x, t, dt, state, *rigid_lp(x, t, *codes)), names,
+                           [*out_names, "accepted"])
+        functions = [rigid_lp, rigid_law]
+        if not compiled:
+            functions = [f.expand() for f in functions]
         if block:
             acc = warm.mapaccum("horizon_samples", block, [0, 3], [0, 1])
             ins = [ca.MX.sym(nm, *warm.size_in(i)) for i, nm in enumerate(warm.name_in())]
@@ -416,20 +436,20 @@ class FusedStep:
         return True
 
     def _rigid_call(self, x, t, dt, state):
-        """The warm sample; where some pairs' bases went stale, daqp renews them (on the
-        plain path's own LP data, in the shared workspace) and the sample is evaluated
-        again on the new bases. None where a group has no bases yet."""
-        args = self._warm.args
-        args[0][:], args[1][...], args[2][...], args[3][:] = x, t, dt, state
+        """The warm sample: every pair re-solved on its basis (``rigid_lp``); where some
+        pairs' bases went stale, daqp renews them (on the plain path's own LP data, in the
+        shared workspace) and the pairs are re-solved on the new bases; then the law
+        (``rigid_law``). None where a group has no bases yet."""
+        lp_args, args = self._lp.args, self._law.args
+        lp_args[0][:], lp_args[1][...] = x, t
         for attempt in range(2):
             if not self._sync_codes():
                 return None
-            out = self._warm()
-            if out[10][()] > 0.5 or attempt == 1:
+            ok = self._lp()[0] > 0.5
+            if attempt == 1 or ok.all() or not self._renew(x[: self.n], t, ok):
                 break
-            ok = np.ravel(out[11]) > 0.5
-            if not self._renew(x[: self.n], t, ok):
-                break
+        args[0][:], args[1][...], args[2][...], args[3][:] = x, t, dt, state
+        out = self._law()
         if out[10][()] > 0.5:
             self.accepted = True
             for g in self.groups:
@@ -474,7 +494,7 @@ class FusedStep:
         args[0][:], args[2][...], args[3][:] = x, dt, state
         args[1].reshape(-1)[:] = np.arange(k0, k0 + self.block) * dt  # k dt, as the loop
         for i, code in enumerate(self._codes):
-            args[4 + i].reshape(-1)[:] = code.reshape(-1)  # the warm buffer's slots
+            args[4 + i].reshape(-1)[:] = code.reshape(-1)  # rigid_lp's buffer of slots
         out = self._horizon()
         bad = np.flatnonzero(out[10] < 0.5)
         count = int(bad[0]) if bad.size else self.block
