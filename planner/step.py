@@ -343,7 +343,7 @@ class FusedStep:
                        for i, (g, b) in enumerate(zip(self.groups, self.batches, strict=True))]
         clr = controller.clearance
         self._scale, self._form, self._v = controller.scale, clr.form, arm.vertices_per_link
-        self._vertices = arm.functions.link_vertices
+        self._vertices = Buffered(arm.functions.link_vertices)  # (q) -> (p, B v), m
         self._obstacles_at = clr.obstacles_at
         self._encoded: list[tuple | None] = [None] * len(self.groups)
         self._encoded_bases: list[np.ndarray | None] = [None] * len(self.groups)
@@ -463,7 +463,8 @@ class FusedStep:
         from planner.describing import _batch
 
         scale = self._scale
-        verts = np.asarray(self._vertices(q)).T.reshape(-1, self._v, self.p) / scale
+        self._vertices.args[0][:] = q
+        verts = self._vertices()[0].reshape(-1, self._v, self.p) / scale  # (B, v, p)
         start = 0
         for g in self.groups:
             stale = np.flatnonzero(~ok[start : start + g.count])
