@@ -513,7 +513,7 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                 message = f"the state became non-finite at t = {t:.4f} s (sample {k})"
                 break
             out = fused(x, t, dt, controller.state) if fused is not None else None
-            if out is not None and np.all(out[6] <= 1.0):
+            if out is not None and (fused.accepted or np.all(out[6] <= 1.0)):
                 x_next, state_next, tau, desired, active, values, _, ee, verts, yld = out
                 yld = float(yld[()]) if np.ndim(yld) == 0 else float(np.ravel(yld)[0])
                 controller.state = state_next.copy()
