@@ -29,6 +29,7 @@ that is not accepted (its basis went stale) is renewed by daqp on the plain path
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -36,10 +37,10 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from planner._casadi import all_finite
+from planner._casadi import Buffered, all_finite
 from planner.describing import _EXTENT_FLOOR, _INF, _POINT_TOL, _VERTEX_TOL, dual_bounds
 
-__all__ = ["RigidBatch", "encode", "pair_function", "rigid_vertex_function"]
+__all__ = ["PairResolver", "RigidBatch", "encode", "pair_function", "rigid_vertex_function"]
 
 FloatArray = NDArray[np.float64]
 
@@ -137,6 +138,7 @@ def encode(batch: RigidBatch, basis: FloatArray, out: FloatArray,
                 slot[nz + 3 + p : nz + 3 + 2 * p] = local[c - nz - s]
 
 
+@functools.lru_cache(maxsize=32)
 def pair_function(s: int, k: int, p: int, form: str, scale: float) -> ca.Function:
     """``(R_a, o_a, R_b, o_b, local_a, local_b, slots, centre, sigma) -> (ok, value, link,
     other, gradient, located)`` of one pair (SX; see :func:`rigid_vertex_function`); centre
@@ -255,9 +257,10 @@ def rigid_vertex_function(batch: RigidBatch, frames: ca.Function, n: int) -> ca.
                        ["ok", "values", "link", "other", "gradient", "located"])
 
 
-def _rigid_outputs(batch: RigidBatch, f, t, code) -> list:
+def _rigid_outputs(batch: RigidBatch, f, t, code, conditioning: bool = False) -> list:
     """The batch's outputs from the joint frames ``f`` (3, 4n), time t and the slots (any
-    CasADi type: MX inside the fused step)."""
+    CasADi type: MX inside the fused step); with ``conditioning``, also its centre and
+    sigma (what :class:`PairResolver` needs)."""
     p, nz = batch.p, batch.p + 2
     fn = pair_function(batch.s, batch.k, p, batch.form, batch.scale)
     centre, sigma = conditioning_function(batch, f.shape[1] // 4)(f, t)
@@ -283,5 +286,62 @@ def _rigid_outputs(batch: RigidBatch, f, t, code) -> list:
                  code[:, qi * nz : (qi + 1) * nz], centre, sigma)
         for acc, o in zip(res, out, strict=True):
             acc.append(o)
-    return [ca.vertcat(*res[0]), ca.vertcat(*res[1]), ca.horzcat(*res[2]),
+    outs = [ca.vertcat(*res[0]), ca.vertcat(*res[1]), ca.horzcat(*res[2]),
             ca.horzcat(*res[3]), ca.horzcat(*res[4]), ca.vertcat(*res[5])]
+    return [*outs, centre, sigma] if conditioning else outs
+
+
+class PairResolver:
+    """Some pairs of a batch re-solved on their slots, one :func:`pair_function` call each,
+    from NumPy: for a sample where daqp renewed a few bases, instead of the whole batch.
+
+    The arguments are built as :func:`_rigid_outputs` builds them (the same joint frames,
+    the same conditioning, the obstacle's translation as (t v) scale), so that each pair's
+    answer is the one the batch Function gives (tested bitwise).
+    """
+
+    def __init__(self, batch: RigidBatch) -> None:
+        p = batch.p
+        self.batch = batch
+        self._fn = Buffered(pair_function(batch.s, batch.k, p, batch.form, batch.scale))
+        eye, zero = np.eye(p), np.zeros(p)
+        self._pairs = []
+        for i, j in batch.pairs:
+            joint_a, local_a = batch.links[i]
+            other = batch.others[j]
+            if other[0] == "obstacle":
+                self._pairs.append((joint_a, np.ascontiguousarray(local_a.T), None,
+                                    np.ascontiguousarray((other[1] * batch.scale).T),
+                                    np.asarray(other[2], dtype=float)))
+            else:
+                self._pairs.append((joint_a, np.ascontiguousarray(local_a.T), other[1],
+                                    np.ascontiguousarray(np.asarray(other[2]).T), None))
+        self._eye, self._zero = eye, zero
+
+    def __call__(self, frames: FloatArray, t: float, slots: FloatArray, centre: FloatArray,
+                 sigma: float, pairs: Sequence[int], outs: Sequence[FloatArray],
+                 offset: int) -> None:
+        """Write pairs ``pairs``' (ok, value, link, other, gradient, located) into rows
+        ``offset + pair`` of ``outs`` (the batch Function's output buffers as
+        :class:`planner._casadi.Buffered` holds them). ``frames`` (4n, p) is the transposed
+        (3, 4n) joint frames, ``slots`` (P, p + 2, width) the batch's encoded bases."""
+        args = self._fn.args
+        args[7][:], args[8][...] = centre, sigma
+        scale = self.batch.scale
+        for q in pairs:
+            joint_a, local_a, joint_b, local_b, velocity = self._pairs[q]
+            self._pose(joint_a, frames, args[0], args[1])
+            if velocity is not None:
+                args[2][:], args[3][:] = self._eye, t * velocity * scale
+            else:
+                self._pose(joint_b, frames, args[2], args[3])
+            args[4][:], args[5][:], args[6][:] = local_a, local_b, slots[q]
+            res = self._fn()
+            for out, r in zip(outs, res, strict=True):
+                out[offset + q] = r.reshape(out.shape[1:])
+
+    def _pose(self, joint: int, frames: FloatArray, rot: FloatArray, org: FloatArray) -> None:
+        if joint < 0:
+            rot[:], org[:] = self._eye, self._zero
+        else:  # the (3, 3) buffer holds R transposed: rows of frames.T are columns of R
+            rot[:], org[:] = frames[4 * joint : 4 * joint + 3], frames[4 * joint + 3]

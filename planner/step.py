@@ -118,6 +118,9 @@ def rigid_mode(arm) -> bool:
     return arm.dim == 3 and hasattr(arm, "joint_frames")
 
 
+_NONE = np.zeros(0, dtype=int)  # no pair changed
+
+
 def _rigid_batch(arm, controller: ConfigurationController, group: _Group):
     """The :class:`planner.rigid_lp.RigidBatch` of a group: bodies in their joints' frames,
     obstacles at t = 0 (problem units)."""
@@ -331,8 +334,13 @@ class FusedStep:
         self.rigid_lp, self.rigid_law = self.functions[:2]
         self.lp_data = self.closed_loop = self.warm_loop = None
         self._lp, self._law = Buffered(self.rigid_lp), Buffered(self.rigid_law)
-        for k, res in enumerate(self._lp.results):  # rigid_law reads rigid_lp's outputs
+        for k, res in enumerate(self._lp.results[:6]):  # rigid_law reads rigid_lp's outputs
             self._law.bind_arg(4 + k, res)
+        from planner.rigid_lp import PairResolver
+
+        self._resolvers = [PairResolver(b) for b in self.batches]
+        self._offsets = np.cumsum([0] + [g.count for g in self.groups])[:-1].tolist()
+        self._changed: list[np.ndarray | None] = [None] * len(self.groups)
         self.block = self.functions[2].size_in(1)[1] if len(self.functions) > 2 else 0
         self._horizon = Buffered(self.functions[2]) if self.block else None
         self.workspace = self.groups[0].workspace
@@ -366,15 +374,20 @@ class FusedStep:
         frames = arm.joint_frames()(q)
         codes = [ca.MX.sym(f"code{i}", b.width, (p + 2) * g.count)
                  for i, (g, b) in enumerate(zip(self.groups, self.batches, strict=True))]
-        parts = [_rigid_outputs(b, frames, t, c) for b, c in zip(self.batches, codes,
-                                                                 strict=True)]
+        parts = [_rigid_outputs(b, frames, t, c, conditioning=True)
+                 for b, c in zip(self.batches, codes, strict=True)]
         lp_outs = [ca.vertcat(*[o[0] for o in parts]), ca.vertcat(*[o[1] for o in parts]),
                    *(ca.horzcat(*[o[k] for o in parts]) for k in (2, 3, 4)),
                    ca.vertcat(*[o[5] for o in parts])]
         lp_names = ["ok", "pair_values", "link", "other", "gradient", "located"]
         code_names = [f"code{i}" for i in range(len(codes))]
-        rigid_lp = ca.Function("rigid_lp", [x, t, *codes], lp_outs, ["x", "t", *code_names],
-                               lp_names)
+        # Also the frames and each batch's conditioning: a sample whose bases were renewed
+        # re-solves those pairs alone from them (planner.rigid_lp.PairResolver).
+        extra = [frames, *(v for o in parts for v in o[6:8])]
+        extra_names = ["frames", *(f"{nm}{i}" for i in range(len(parts))
+                                   for nm in ("centre", "sigma"))]
+        rigid_lp = ca.Function("rigid_lp", [x, t, *codes], [*lp_outs, *extra],
+                               ["x", "t", *code_names], [*lp_names, *extra_names])
         lp_in = [ca.MX.sym(nm, o.sparsity()) for nm, o in zip(lp_names, lp_outs, strict=True)]
         ok, values, link, other, grad, located = lp_in
         norm = ca.sqrt(ca.sum1(grad**2))
@@ -396,7 +409,7 @@ class FusedStep:
                                 ["x", "t", "dt", "state", *lp_names], [*out_names, "accepted"])
         names = ["x", "t", "dt", "state", *code_names]
         warm = ca.Function("warm_loop", [x, t, dt, state, *codes],
-                           rigid_law(x, t, dt, state, *rigid_lp(x, t, *codes)), names,
+                           rigid_law(x, t, dt, state, *rigid_lp(x, t, *codes)[:6]), names,
                            [*out_names, "accepted"])
         functions = [rigid_lp, rigid_law]
         if not compiled:
@@ -421,17 +434,20 @@ class FusedStep:
                 return False
             version = (id(ws.basis), ws.version)
             if self._encoded[i] == version:
+                self._changed[i] = _NONE
                 continue
             last = self._encoded_bases[i]
             if self._encoded[i] is None or self._encoded[i][0] != version[0] \
                     or last is None or last.shape != ws.basis.shape:
                 self._encode(self.batches[i], ws.basis, self._codes[i])
                 self._encoded_bases[i] = ws.basis.copy()
+                self._changed[i] = None  # all of them
             else:
                 changed = np.flatnonzero(np.any(ws.basis != last, axis=(1, 2)))
                 if changed.size:
                     self._encode(self.batches[i], ws.basis, self._codes[i], changed)
                     last[changed] = ws.basis[changed]
+                self._changed[i] = changed
             self._encoded[i] = version
         return True
 
@@ -442,12 +458,20 @@ class FusedStep:
         (``rigid_law``). None where a group has no bases yet."""
         lp_args, args = self._lp.args, self._law.args
         lp_args[0][:], lp_args[1][...] = x, t
-        for attempt in range(2):
+        if not self._sync_codes():
+            return None
+        lp = self._lp()
+        ok = lp[0] > 0.5
+        if not ok.all() and self._renew(x[: self.n], t, ok):
             if not self._sync_codes():
                 return None
-            ok = self._lp()[0] > 0.5
-            if attempt == 1 or ok.all() or not self._renew(x[: self.n], t, ok):
-                break
+            if any(c is None for c in self._changed):
+                self._lp()
+            else:  # only the renewed pairs: the others' inputs, hence answers, are unchanged
+                for i, resolver in enumerate(self._resolvers):
+                    if self._changed[i].size:
+                        resolver(lp[6], t, self._codes[i], lp[7 + 2 * i], lp[8 + 2 * i],
+                                 self._changed[i], lp[:6], self._offsets[i])
         args[0][:], args[1][...], args[2][...], args[3][:] = x, t, dt, state
         out = self._law()
         if out[10][()] > 0.5:

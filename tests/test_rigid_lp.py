@@ -96,3 +96,38 @@ def test_a_basis_carried_far_away_is_refused_where_it_is_not_optimal():
     kept = ok > 0.5
     assert not kept.all()  # the move changed some pairs' optimal bases
     np.testing.assert_allclose(values[kept], truth.values.ravel()[kept], rtol=0, atol=1e-8)
+
+
+@pytest.mark.parametrize("form", ["l1", "paper"])
+@pytest.mark.parametrize("kind", ["obstacles", "self"])
+def test_pairs_re_solved_alone_give_the_batch_functions_answers_bitwise(form, kind):
+    # The fused step re-solves only the pairs whose basis daqp renewed (PairResolver) and
+    # keeps the batch Function's answers for the rest: both must be the same numbers, from
+    # the MX batch (compiled engines) and from its SX expansion (the VM engine).
+    import casadi as ca
+
+    from planner.rigid_lp import PairResolver, _rigid_outputs
+
+    arm, moving, obstacles, own = batches(form)
+    batch = obstacles if kind == "obstacles" else own
+    q, t = ca.MX.sym("q", arm.n), ca.MX.sym("t")
+    code = ca.MX.sym("code", batch.width, 5 * len(batch.pairs))
+    frames = arm.joint_frames()(q)
+    outs = _rigid_outputs(batch, frames, t, code, conditioning=True)
+    mx = ca.Function("batch", [q, t, code], [*outs, frames])
+    resolver = PairResolver(batch)
+    rng = np.random.default_rng(3)
+    for fn in (Buffered(mx), Buffered(mx.expand())):
+        for _ in range(3):
+            qv, tv = Q0 + rng.normal(scale=0.25, size=7), rng.uniform(0.0, 2.0)
+            ws = DescribingWorkspace(form)
+            _plain(arm, moving, kind, qv, tv, form, ws)
+            slots = np.zeros((len(batch.pairs), 5, batch.width))
+            encode(batch, ws.basis, slots)
+            fn.args[0][:], fn.args[1][...] = qv, tv
+            fn.args[2].reshape(-1)[:] = slots.reshape(-1)
+            res = fn()
+            alone = [np.full_like(r, np.nan) for r in res[:6]]
+            resolver(res[8], tv, slots, res[6], res[7], range(len(batch.pairs)), alone, 0)
+            for a, b in zip(alone, res[:6], strict=True):
+                assert np.array_equal(a, b)
