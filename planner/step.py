@@ -26,6 +26,12 @@ sample whose basis went stale (that sample is then redone as above). All can be
 code-generated to C and loaded back (``compiled=True``); :func:`planner.rollout.rollout`
 checks in its tests that every engine gives the plain path's trajectory to 1e-9.
 
+A spatial arm (:func:`rigid_mode`) re-solves its pairs on rigid vertex sets
+(:mod:`planner.rigid_lp`) and its sample is two Functions, ``rigid_lp`` (every pair on its
+basis) and ``rigid_law`` (the law and the plant on those answers; it reads rigid_lp's output
+buffers), both expanded to SX when not compiled: where daqp renewed some bases, those pairs
+alone are re-solved (:class:`planner.rigid_lp.PairResolver`) and the law runs once.
+
 The controller part is :func:`planner.control.control_law` itself and the plant part is the
 arm's own ``step``; nothing is written twice. A pair whose certificate fails (score > 1, or
 daqp reports failure) makes the rollout redo that sample through the plain path, whose
