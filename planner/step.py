@@ -26,6 +26,12 @@ sample whose basis went stale (that sample is then redone as above). All can be
 code-generated to C and loaded back (``compiled=True``); :func:`planner.rollout.rollout`
 checks in its tests that every engine gives the plain path's trajectory to 1e-9.
 
+A spatial arm (:func:`rigid_mode`) re-solves its pairs on rigid vertex sets
+(:mod:`planner.rigid_lp`) and its sample is two Functions, ``rigid_lp`` (every pair on its
+basis) and ``rigid_law`` (the law and the plant on those answers; it reads rigid_lp's output
+buffers), both expanded to SX when not compiled: where daqp renewed some bases, those pairs
+alone are re-solved (:class:`planner.rigid_lp.PairResolver`) and the law runs once.
+
 The controller part is :func:`planner.control.control_law` itself and the plant part is the
 arm's own ``step``; nothing is written twice. A pair whose certificate fails (score > 1, or
 daqp reports failure) makes the rollout redo that sample through the plain path, whose
@@ -73,10 +79,10 @@ class _Group:
     bodies: tuple[int, ...]
     workspace: DescribingWorkspace
     key: tuple
+    count: int = 0  # the batch's pairs (set in __post_init__: read every sample)
 
-    @property
-    def count(self) -> int:
-        return _count(self.n, self.nk, self.pairs)
+    def __post_init__(self) -> None:
+        self.count = _count(self.n, self.nk, self.pairs)
 
     @property
     def m(self) -> int:
@@ -109,13 +115,16 @@ def _groups(arm, controller: ConfigurationController, p: int) -> list[_Group]:
 def function_names(arm, block: int) -> tuple[str, ...]:
     """The names of a fused step's Functions (the compiled library holds them)."""
     if rigid_mode(arm):
-        return ("warm_loop", "horizon")[: 2 if block else 1]
+        return ("rigid_lp", "rigid_law", "horizon")[: 3 if block else 2]
     return ("lp_data", "closed_loop", "warm_loop", "horizon")[: 4 if block else 3]
 
 
 def rigid_mode(arm) -> bool:
     """The fused step re-solves a spatial arm's LPs on rigid vertex sets (planner.rigid_lp)."""
     return arm.dim == 3 and hasattr(arm, "joint_frames")
+
+
+_NONE = np.zeros(0, dtype=int)  # no pair changed
 
 
 def _rigid_batch(arm, controller: ConfigurationController, group: _Group):
@@ -149,7 +158,9 @@ class FusedStep:
             limits), as the plain path integrates it.
 
     The pairs come in groups (body-obstacle pairs, then a spatial arm's self pairs), each an
-    LP batch with its own bases; ``workspace`` is the first group's.
+    LP batch with its own bases; ``workspace`` is the first group's. ``accepted`` says
+    whether the last call's sample was answered by the warm Function with every pair
+    certified (its scores are then all <= 1, and callers need not read them).
     """
 
     def __init__(self, arm, controller: ConfigurationController, *, compiled: bool = False,
@@ -157,6 +168,7 @@ class FusedStep:
                  functions: tuple[ca.Function, ...] | None = None,
                  plant_function: ca.Function | None = None) -> None:
         clr = controller.clearance
+        self.accepted = False
         if clr is None or clr.metric == "distance":
             raise PlannerError("the fused step needs obstacles and an LP metric (describing "
                                "or l1); the distance metric runs on the plain path")
@@ -325,24 +337,39 @@ class FusedStep:
         nz = self.p + 2
         self.batches = [_rigid_batch(arm, controller, g) for g in self.groups]
         self.functions = functions or self._build_rigid(arm, controller, compiled, block)
-        self.warm_loop = self.functions[0]
-        self.lp_data = self.closed_loop = None
-        self._warm = Buffered(self.warm_loop)
-        self.block = self.functions[1].size_in(1)[1] if len(self.functions) > 1 else 0
-        self._horizon = Buffered(self.functions[1]) if self.block else None
+        self.rigid_lp, self.rigid_law = self.functions[:2]
+        self.lp_data = self.closed_loop = self.warm_loop = None
+        self._lp, self._law = Buffered(self.rigid_lp), Buffered(self.rigid_law)
+        for k, res in enumerate(self._lp.results[:6]):  # rigid_law reads rigid_lp's outputs
+            self._law.bind_arg(4 + k, res)
+        from planner.rigid_lp import PairResolver
+
+        self._resolvers = [PairResolver(b) for b in self.batches]
+        self._offsets = np.cumsum([0] + [g.count for g in self.groups])[:-1].tolist()
+        self._changed: list[np.ndarray | None] = [None] * len(self.groups)
+        self.block = self.functions[2].size_in(1)[1] if len(self.functions) > 2 else 0
+        self._horizon = Buffered(self.functions[2]) if self.block else None
         self.workspace = self.groups[0].workspace
         self._outs = 10
-        self._codes = [np.zeros((g.count, nz, b.width)) for g, b in zip(self.groups,
-                                                                        self.batches,
-                                                                        strict=True)]
+        # Each group's slots live in rigid_lp's own input buffer (P, p + 2, width), so a
+        # sample copies nothing; _sync_codes re-encodes the pairs whose basis changed.
+        self._codes = [self._lp.args[2 + i].reshape(g.count, nz, b.width)
+                       for i, (g, b) in enumerate(zip(self.groups, self.batches, strict=True))]
         clr = controller.clearance
         self._scale, self._form, self._v = controller.scale, clr.form, arm.vertices_per_link
-        self._vertices = arm.functions.link_vertices
+        self._vertices = Buffered(arm.functions.link_vertices)  # (q) -> (p, B v), m
         self._obstacles_at = clr.obstacles_at
         self._encoded: list[tuple | None] = [None] * len(self.groups)
+        self._encoded_bases: list[np.ndarray | None] = [None] * len(self.groups)
 
     def _build_rigid(self, arm, controller, compiled: bool, block: int
                      ) -> tuple[ca.Function, ...]:
+        """``rigid_lp`` (x, t, codes) -> every pair's re-solve on its basis (ok, values,
+        link, other, gradient, located) and ``rigid_law`` (x, t, dt, state, those) -> the
+        sample's outputs and "accepted": two Functions, so that a sample whose bases went
+        stale evaluates the law once, on the renewed answers. ``horizon`` is the two
+        composed, accumulated over ``block`` samples. Not compiled, both are expanded to SX
+        (fewer instructions: the law's unread outputs dropped, no MX calls)."""
         from planner.plant import plant_step
         from planner.rigid_lp import _rigid_outputs
 
@@ -353,10 +380,22 @@ class FusedStep:
         frames = arm.joint_frames()(q)
         codes = [ca.MX.sym(f"code{i}", b.width, (p + 2) * g.count)
                  for i, (g, b) in enumerate(zip(self.groups, self.batches, strict=True))]
-        parts = [_rigid_outputs(b, frames, t, c) for b, c in zip(self.batches, codes,
-                                                                 strict=True)]
-        ok, values, located = (ca.vertcat(*[o[k] for o in parts]) for k in (0, 1, 5))
-        link, other, grad = (ca.horzcat(*[o[k] for o in parts]) for k in (2, 3, 4))
+        parts = [_rigid_outputs(b, frames, t, c, conditioning=True)
+                 for b, c in zip(self.batches, codes, strict=True)]
+        lp_outs = [ca.vertcat(*[o[0] for o in parts]), ca.vertcat(*[o[1] for o in parts]),
+                   *(ca.horzcat(*[o[k] for o in parts]) for k in (2, 3, 4)),
+                   ca.vertcat(*[o[5] for o in parts])]
+        lp_names = ["ok", "pair_values", "link", "other", "gradient", "located"]
+        code_names = [f"code{i}" for i in range(len(codes))]
+        # Also the frames and each batch's conditioning: a sample whose bases were renewed
+        # re-solves those pairs alone from them (planner.rigid_lp.PairResolver).
+        extra = [frames, *(v for o in parts for v in o[6:8])]
+        extra_names = ["frames", *(f"{nm}{i}" for i in range(len(parts))
+                                   for nm in ("centre", "sigma"))]
+        rigid_lp = ca.Function("rigid_lp", [x, t, *codes], [*lp_outs, *extra],
+                               ["x", "t", *code_names], [*lp_names, *extra_names])
+        lp_in = [ca.MX.sym(nm, o.sparsity()) for nm, o in zip(lp_names, lp_outs, strict=True)]
+        ok, values, link, other, grad, located = lp_in
         norm = ca.sqrt(ca.sum1(grad**2))
         directions = grad / ca.repmat(ca.fmax(norm, 1e-300), p, 1) * ca.repmat(norm > 0, p, 1)
         law = controller.law(q=q, qd=qd, t=t, dt=dt, state=state, values=values,
@@ -372,10 +411,15 @@ class FusedStep:
                 score, arm.functions.end_effector(q), ca.DM.zeros(p, 0), law["yielding"]]
         out_names = ["x_next", "state_next", "tau", "desired", "active", "values", "score", "ee",
                      "vertices", "yielding"]
-        names = ["x", "t", "dt", "state", *[f"code{i}" for i in range(len(codes))]]
-        warm = ca.Function("warm_loop", [x, t, dt, state, *codes], [*outs, accepted, ok],
-                           names, [*out_names, "accepted", "ok"])
-        functions = [warm]
+        rigid_law = ca.Function("rigid_law", [x, t, dt, state, *lp_in], [*outs, accepted],
+                                ["x", "t", "dt", "state", *lp_names], [*out_names, "accepted"])
+        names = ["x", "t", "dt", "state", *code_names]
+        warm = ca.Function("warm_loop", [x, t, dt, state, *codes],
+                           rigid_law(x, t, dt, state, *rigid_lp(x, t, *codes)[:6]), names,
+                           [*out_names, "accepted"])
+        functions = [rigid_lp, rigid_law]
+        if not compiled:
+            functions = [f.expand() for f in functions]
         if block:
             acc = warm.mapaccum("horizon_samples", block, [0, 3], [0, 1])
             ins = [ca.MX.sym(nm, *warm.size_in(i)) for i, nm in enumerate(warm.name_in())]
@@ -387,36 +431,57 @@ class FusedStep:
         return tuple(functions)
 
     def _sync_codes(self) -> bool:
-        """Re-encode a group's slots where its workspace's bases changed; False where a group
-        has no bases of this shape yet (then the plain path makes them)."""
+        """Re-encode the slots of the pairs whose basis changed in their group's workspace
+        (all of a group whose basis array was replaced); False where a group has no bases of
+        this shape yet (then the plain path makes them)."""
         for i, g in enumerate(self.groups):
             ws = g.workspace
             if ws._key != g.key or ws.basis is None:
                 return False
             version = (id(ws.basis), ws.version)
-            if self._encoded[i] != version:
+            if self._encoded[i] == version:
+                self._changed[i] = _NONE
+                continue
+            last = self._encoded_bases[i]
+            if self._encoded[i] is None or self._encoded[i][0] != version[0] \
+                    or last is None or last.shape != ws.basis.shape:
                 self._encode(self.batches[i], ws.basis, self._codes[i])
-                self._encoded[i] = version
+                self._encoded_bases[i] = ws.basis.copy()
+                self._changed[i] = None  # all of them
+            else:
+                changed = np.flatnonzero(np.any(ws.basis != last, axis=(1, 2)))
+                if changed.size:
+                    self._encode(self.batches[i], ws.basis, self._codes[i], changed)
+                    last[changed] = ws.basis[changed]
+                self._changed[i] = changed
+            self._encoded[i] = version
         return True
 
     def _rigid_call(self, x, t, dt, state):
-        """The warm sample; where some pairs' bases went stale, daqp renews them (on the
-        plain path's own LP data, in the shared workspace) and the sample is evaluated
-        again on the new bases. None where a group has no bases yet."""
-        args = self._warm.args
-        args[0][:], args[1][...], args[2][...], args[3][:] = x, t, dt, state
-        for attempt in range(2):
+        """The warm sample: every pair re-solved on its basis (``rigid_lp``); where some
+        pairs' bases went stale, daqp renews them (on the plain path's own LP data, in the
+        shared workspace) and the pairs are re-solved on the new bases; then the law
+        (``rigid_law``). None where a group has no bases yet."""
+        lp_args, args = self._lp.args, self._law.args
+        lp_args[0][:], lp_args[1][...] = x, t
+        if not self._sync_codes():
+            return None
+        lp = self._lp()
+        ok = lp[0] > 0.5
+        if not ok.all() and self._renew(x[: self.n], t, ok):
             if not self._sync_codes():
                 return None
-            for i, code in enumerate(self._codes):
-                args[4 + i].reshape(-1)[:] = code.reshape(-1)
-            out = self._warm()
-            if out[10][()] > 0.5 or attempt == 1:
-                break
-            ok = np.ravel(out[11]) > 0.5
-            if not self._renew(x[: self.n], t, ok):
-                break
+            if any(c is None for c in self._changed):
+                self._lp()
+            else:  # only the renewed pairs: the others' inputs, hence answers, are unchanged
+                for i, resolver in enumerate(self._resolvers):
+                    if self._changed[i].size:
+                        resolver(lp[6], t, self._codes[i], lp[7 + 2 * i], lp[8 + 2 * i],
+                                 self._changed[i], lp[:6], self._offsets[i])
+        args[0][:], args[1][...], args[2][...], args[3][:] = x, t, dt, state
+        out = self._law()
         if out[10][()] > 0.5:
+            self.accepted = True
             for g in self.groups:
                 g.workspace.stats["vertex"] += g.count
         return out[:10]
@@ -428,7 +493,8 @@ class FusedStep:
         from planner.describing import _batch
 
         scale = self._scale
-        verts = np.asarray(self._vertices(q)).T.reshape(-1, self._v, self.p) / scale
+        self._vertices.args[0][:] = q
+        verts = self._vertices()[0].reshape(-1, self._v, self.p) / scale  # (B, v, p)
         start = 0
         for g in self.groups:
             stale = np.flatnonzero(~ok[start : start + g.count])
@@ -459,7 +525,7 @@ class FusedStep:
         args[0][:], args[2][...], args[3][:] = x, dt, state
         args[1].reshape(-1)[:] = np.arange(k0, k0 + self.block) * dt  # k dt, as the loop
         for i, code in enumerate(self._codes):
-            args[4 + i].reshape(-1)[:] = code.reshape(-1)
+            args[4 + i].reshape(-1)[:] = code.reshape(-1)  # rigid_lp's buffer of slots
         out = self._horizon()
         bad = np.flatnonzero(out[10] < 0.5)
         count = int(bad[0]) if bad.size else self.block
@@ -479,6 +545,7 @@ class FusedStep:
         ``warm_loop``; otherwise the stale pairs are solved by daqp, which renews their bases,
         and the sample is evaluated by ``lp_data`` and ``closed_loop``.
         """
+        self.accepted = False
         if self.rigid:
             out = self._rigid_call(x, t, dt, state)
             if out is None:  # no bases yet: a failing score sends the sample to the plain path
@@ -494,6 +561,7 @@ class FusedStep:
             out = self._warm()
             k = self._outs
             if out[k][()] > 0.5:
+                self.accepted = True
                 for g in self.groups:
                     g.workspace.stats["vertex"] += g.count
                 return out[:k]
@@ -594,13 +662,13 @@ class FusedController:
         """Torque (N m) for the sample at t (s) from measured q (rad), qd (rad/s); advances
         the adaptation states by dt (s). A sample whose LP answers fail their certificate
         (rare: see the module docstring) is computed by the controller's plain path."""
-        x = np.concatenate([np.ravel(q), np.ravel(qd)]).astype(float)
-        if x.shape != (2 * self.n,) or not np.all(np.isfinite(x)):
+        x = np.concatenate((q, qd), axis=None, dtype=float)
+        if x.shape != (2 * self.n,) or not np.isfinite(x).all():
             raise InputError(f"q, qd: need {self.n} finite joint angles (rad) and rates "
                              f"(rad/s) each, got {np.shape(q)} and {np.shape(qd)}"
                              + ("" if x.shape != (2 * self.n,) else " with NaN or inf"))
         out = self._step(x, t, dt, self.state)
-        if np.all(out[6] <= 1.0):
+        if self._step.accepted or np.all(out[6] <= 1.0):
             self.state = out[1].copy()
             return out[2].copy()
         ctl = self._controller
