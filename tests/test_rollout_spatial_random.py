@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 
+import numpy as np
 import pytest
 
 pytest.importorskip("pinocchio", reason='the 3D stack: pip install "planner[spatial]"')
@@ -31,12 +32,20 @@ SATURATION = ("seed 0: a box rising at 5 cm/s into panda_link4 while a second on
               "saturated law loses the arm: link4 touches the box (-22 mm), the hand its "
               "fingers (-22 mm), joints leave their limits, RMS 178 mm")
 KNOWN = {0: SATURATION}
+# Seed 1: the law gives way from 2.63 to 2.85 s (a box at the forearm); 0.34 s after it stopped
+# giving way, with no channel active, the hand is still 2.4-2.6 mm off its line for 0.1 s (free
+# run: 0.30 mm at most): the return to the line after giving way is slower than the window.
+RECOVERY = ("seed 1: 2.58 mm at 3.19 s, 0.34 s after the law stopped giving way (no channel "
+            "active), against 0.30 mm without the boxes")
+KNOWN_TRACKING = {0: SATURATION, 1: RECOVERY}
 
 
 def seeds(*checks: str):
-    """SEEDS with the known findings of ``checks`` marked xfail (strict)."""
-    return [pytest.param(s, marks=pytest.mark.xfail(strict=True, reason=KNOWN[s]))
-            if s in KNOWN and "avoid" in checks else s for s in SEEDS]
+    """SEEDS with the known findings of ``checks`` ("avoid", "track") marked xfail (strict)."""
+    known = {**(KNOWN if "avoid" in checks else {}),
+             **(KNOWN_TRACKING if "track" in checks else {})}
+    return [pytest.param(s, marks=pytest.mark.xfail(strict=True, reason=known[s]))
+            if s in known else s for s in SEEDS]
 TRACKING = 1e-3  # m: the issue's bound on the extra tracking error the avoidance may cause
 
 
@@ -68,12 +77,21 @@ def test_with_avoidance_a_random_panda_scene_is_collision_free_inside_its_limits
     assert not s.left_limits and s.min_joint_margin > 0.0
 
 
-@pytest.mark.parametrize("seed", seeds("avoid"))
+@pytest.mark.parametrize("seed", seeds("track"))
 def test_where_the_law_did_not_give_way_the_tracking_stays_within_1_mm_of_the_free_run(seed):
+    # As for the planar random scenes: after the approach and away from where the law gave
+    # way (0.3 s either side), the hand follows its line as well as the same arm does with no
+    # obstacle, to 1 mm (the redundancy did the work).
     traj, free = run(seed, True), drawn(seed)[1]
-    s, f = traj.summary(), free.summary()
-    if s.gave_way > 0.0:
-        pytest.skip(f"the law gave way for {s.gave_way:.3f} s (from {s.gave_way_from:.2f} s)")
-    assert s.max_error <= f.max_error + TRACKING, (
-        f"max error {s.max_error * 1e3:.2f} mm vs {f.max_error * 1e3:.2f} mm without the boxes")
-    assert s.rms_error <= f.rms_error + TRACKING
+    settle = traj.problem.trajectory.approach
+    gave = traj.yielding > 0
+    rate = round(1.0 / float(traj.t[1] - traj.t[0]))
+    near = np.convolve(gave, np.ones(2 * round(0.3 * rate) + 1), mode="same") > 0
+    keep = (traj.t >= settle) & ~near
+    if not keep.any():
+        pytest.skip("gave way throughout")
+    ours = float(np.max(traj.error[keep]))
+    alone = float(np.max(free.error[free.t >= settle]))
+    assert ours <= alone + TRACKING, (
+        f"max error {ours * 1e3:.2f} mm away from giving way vs {alone * 1e3:.2f} mm "
+        "without the boxes")
