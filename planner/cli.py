@@ -179,11 +179,10 @@ def _cmd_j(args: argparse.Namespace) -> int:
 
 
 def _cmd_problems(args: argparse.Namespace) -> int:
-    from planner.problem import bundled_problems, load
+    from planner.problem import bundled_problems, problem_listing
 
-    for name, path in bundled_problems().items():
-        p = load(path)
-        print(f"{name:28s} {p.description}")
+    for name, (description, needs) in problem_listing(bundled_problems()).items():
+        print(f"{name:28s} {description}" + (f"  [needs {needs}]" if needs else ""))
     return EXIT_OK
 
 

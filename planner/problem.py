@@ -47,6 +47,7 @@ __all__ = [
     "bundled_problems",
     "from_dict",
     "load",
+    "problem_listing",
 ]
 
 UNITS: dict[str, float] = {"m": 1.0, "mm": 1e-3}
@@ -858,6 +859,31 @@ def bundled_problems(spatial: bool | None = None) -> dict[str, Path]:
     if spatial is None:
         return found
     return {name: path for name, path in found.items() if _spatial_file(path) == spatial}
+
+
+def problem_listing(paths: Mapping[str, Path]) -> dict[str, tuple[str, str | None]]:
+    """Each problem's description and what it needs that is not installed (``None``: it runs
+    here), read from the files without loading them: listing must not need the 3D stack,
+    nor build a spatial arm (seconds) to print one line."""
+    spatial_missing = None
+    if any(_spatial_file(path) for path in paths.values()):
+        from importlib import metadata, util
+
+        try:  # a data wheel (cmeel): a distribution, not an importable module
+            metadata.distribution("example-robot-data")
+            robots = True
+        except metadata.PackageNotFoundError:
+            robots = False
+        if not robots or util.find_spec("pinocchio") is None or util.find_spec("coal") is None:
+            spatial_missing = 'pip install "planner[spatial]"'
+    listing = {}
+    for name, path in paths.items():
+        try:
+            description = tomllib.loads(path.read_text(encoding="utf-8")).get("description", "")
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise ProblemFileError(str(path), "(syntax)", f"cannot be read: {exc}") from None
+        listing[name] = (str(description), spatial_missing if _spatial_file(path) else None)
+    return listing
 
 
 def _spatial_file(path: Path) -> bool:

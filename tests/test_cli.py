@@ -220,3 +220,23 @@ def test_run_says_which_law_ran_and_whether_the_end_effector_gave_way(capsys):
     assert main(["run", "paper-fig4", "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "law       nullspace:" in out and "floor 0.80" in out and "gave way never" in out
+
+
+def test_problems_lists_every_bundled_scene_without_loading_it_and_says_what_it_needs(
+        capsys, monkeypatch):
+    # A core install (no 3D stack) still lists every scene, the spatial ones marked; the
+    # listing reads the files only (no arm is built).
+    import importlib.util
+
+    from planner.problem import bundled_problems
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "pinocchio" else real(name, *a))
+    assert main(["problems"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == len(bundled_problems())
+    spatial = set(bundled_problems(spatial=True))
+    for line in lines:
+        name = line.split()[0]
+        assert ('[needs pip install "planner[spatial]"]' in line) == (name in spatial), line
