@@ -315,6 +315,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
               f"(after {s.settle:g} s)")
         if problem.avoidance.enabled and not args.no_avoidance and problem.obstacles:
             floor = f", floor {s.floor:.2f}" if s.floor else " (the paper's law: no floor)"
+            if s.floor and s.start_ratio < s.floor:
+                floor += f" (started inside it, at {s.start_ratio:.3g}: held from there)"
             gave = (f"for {s.gave_way:.3f} s from t = {s.gave_way_from:.3f} s"
                     if s.gave_way_from is not None else "never")
             print(f"law       {problem.avoidance.law}: min {name}/{name}_min {s.min_ratio:.3g}"

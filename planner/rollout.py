@@ -146,6 +146,9 @@ class Summary:
     gave_way: float = 0.0  # s during which the avoidance moved the end effector (yielding > 0)
     gave_way_from: float | None = None  # s, the first such sample
     min_ratio: float = math.inf  # min J / J_min
+    # J / J_min at t = 0: a scene may start inside the band (only an overlap is refused), and
+    # the law then holds the smaller of this and the floor, not the floor.
+    start_ratio: float = math.inf
     floor: float = 0.0  # the law's stated floor of min J (0: the paper's law states none)
     settle: float = 0.2  # s: tracking errors count from here
     # Spatial arms (the mesh check, planner.verdict): inf / 0 / None for a planar arm.
@@ -307,6 +310,7 @@ class Trajectory:
             contacts=self.contacts(),
             gave_way=gave.size * dt, gave_way_from=float(self.t[gave[0]]) if gave.size else None,
             min_ratio=float(np.min(self.J)) / av.j_min if self.J.size else math.inf,
+            start_ratio=float(self.J[0]) / av.j_min if self.J.size else math.inf,
             floor=(1.0 - av.margin) if on and av.law != "paper" else 0.0,
         )
 

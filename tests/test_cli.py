@@ -240,3 +240,16 @@ def test_problems_lists_every_bundled_scene_without_loading_it_and_says_what_it_
     for line in lines:
         name = line.split()[0]
         assert ('[needs pip install "planner[spatial]"]' in line) == (name in spatial), line
+
+
+def test_a_run_that_starts_inside_the_band_says_so_and_the_law_holds_its_start_value(capsys):
+    # Fig. 4 starts at J = 0.495: with J_min = 0.7 that is 0.707 J_min, below the 0.80 floor.
+    assert main(["run", "paper-fig4", "--metric", "describing", "--j-min", "0.7"]) == 0
+    out = capsys.readouterr().out
+    law = next(line for line in out.splitlines() if line.startswith("law"))
+    assert "started inside it, at 0.707" in law, law
+    assert main(["run", "paper-fig4", "--metric", "describing", "--j-min", "0.7", "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["start_ratio"] < s["floor"] and s["min_ratio"] >= s["start_ratio"] - 1e-9
+    assert main(["run", "paper-fig4"]) == 0
+    assert "started inside" not in capsys.readouterr().out
