@@ -153,3 +153,25 @@ def test_every_short_factor_name_is_a_problem_key():
         value = {"metric": "l1", "avoidance": True, "substeps": 3}.get(factor, 0.07)
         _set_key(data, path, value)
         from_dict(data)  # raises if the key is not one the problem file knows
+
+
+def test_a_spatial_base_sweeps_grid_factors_and_refuses_random_draws_by_name():
+    pytest.importorskip("pinocchio", reason='the 3D stack: pip install "planner[spatial]"')
+    spatial = {"name": "p", "base": "panda-shelf", "seed": 1,
+               "set": {"simulation.duration": 0.05}, "grid": {"j_min": [0.03, 0.05]}}
+    spec = sweep_from_dict(spatial)
+    assert len(spec.grid) == 2 and spec.scenes == 1
+    with pytest.raises(ProblemFileError, match=r"random: random draws are for planar problems"):
+        sweep_from_dict({**spatial, "random": _base()["random"]})
+
+
+def test_a_spatial_scene_run_is_a_row_with_the_mesh_verdict():
+    pytest.importorskip("pinocchio", reason='the 3D stack: pip install "planner[spatial]"')
+    from planner.sweep.runs import run_one
+
+    spec = sweep_from_dict({"name": "p", "base": "panda-shelf", "seed": 1,
+                            "set": {"simulation.duration": 0.05}, "grid": {"j_min": [0.05]}})
+    row = run_one(spec, 0)
+    assert row["status"] == "completed" and row["error"] in (None, "")
+    assert row["collided"] is False and row["min_clearance"] > 0.05  # metres, at the start pose
+    assert row["j_min"] == 0.05

@@ -435,10 +435,9 @@ def _draws(t: _Table, base: dict[str, Any]) -> RandomDraws:
 def _random_columns(draws: RandomDraws, base: dict[str, Any]) -> list[str]:
     """The row columns of the random factors, in draw order."""
     cols: list[str] = []
-    n_base = len(base["robot"]["lengths"])
     if draws.robot is not None:
         rb = draws.robot
-        n = rb.links[1] if rb.links else n_base
+        n = rb.links[1] if rb.links else len(base["robot"]["lengths"])
         if rb.links:
             cols.append("links")
         for name, key in (("lengths", "length"), ("masses", "mass"), ("q0", "q0_")):
@@ -507,6 +506,13 @@ def sweep_from_dict(data: Mapping[str, Any], *, source: str = "<dict>",
                            point[0][0] if point else "grid")
             raise ProblemFileError(source, f"grid.{culprit}",
                                    f"{dict(point)}: {exc.key}: {exc.what}") from None
+    robot = base.get("robot", {})
+    if top.get("random", {}) and isinstance(robot, Mapping) and ("model" in robot
+                                                                  or "urdf" in robot):
+        # The draws are written for the plane (2-D lines, boxes by x, y, w, h, link lengths).
+        raise top.fail("random", "random draws are for planar problems (2-D lines and boxes, "
+                       "link lengths); a spatial base (a [robot] model or urdf) sweeps grid "
+                       "factors only, e.g. [grid] j_min = [0.03, 0.05]")
     draws = _draws(_Table(top.get("random", {}), "random", source), base)
     drawn = set(_random_columns(draws, base))
     for f in factors:
