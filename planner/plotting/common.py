@@ -64,3 +64,17 @@ def save_figure(fig: Figure, path: str | Path, **kwargs) -> Path:
                             "plot")
     finally:
         plt.close(fig)
+
+
+def time_series_column(fig: Figure, grid, column: int, rows: int, traj: Trajectory,
+                       baseline: Trajectory | None, plot_timeseries) -> list[Axes]:
+    """The ``rows`` time-series panels in ``column`` of ``grid``, one time axis shared:
+    ``traj`` solid, ``baseline`` (the run without avoidance) dashed, drawn by the arm kind's
+    ``plot_timeseries``."""
+    axes = [fig.add_subplot(grid[i, column]) for i in range(rows)]
+    for ax in axes[1:]:
+        ax.sharex(axes[0])
+    plot_timeseries(traj, axes)
+    if baseline is not None:
+        plot_timeseries(baseline, axes, linestyle="--")
+    return axes

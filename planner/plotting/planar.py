@@ -15,7 +15,12 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
-from planner.plotting.common import _has_label, _length_label, snapshot_colorbar
+from planner.plotting.common import (
+    _has_label,
+    _length_label,
+    snapshot_colorbar,
+    time_series_column,
+)
 from planner.rollout import Trajectory
 
 __all__ = ["animate", "plot_run", "plot_scene", "plot_timeseries", "scene_aspect"]
@@ -169,12 +174,7 @@ def plot_run(traj: Trajectory, baseline: Trajectory | None = None) -> Figure:
         ax = fig.add_subplot(grid[:, 1])
         plot_scene(baseline, ax, colorbar=False)
         snapshot_colorbar(fig, ax, traj)
-    axes = [fig.add_subplot(grid[i, scenes]) for i in range(4)]
-    for ax in axes[1:]:
-        ax.sharex(axes[0])
-    plot_timeseries(traj, axes)
-    if baseline is not None:
-        plot_timeseries(baseline, axes, linestyle="--")
+    time_series_column(fig, grid, scenes, 4, traj, baseline, plot_timeseries)
     return fig
 
 

@@ -20,7 +20,12 @@ from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 from planner.geometry import convex_hull
-from planner.plotting.common import _has_label, _length_label, snapshot_colorbar
+from planner.plotting.common import (
+    _has_label,
+    _length_label,
+    snapshot_colorbar,
+    time_series_column,
+)
 from planner.problem import build_arm
 from planner.rollout import Trajectory
 
@@ -184,12 +189,7 @@ def plot_run(traj: Trajectory, baseline: Trajectory | None = None) -> Figure:
     plot_scene(traj, fig.add_subplot(grid[:, 0], projection="3d"), colorbar=baseline is None)
     if baseline is not None:
         plot_scene(baseline, fig.add_subplot(grid[:, 1], projection="3d"), colorbar=False)
-    axes = [fig.add_subplot(grid[i, scenes]) for i in range(5)]
-    for ax in axes[1:]:
-        ax.sharex(axes[0])
-    plot_timeseries(traj, axes)
-    if baseline is not None:
-        plot_timeseries(baseline, axes, linestyle="--")
+    time_series_column(fig, grid, scenes, 5, traj, baseline, plot_timeseries)
     return fig
 
 
