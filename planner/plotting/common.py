@@ -78,3 +78,13 @@ def time_series_column(fig: Figure, grid, column: int, rows: int, traj: Trajecto
     if baseline is not None:
         plot_timeseries(baseline, axes, linestyle="--")
     return axes
+
+
+def scene_title(traj: Trajectory) -> str:
+    """A scene panel's title: the problem, its avoidance setting and threshold (in the
+    measure's unit), and whether the run collided (by the rollout's independent check)."""
+    problem, av = traj.problem, traj.problem.avoidance
+    name, of = _length_label(traj)
+    state = f"avoidance on, {name}_min = {av.j_min:g}{of}" if av.enabled else "avoidance off"
+    hit = "COLLISION" if traj.collided else "collision-free"
+    return f"{problem.name} ({state}): {hit}"

@@ -18,6 +18,7 @@ from matplotlib.patches import Polygon
 from planner.plotting.common import (
     _has_label,
     _length_label,
+    scene_title,
     snapshot_colorbar,
     time_series_column,
 )
@@ -88,11 +89,7 @@ def plot_scene(traj: Trajectory, ax: Axes | None = None, *, frames: int = 12,
     ax.set_aspect("equal")
     ax.set_xlabel(f"x [{unit}]")
     ax.set_ylabel(f"y [{unit}]")
-    av = problem.avoidance
-    name, of = _length_label(traj)
-    state = f"avoidance on, {name}_min = {av.j_min:g}{of}" if av.enabled else "avoidance off"
-    hit = "COLLISION" if traj.collided else "collision-free"
-    ax.set_title(title or f"{problem.name} ({state}): {hit}", fontsize=10)
+    ax.set_title(title or scene_title(traj), fontsize=10)
     ax.legend(loc="best", fontsize=7, framealpha=0.8)
     ax.margins(0.04)
     ax.autoscale_view()

@@ -23,6 +23,7 @@ from planner.geometry import convex_hull
 from planner.plotting.common import (
     _has_label,
     _length_label,
+    scene_title,
     snapshot_colorbar,
     time_series_column,
 )
@@ -111,11 +112,7 @@ def plot_scene(traj: Trajectory, ax: Axes | None = None, *, frames: int = 10,
     ax.set_xlabel(f"x [{unit}]")
     ax.set_ylabel(f"y [{unit}]")
     ax.set_zlabel(f"z [{unit}]")
-    av = problem.avoidance
-    name, of = _length_label(traj)
-    state = f"avoidance on, {name}_min = {av.j_min:g}{of}" if av.enabled else "avoidance off"
-    hit = "COLLISION" if traj.collided else "collision-free"
-    ax.set_title(title or f"{problem.name} ({state}): {hit}", fontsize=10)
+    ax.set_title(title or scene_title(traj), fontsize=10)
     ax.legend(loc="upper left", fontsize=7, framealpha=0.8)
     if colorbar and traj.t.size:
         snapshot_colorbar(ax.figure, ax, norm)
