@@ -251,3 +251,19 @@ def random_panda_scene(seed: int, *, j_min: float = 0.03, boxes: tuple[int, int]
         if obstacles:
             return {**base, "obstacles": obstacles}, free
     raise RuntimeError(f"random_panda_scene: no scene drawn for seed {seed}")
+
+
+def edited(data: dict, path: str, value=None, *, delete: bool = False) -> dict:
+    """A deep copy of the problem dict ``data`` with the dotted key ``path`` set to ``value``
+    (or deleted); numeric parts index lists (``"obstacles.0.velocity"``)."""
+    data = copy.deepcopy(data)
+    node, keys = data, path.split(".")
+    for k in keys[:-1]:
+        node = node[int(k)] if isinstance(node, list) else node.setdefault(k, {})
+    if delete:
+        del node[keys[-1]]
+    elif isinstance(node, list):
+        node[int(keys[-1])] = value
+    else:
+        node[keys[-1]] = value
+    return data

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from scenes import FIG4
+from scenes import FIG4, edited
 
 from planner.errors import InputError, ProblemFileError
 from planner.problem import bundled_problems, from_dict, load, parse_angle
@@ -17,18 +17,7 @@ BASE = FIG4
 
 
 def variant(path: str, value, *, delete: bool = False) -> dict:
-    data = copy.deepcopy(BASE)
-    node = data
-    keys = path.split(".")
-    for k in keys[:-1]:
-        node = node[int(k)] if isinstance(node, list) else node.setdefault(k, {})
-    if delete:
-        del node[keys[-1]]
-    elif isinstance(node, list):
-        node[int(keys[-1])] = value
-    else:
-        node[keys[-1]] = value
-    return data
+    return edited(BASE, path, value, delete=delete)
 
 
 def test_bundled_problems_include_the_paper_scenes_and_all_load():

@@ -3,12 +3,12 @@ validation (errors naming file and key) and the start checks."""
 
 from __future__ import annotations
 
-import copy
-
 import numpy as np
 import pytest
 
 pytest.importorskip("pinocchio", reason='the 3D stack: pip install "planner[spatial]"')
+
+from scenes import edited
 
 from planner.errors import ProblemFileError
 from planner.problem import SpatialRobotSpec, build_arm, from_dict
@@ -27,17 +27,7 @@ BASE = {
 
 
 def variant(path: str, value=None, *, delete: bool = False) -> dict:
-    data = copy.deepcopy(BASE)
-    node, keys = data, path.split(".")
-    for k in keys[:-1]:
-        node = node[int(k)] if isinstance(node, list) else node.setdefault(k, {})
-    if delete:
-        del node[keys[-1]]
-    elif isinstance(node, list):
-        node[int(keys[-1])] = value
-    else:
-        node[keys[-1]] = value
-    return data
+    return edited(BASE, path, value, delete=delete)
 
 
 def fails(data: dict, key: str, words: str) -> None:
