@@ -793,9 +793,11 @@ def _replay(actions: Sequence[Callable[[float, Any, Any], tuple[int, ...]]],
     return out
 
 
-def _step_actions(p, arm, dt: float) -> tuple[list[Callable], list[str]]:
+def _step_actions(p, arm, dt: float, quick: bool = False) -> tuple[list[Callable], list[str]]:
     """Timed actions on fresh controllers: the whole ``ctl.step``, its parts and, where the
-    package has it, the rollout's fused engine (:class:`planner.step.FusedStep`)."""
+    package has it, the rollout's fused engine (:class:`planner.step.FusedStep`); not in
+    ``quick`` mode (the tests), the compiled step and the fused controller too (compiling
+    two libraries a problem is most of this item's cost, and the engines' tests cover them)."""
     from planner.rollout import build_controller
 
     whole, parts = build_controller(p, arm), build_controller(p, arm)
@@ -816,8 +818,9 @@ def _step_actions(p, arm, dt: float) -> tuple[list[Callable], list[str]]:
     actions, notes = [run_whole, run_parts], []
     # Then the fused step (plant included, the rollout's engine) and the fused controller
     # (no plant: what a robot runs), each in CasADi's VM and compiled.
-    for kind, compiled in (("step", False), ("step", True), ("controller", False),
-                           ("controller", True)):
+    kinds = (("step", False),) if quick else (("step", False), ("step", True),
+                                              ("controller", False), ("controller", True))
+    for kind, compiled in kinds:
         try:
             from planner.step import FusedController, FusedStep
 
@@ -882,8 +885,8 @@ def _step_timings(p, quick: bool) -> tuple[list[list[tuple[int, ...]]], list[str
     timings: list[list[tuple[int, ...]]] = []
     notes: list[str] = []
     for _ in range(1 if quick else 3):
-        actions, notes = _step_actions(p, arm, dt)
-        _replay(_step_actions(p, arm, dt)[0], states[:5])  # warm-up on throwaway controllers
+        actions, notes = _step_actions(p, arm, dt, quick)
+        _replay(_step_actions(p, arm, dt, quick)[0], states[:5])  # warm-up, thrown away
         for i, times in enumerate(_replay(actions, states)):
             if i < len(timings):
                 timings[i] += times
@@ -1658,34 +1661,38 @@ def bench_sweep(quick: bool) -> list[Row]:
                         "+ imports + a first rollout in each worker)", starts[n], starts[n],
                         starts[n], "s", None, None, "n=1; paid once per `planner sweep`"))
     setup, wall = float(np.median(setups)), float(np.median(walls))
-    rows.append(Row("sweep", "  per-run setup inside those sweeps (arm, controller, the "
-                    "problem's Functions: every random scene is a new problem)", setup,
+    rows.append(Row("sweep", "  per-run setup inside those sweeps (arm and controller; the "
+                    "Functions are built once per problem shape and worker)", setup,
                     float(np.min(setups)), float(np.max(setups)), "s", None, None,
-                    f"n={len(setups)}; {setup / wall:.0%} of the median run ({wall:.3g} s): "
-                    "what one library per problem shape (issue 12, deliverable 3) would save"))
+                    f"n={len(setups)}; {setup / wall:.0%} of the median run ({wall:.3g} s)"))
     if not quick:
         rows += _sweep_engines()
     return rows
 
 
 def _sweep_engines() -> list[Row]:
-    """The compiled engine against the default one on new random scenes, per scene: today a
-    new problem is a new C library (compiled once per scene)."""
+    """The compiled engine against the default one in a sweep of one shape, per scene: the
+    first scene builds (compiles) the shape's Functions, every later one reuses them
+    (:func:`planner.rollout.shape_key`); a fresh library cache and a fresh function cache."""
     import shutil
     import tempfile
 
-    spec = _sweep_spec(77, 3, None)
+    from planner.rollout import clear_functions
+
+    spec = _sweep_spec(77, 6, None)
     times: dict[str, list[float]] = {"fused": [], "compiled": []}
     failed = ""
-    # A fresh library cache: a scene compiled by an earlier bench run would load in 0.02 s.
+    # A fresh library cache: a shape compiled by an earlier bench run would load in 0.02 s.
     cache, saved = tempfile.mkdtemp(prefix="planner-bench-cache-"), os.environ.get(
         "PLANNER_CACHE_DIR")
     os.environ["PLANNER_CACHE_DIR"] = cache
+    clear_functions()
     try:
         _time_engines(spec, times)
     except Exception as exc:  # e.g. no C compiler
         failed = f"{type(exc).__name__}: {exc}"
     finally:
+        clear_functions()
         if saved is None:
             os.environ.pop("PLANNER_CACHE_DIR", None)
         else:
@@ -1698,27 +1705,32 @@ def _time_engines(spec, times: dict[str, list[float]]) -> None:
     from planner.rollout import rollout
     from planner.sweep.scenes import run_problem
 
-    for r in range(spec.total):
-        problem = run_problem(spec, r)[2]
-        for engine in times:
+    for engine in times:  # engine by engine: each builds on its first scene
+        for r in range(spec.total):
+            problem = run_problem(spec, r)[2]
             t0 = time.perf_counter()
             rollout(problem, engine=engine)
             times[engine].append(time.perf_counter() - t0)
 
 
 def _engine_rows(times: dict[str, list[float]], failed: str) -> list[Row]:
-    if not times["fused"]:
+    if len(times["fused"]) < 2:
         return [Row("sweep", "  engines on new scenes: not measured", 0.0, 0.0, 0.0, "", None,
                     None, failed)]
-    fused = _row("sweep", "  default engine (fused), a new random scene, per scene",
-                 np.asarray(times["fused"]) * 1e9, unit="s", note="in-process, first run of "
-                 "each problem")
+    n = len(times["fused"]) - 1
+    first = times["fused"][0]
+    fused = _row("sweep", "  default engine (fused) in a sweep of one shape, each scene after "
+                 "the first, per scene", np.asarray(times["fused"][1:]) * 1e9, unit="s",
+                 note=f"{n} new random scenes, in-process; the first (building the shape's "
+                 f"Functions) took {first:.3g} s")
     rows = [fused]
-    if times["compiled"]:
-        rows.append(_row("sweep", "  compiled engine, a new random scene (compiles its C), per "
-                         "scene", np.asarray(times["compiled"]) * 1e9, unit="s", ref=fused,
-                         note="a fresh library cache; a scene's numbers are baked into its C "
-                         "code today"))
+    if len(times["compiled"]) > 1:
+        built = times["compiled"][0]
+        rows.append(_row("sweep", "  compiled engine, the same scenes, per scene",
+                         np.asarray(times["compiled"][1:]) * 1e9, unit="s", ref=fused,
+                         note=f"one library for the shape: the first scene compiled it in "
+                         f"{built:.3g} s ({built / first:.1f}x the fused build), the others "
+                         "compiled nothing"))
     else:
         rows[0] = dataclasses.replace(fused, note=f"{fused.note}; compiled failed: {failed}")
     return rows

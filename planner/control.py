@@ -70,7 +70,8 @@ from numpy.typing import NDArray
 
 from planner._casadi import Buffered
 from planner.describing import DescribingWorkspace, solve_padded
-from planner.errors import InputError
+from planner.errors import InputError, PlannerError
+from planner.parameters import SceneParameters, column, is_symbolic, symbolic_copy
 
 __all__ = [
     "LAWS",
@@ -197,20 +198,20 @@ class LinePath:
     _function: ca.Function | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.blend <= self.duration / 2:
+        if not is_symbolic(self.blend) and not 0.0 <= self.blend <= self.duration / 2:
             raise InputError(f"blend: must be in [0, duration / 2 = {self.duration / 2:g}] s, "
                              f"got {self.blend:g}")
 
     def expressions(self, t):
         """(X_d, dX_d/dt, d2X_d/dt2) as CasADi expressions of time t (s)."""
-        start, end = ca.DM(self.start), ca.DM(self.end)
+        start, end = column(self.start), column(self.end)
         span = end - start
         dim = start.shape[0]
         tau = (t - self.approach) / self.duration
         if self.profile == "linear":
             v = span / self.duration
             line = (start + tau * span, v, ca.DM.zeros(dim))
-            if self.blend > 0.0:
+            if is_symbolic(self.blend) or self.blend > 0.0:
                 b, since = self.blend, t - self.approach
                 s, ds, dds = _quintic(since / b)
                 head = (start + v * since * s, v * (s + since / b * ds),
@@ -227,8 +228,8 @@ class LinePath:
                     dds / self.duration**2 * span)
         held = (end, ca.DM.zeros(dim), ca.DM.zeros(dim))
         out = [ca.if_else(tau > 1.0, h, x) for h, x in zip(held, line, strict=True)]
-        if self.approach > 0.0:
-            origin = start if self.origin is None else ca.DM(self.origin)
+        if is_symbolic(self.approach) or self.approach > 0.0:
+            origin = start if self.origin is None else column(self.origin)
             s, ds, dds = _quintic(t / self.approach)
             gap = start - origin
             first = (origin + s * gap, ds / self.approach * gap, dds / self.approach**2 * gap)
@@ -360,7 +361,7 @@ def adaptive_update(state, e, de, a_d, weight, dt, *, kp0, kv0, kj0, kj_max, wp,
     nxt = (f + k * d1 * r,
            ca.fmin(ca.fmax(kp0, kp + k * a1 * r * e), GAIN_CAP * kp0),
            ca.fmin(ca.fmax(kv0, kv + k * b1 * r * de), GAIN_CAP * kv0),
-           ca.fmin(ca.fmax(kj0, kj + k * g1 * r * a_d), max(kj_max, kj0)))
+           ca.fmin(ca.fmax(kj0, kj + k * g1 * r * a_d), ca.fmax(kj_max, kj0)))
     return force, nxt
 
 
@@ -558,11 +559,12 @@ class PostureTask:
 
     def __init__(self, reference: FloatArray, gains: Gains,
                  policy: AvoidancePolicy | None = None, pairs: int = 0) -> None:
-        self.reference, self.gains = np.asarray(reference, dtype=float), gains
+        self.reference = reference if is_symbolic(reference) else np.asarray(reference, float)
+        self.gains = gains
         self.policy, self.pairs = policy, pairs
 
     def initial_state(self) -> FloatArray:
-        return np.tile([0.0, self.gains.kq, 0.0, 0.0], self.reference.size)
+        return np.tile([0.0, self.gains.kq, 0.0, 0.0], self.reference.shape[0])
 
     def activity(self, s: LawSymbols):
         """a in [0, 1]: how near the closest pair is (0 beyond 2 J_min, 1 at J_min)."""
@@ -575,10 +577,10 @@ class PostureTask:
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
         g = self.gains
-        e, de = ca.DM(self.reference) - s.q, -s.qd
+        e, de = column(self.reference) - s.q, -s.qd
         free = 1.0 - self.activity(s)
         forces, nxt = [], []
-        for j in range(self.reference.size):
+        for j in range(self.reference.shape[0]):
             st = [state[4 * j + k] for k in range(4)]
             _, new = adaptive_update(
                 st, e[j], de[j], 0.0, free, s.dt,
@@ -636,7 +638,7 @@ def pair_row(s: LawSymbols, spec: PairSpec, x_a, x_b, n_dir):
         jc = jc - point_jacobian_of(s, spec.other_joint, x_b)
         row = jc.T @ n_dir
         return row, ca.dot(row, s.qd)
-    return jc.T @ n_dir, ca.dot(n_dir, jc @ s.qd - ca.DM(spec.velocity))
+    return jc.T @ n_dir, ca.dot(n_dir, jc @ s.qd - column(spec.velocity))
 
 
 def law_pairs(arm, paired: Sequence[int], obstacles: Sequence[tuple[FloatArray, FloatArray]],
@@ -708,6 +710,8 @@ class AvoidancePolicy:
     def __post_init__(self) -> None:
         if self.law not in LAWS:
             raise InputError(f"law: must be one of {', '.join(LAWS)}, got {self.law!r}")
+        if is_symbolic(self.j_min):  # a parameter (planner.parameters): checked as a number
+            return
         if not self.j_min > 0:
             raise InputError(f"j_min: must be positive, got {self.j_min}")
         if not 0 < self.margin < 1:
@@ -884,7 +888,7 @@ def _pair(s: LawSymbols, policy: AvoidancePolicy, p: int, spec: PairSpec, memory
     if spec.own:
         away = x_c - x_b
     else:
-        away = x_c - (ca.DM(spec.centroid) + s.t * ca.DM(spec.velocity))
+        away = x_c - (column(spec.centroid) + s.t * column(spec.velocity))
     away = away / ca.fmax(ca.norm_2(away), 1e-12)
     n_dir = ca.if_else(has_d, d, ca.if_else(has_mem, mem_dir, away))
     kept_dir = ca.if_else(has_d, d, mem_dir)
@@ -929,7 +933,7 @@ class AvoidanceChannels(_PairTask):
 
     def __init__(self, pairs: Sequence[PairSpec], policy: AvoidancePolicy, band: float,
                  gains: Gains, dim: int = 2) -> None:
-        if not 0 < band <= 1:
+        if not is_symbolic(band) and not 0 < band <= 1:
             raise InputError(f"band: must be in (0, 1], got {band}")
         super().__init__(pairs, policy, gains, dim)
         self.band = band
@@ -1086,7 +1090,7 @@ class JointLimitChannels:
 
     def __init__(self, lower: FloatArray, upper: FloatArray, threshold: float, band: float,
                  stiffness: float, damping: float) -> None:
-        if not threshold > 0:
+        if not is_symbolic(threshold) and not threshold > 0:
             raise InputError(f"threshold: must be positive, got {threshold}")
         lower, upper = np.asarray(lower, float), np.asarray(upper, float)
         self.joints = [j for j in range(lower.size)
@@ -1130,11 +1134,11 @@ class JointLimitChannels:
 
 
 LAW_INPUTS = ["q", "qd", "t", "dt", "state", "values", "points", "directions", "located",
-              "slopes", "others"]
+              "slopes", "others", "scene"]
 
 
-def control_law(arm, tasks: Sequence, pairs: int, task_space: TaskSpace | None = None
-                ) -> ca.Function:
+def control_law(arm, tasks: Sequence, pairs: int, task_space: TaskSpace | None = None,
+                scene: ca.SX | None = None) -> ca.Function:
     """The whole law of eq. 12 as one Function: every task's torque, summed.
 
     Inputs: q (n), qd (n), t, dt, state (all tasks' states, concatenated), and the clearance of
@@ -1144,7 +1148,9 @@ def control_law(arm, tasks: Sequence, pairs: int, task_space: TaskSpace | None =
     active (1), avoidance_forces (pairs), yielding (1: how far the avoidance may move the end
     effector now, 0 to 1, see :class:`AvoidancePolicy`), joint_channels (1: active joint-limit
     channels), and one torque output per task (``torque_<name>``). ``task_space`` gives the
-    tracked coordinates (default: the end-effector position).
+    tracked coordinates (default: the end-effector position). ``scene``: the symbols of the
+    scene's numbers the tasks were built on (:class:`planner.parameters.SceneParameters`),
+    the last input; tasks built on numbers need none (an empty input).
     """
     n = arm.n
     q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
@@ -1176,8 +1182,10 @@ def control_law(arm, tasks: Sequence, pairs: int, task_space: TaskSpace | None =
     names_out = ["tau", "state_next", *extra, *(f"torque_{_slug(t.name)}" for t in tasks)]
     outs = [tau, ca.vertcat(*(term.next_state for term in terms)), *extra.values(),
             *(term.torque for term in terms)]
+    scene = ca.SX(0, 1) if scene is None else scene
     return ca.Function("control_law", [q, qd, t, dt, state, values, pts, dirs, located, slopes,
-                                        others], outs, LAW_INPUTS, names_out, {"cse": True})
+                                        others, scene], outs, LAW_INPUTS, names_out,
+                       {"cse": True})
 
 
 def _slug(name: str) -> str:
@@ -1387,39 +1395,83 @@ class ConfigurationController:
                           if obstacles or self.self_pairs else None)
         self.policy = AvoidancePolicy(law, j_min, margin, gains.regularisation,
                                       gains.floor_time)
+        centroids = [np.mean(np.asarray(v, float), axis=0) * scale for v, _ in obstacles]
+        speeds = [np.asarray(u, float) * scale for _, u in obstacles]
         self.specs = law_pairs(arm, self.paired, obstacles, self.self_pairs, scale) \
             if hasattr(arm, "body_joints") else [
-                PairSpec(i, i, j, tuple(np.mean(np.asarray(v, float), axis=0) * scale),
-                         tuple(np.asarray(u, float) * scale))
-                for i in range(arm.n) for j, (v, u) in enumerate(obstacles)]
+                PairSpec(i, i, j, tuple(centroids[j]), tuple(speeds[j]))
+                for i in range(arm.n) for j in range(len(obstacles))]
         avoiding = bool(avoid and self.specs)
-        dimension = self.task_space.dimension(self.dim)
         limits = None
         if joint_limits is not None:
             lower, upper, threshold = joint_limits
             limits = JointLimitChannels(lower, upper, threshold, band, gains.kq_l, gains.kv_l)
-        self.tasks = [TrackingTask(path, gains, self.policy if avoiding else None,
-                                   dimension=dimension, pairs=self.specs if avoiding else (),
-                                   limits=limits),
-                      SelfMotionDamping(gains)]
-        if posture is not None and gains.kq > 0:
-            self.tasks.append(PostureTask(posture, gains, self.policy if avoiding else None,
-                                          len(self.specs) if avoiding else 0))
-        if avoiding:
-            self.tasks.append(AvoidanceChannels(self.specs, self.policy, band, gains, self.dim))
-            if law != "paper":
-                self.tasks += [SelfMotionClearance(self.specs, self.policy, gains, self.dim),
-                               ClearanceFloor(self.specs, self.policy, gains, self.dim)]
-        if limits is not None:
-            self.tasks.append(limits)
+        posture = None if posture is None or not gains.kq > 0 else np.asarray(posture, float)
+        self.tasks = self._task_list(path, gains, self.policy, self.specs, band, limits, posture,
+                                     avoiding)
         self.pairs = max(self.clearance.pairs if self.clearance is not None else 0, 1)
+        # The law is built on symbols of the scene's numbers (planner.parameters), so that one
+        # law, and one fused step, serves every scene of this shape; self.scene holds them.
+        params = SceneParameters()
+        sym_gains = symbolic_copy(gains, **{f: params.add(f"gain_{f}", getattr(gains, f))
+                                            for f in gains.__dataclass_fields__})
+        sym_path = symbolic_copy(
+            path, start=params.add("path_start", path.start),
+            end=params.add("path_end", path.end),
+            duration=params.add("path_duration", path.duration),
+            approach=params.add("path_approach", path.approach) if path.approach > 0 else 0.0,
+            origin=(params.add("path_origin", path.origin)
+                    if path.approach > 0 and path.origin is not None else None),
+            blend=params.add("path_blend", path.blend) if path.blend > 0 else 0.0)
+        sym_policy = symbolic_copy(self.policy, j_min=params.add("j_min", j_min),
+                                   margin=params.add("margin", margin),
+                                   regularisation=sym_gains.regularisation,
+                                   floor_time=sym_gains.floor_time)
+        sym_band = params.add("band", band)
+        sym_obstacles = [(params.add(f"centroid{j}", c), params.add(f"velocity{j}", u))
+                         for j, (c, u) in enumerate(zip(centroids, speeds, strict=True))]
+        sym_specs = [spec if spec.own else symbolic_copy(
+            spec, centroid=sym_obstacles[spec.obstacle][0],
+            velocity=sym_obstacles[spec.obstacle][1]) for spec in self.specs]
+        sym_limits = None if limits is None else symbolic_copy(
+            limits, threshold=params.add("limit_threshold", limits.threshold), band=sym_band,
+            stiffness=sym_gains.kq_l, damping=sym_gains.kv_l)
+        sym_posture = None if posture is None else params.add("posture", posture)
+        law_tasks = self._task_list(sym_path, sym_gains, sym_policy, sym_specs, sym_band,
+                                    sym_limits, sym_posture, avoiding)
+        self.scene = params.values
+        self.scene_layout = params.layout
         kin_f, law_f = functions or (kinematics_function(arm),
-                                     control_law(arm, self.tasks, self.pairs, self.task_space))
+                                     control_law(arm, law_tasks, self.pairs, self.task_space,
+                                                 params.symbol))
+        if law_f.numel_in(law_f.index_in("scene")) != self.scene.size:
+            raise PlannerError(f"functions: the law reads {law_f.numel_in('scene')} scene "
+                               f"numbers, this controller has {self.scene.size} (built for "
+                               "another shape of problem)")
         self.kinematics = KinematicsEvaluator(arm, kin_f)
         self.law = law_f
         self._law = Buffered(law_f)
         self.state = np.concatenate([t.initial_state() for t in self.tasks])
         self._outputs = law_f.name_out()
+
+    def _task_list(self, path, gains, policy, specs, band, limits, posture, avoiding
+                   ) -> list:
+        """The tasks in the law's order, on numbers or on their symbols (the same list)."""
+        dimension = self.task_space.dimension(self.dim)
+        tasks = [TrackingTask(path, gains, policy if avoiding else None, dimension=dimension,
+                              pairs=specs if avoiding else (), limits=limits),
+                 SelfMotionDamping(gains)]
+        if posture is not None:
+            tasks.append(PostureTask(posture, gains, policy if avoiding else None,
+                                     len(specs) if avoiding else 0))
+        if avoiding:
+            tasks.append(AvoidanceChannels(specs, policy, band, gains, self.dim))
+            if policy.law != "paper":
+                tasks += [SelfMotionClearance(specs, policy, gains, self.dim),
+                          ClearanceFloor(specs, policy, gains, self.dim)]
+        if limits is not None:
+            tasks.append(limits)
+        return tasks
 
     def step(self, t: float, q: FloatArray, qd: FloatArray, dt: float) -> ControlOutput:
         """Torque for the sample at time t (s) from measured q (rad), qd (rad/s); advances
@@ -1429,6 +1481,7 @@ class ConfigurationController:
         args = self._law.args
         args[0][:], args[1][:], args[2][...], args[3][...] = q, qd, t, dt
         args[4][:] = self.state
+        args[11][:] = self.scene
         if clearance is not None:
             values, points, others, located, directions, slopes = clearance.flat()
             args[5][:] = values

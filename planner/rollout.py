@@ -47,29 +47,88 @@ def plant_function(problem: Problem):
     return plant_step(arm, gravity_compensation=comp)
 
 
-@functools.lru_cache(maxsize=16)
+def shape_key(problem: Problem) -> str:
+    """The problem's shape: its description with every number that is an input of the
+    control step's Functions (:mod:`planner.parameters`) left out, so that two problems of
+    one shape share one set of Functions and one compiled library.
+
+    Left out: the desired line's start, end, duration and, but for whether there is one,
+    approach and blend; every gain (``[control]``; whether a posture hold exists stays);
+    ``j_min``, ``band``, ``margin`` and the joint-limit threshold; a planar problem's
+    obstacle vertices and velocities (their counts stay; a spatial arm's obstacles are
+    constants of its rigid LP Functions, so they stay) and ``q0`` (the start pose, the
+    approach's origin and the posture reference are inputs; a held orientation is not);
+    names, descriptions and durations, which no Function reads. Everything else (the arm,
+    the unit, the metric and law, the plant and its substeps) is part of the shape.
+    """
+    tr, av, ctl = problem.trajectory, problem.avoidance, problem.control
+    blend = tr.resolved_blend(ctl.frequency)
+    shape = replace(
+        problem, name="", description="", source="",
+        trajectory=replace(tr, start=len(tr.start), end=len(tr.end), duration=1.0,
+                           approach=float(tr.approach > 0), blend=float(blend > 0)),
+        avoidance=replace(av, j_min=1.0, band=1.0, margin=0.5),
+        control=replace(ctl, **{f: 1.0 for f in ctl.__dataclass_fields__
+                                if f not in ("posture",)},
+                        posture=float(ctl.posture > 0)),
+        simulation=replace(problem.simulation, duration=1.0),
+        joint_limits=replace(problem.joint_limits, threshold=1.0))
+    robot = problem.robot
+    if not problem.spatial or tr.orientation != "hold":
+        robot = replace(robot, q0=(0.0,) * len(robot.q0), dq0=(0.0,) * len(robot.dq0))
+    else:
+        robot = replace(robot, dq0=(0.0,) * len(robot.dq0))
+    obstacles = problem.obstacles if problem.spatial else tuple(
+        replace(o, name="", vertices=len(o.vertices), velocity=len(o.velocity))
+        for o in problem.obstacles)
+    return repr(replace(shape, robot=robot, obstacles=obstacles))
+
+
+# The Functions of each problem shape and engine built in this process (they hold no
+# state and read every scene number as an input): a sweep's worker builds each once.
+_SHAPES: dict[tuple[str, str], tuple] = {}
+_SHAPES_KEPT = 16
+
+
+def clear_functions() -> None:
+    """Forget the Functions built in this process (as a new process starts)."""
+    _SHAPES.clear()
+
+
 def _functions(problem: Problem, engine: str):
-    """The CasADi Functions of a problem's loop, built once per problem and engine (they hold
-    no state): (kinematics, law) for the controller and, unless the engine is "plain" or the
-    problem cannot be fused, (lp_data, closed_loop) for the fused step."""
+    """The CasADi Functions of a problem's loop, built once per shape and engine
+    (:func:`shape_key`) in a process: (kinematics, law) for the controller and, unless the
+    engine is "plain" or the problem cannot be fused, the fused step's; and where they came
+    from: "built" (here, now; compiled engines: compiled now), "loaded" (a compiled library
+    on disk, built by an earlier process) or "reused" (built earlier in this process)."""
     from planner.step import FusedStep, function_names, library_key, load_library
 
+    shape = shape_key(problem)
+    hit = _SHAPES.get((shape, engine))
+    if hit is not None:
+        return (*hit[:2], "reused")
     arm = build_arm(problem)
     ctl = build_controller(problem, arm, functions=None)
     law = (ctl.kinematics.function, ctl.law)
     fusable = ctl.clearance is not None and ctl.clearance.metric != "distance"
     wanted = engine in ("fused", "compiled", "horizon") or (engine == "auto" and fusable)
-    if not wanted:
-        return law, None
-    compiled, block = engine in ("compiled", "horizon"), HORIZON_BLOCK if engine == "horizon" \
-        else 0
-    key = library_key(repr(problem), f"block={block}") if compiled else None
-    names = function_names(arm, block)
-    fused = load_library(key, names) if key is not None and fusable else None
-    if fused is None:  # built (and, compiled, cached on disk for the next process)
-        fused = FusedStep(arm, ctl, compiled=compiled, block=block, library_key=key,
-                          plant_function=plant_function(problem)).functions
-    return law, tuple(fused)
+    fused, origin = None, "built"
+    if wanted:
+        compiled = engine in ("compiled", "horizon")
+        block = HORIZON_BLOCK if engine == "horizon" else 0
+        key = library_key(shape, f"block={block}") if compiled else None
+        names = function_names(arm, block)
+        fused = load_library(key, names) if key is not None and fusable else None
+        if fused is not None:
+            origin = "loaded"
+        else:  # built (and, compiled, cached on disk for the next process)
+            fused = FusedStep(arm, ctl, compiled=compiled, block=block, library_key=key,
+                              plant_function=plant_function(problem)).functions
+        fused = tuple(fused)
+    if len(_SHAPES) >= _SHAPES_KEPT:
+        _SHAPES.pop(next(iter(_SHAPES)))
+    _SHAPES[(shape, engine)] = (law, fused)
+    return law, fused, origin
 
 
 def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = None,
@@ -142,6 +201,10 @@ class Summary:
     setup: float  # s of wall before the first sample (arm, controller, engine Functions)
     status: str
     engine: str  # the engine that ran ("auto" resolved)
+    # Where the run's Functions came from (planner.rollout._functions): "built" in this run
+    # (compiled engines: a library compiled), "loaded" (a compiled library from disk) or
+    # "reused" (built by an earlier run of the same shape in this process).
+    functions: str = ""
     contacts: tuple[Contact, ...] = ()  # every link-obstacle pair that touched, first first
     gave_way: float = 0.0  # s during which the avoidance moved the end effector (yielding > 0)
     gave_way_from: float | None = None  # s, the first such sample
@@ -208,6 +271,7 @@ class Trajectory:
     wall_time: float = 0.0
     setup_time: float = 0.0
     engine: str = "plain"
+    functions: str = ""  # where the step's Functions came from: built, loaded or reused
     link_vertices: FloatArray = field(default_factory=lambda: np.zeros(0), repr=False)
     self_clearance: FloatArray = field(default_factory=lambda: np.zeros(0))
     joint_margin: FloatArray = field(default_factory=lambda: np.zeros(0))
@@ -307,6 +371,7 @@ class Trajectory:
             max_error=float(np.max(late)) if late.size else 0.0,
             simulated=float(self.t[-1]) if self.t.size else 0.0,
             wall=self.wall_time, setup=self.setup_time, status=self.status, engine=self.engine,
+            functions=self.functions,
             contacts=self.contacts(),
             gave_way=gave.size * dt, gave_way_from=float(self.t[gave[0]]) if gave.size else None,
             min_ratio=float(np.min(self.J)) / av.j_min if self.J.size else math.inf,
@@ -471,7 +536,7 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
     if avoidance is not None:  # the trajectory records the problem as it was run
         problem = problem.with_avoidance(avoidance)
     arm = build_arm(problem)
-    law_functions, fused_functions = _functions(problem, engine)
+    law_functions, fused_functions, origin = _functions(problem, engine)
     controller = build_controller(problem, arm, functions=law_functions)
     s = problem.scale
     dt = 1.0 / problem.control.rate_hz
@@ -490,7 +555,7 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
     rec = _Recorder(total + 1, n, keep, bodies, dim)
     status, message = "completed", ""
     ran = "plain" if fused is None else engine if engine != "auto" else "fused"
-    rec.setup(ran, time.perf_counter() - start_wall)
+    rec.setup(ran, time.perf_counter() - start_wall, origin)
     k = 0
     # A block that ends early wastes the rest of it, so after one the next tries wait (1, 2,
     # 4, ... samples, doubling while blocks keep ending early): a scene whose bases change
@@ -566,7 +631,7 @@ class _Recorder:
     def __init__(self, rows: int, n: int, v: int, bodies: int | None = None, dim: int = 2
                  ) -> None:
         self.count, self.n, self.dim = 0, n, dim
-        self.engine, self.setup_time = "plain", 0.0
+        self.engine, self.setup_time, self.functions = "plain", 0.0, ""
         self.t = np.zeros(rows)
         self.x = np.zeros((rows, 2 * n))
         self.tau = np.zeros((rows, n))
@@ -585,8 +650,8 @@ class _Recorder:
             vertices
         self.count += 1
 
-    def setup(self, engine: str, seconds: float) -> None:
-        self.engine, self.setup_time = engine, seconds
+    def setup(self, engine: str, seconds: float, functions: str = "") -> None:
+        self.engine, self.setup_time, self.functions = engine, seconds, functions
 
     def add_block(self, t, x, tau, ee, xd, j, active, vertices, yielding) -> None:
         k, c = self.count, t.shape[0]
@@ -618,7 +683,8 @@ class _Recorder:
             tau=tau, x=self.ee[:k].copy(), x_d=self.xd[:k].copy(),
             J=self.j[:k].copy(), clearance=clearance, active=self.active[:k].copy(),
             status=status, message=message, wall_time=time.perf_counter() - start_wall,
-            setup_time=self.setup_time, engine=self.engine, link_vertices=verts,
+            setup_time=self.setup_time, engine=self.engine, functions=self.functions,
+            link_vertices=verts,
             yielding=self.yielding[:k].copy(), **extra,
         )
 

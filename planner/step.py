@@ -193,6 +193,10 @@ class FusedStep:
         self._warm = Buffered(self.warm_loop)
         self.block = self.functions[3].size_in(1)[1] if len(self.functions) > 3 else 0
         self._horizon = Buffered(self.functions[3]) if self.block else None
+        clr = controller.clearance
+        self.scene = controller.scene if clr.base is None else np.concatenate(
+            [controller.scene, clr.base.reshape(-1), clr.velocity.reshape(-1)])
+        self._set_scene([self._data, self._loop, self._warm, self._horizon])
         self.workspace = self.groups[0].workspace
         nz = self.p + 2
         self._hess = _REG * np.eye(nz)
@@ -203,6 +207,19 @@ class FusedStep:
         self._lam = [self._loop.args[5 + 3 * i].reshape(g.count, nz + g.m)
                      for i, g in enumerate(self.groups)]
         self._outs = len(self.closed_loop.name_out())
+
+    def _set_scene(self, buffers) -> None:
+        """Write the scene's numbers into the last input of each Function (they stay there:
+        one set of Functions serves any scene of this shape, see planner.parameters)."""
+        for buf in buffers:
+            if buf is None:
+                continue
+            arg = buf.args[-1]
+            if arg.size != self.scene.size:
+                raise PlannerError(f"functions: {buf.function.name()} reads {arg.size} scene "
+                                   f"numbers, this problem has {self.scene.size} (built for "
+                                   "another shape of problem)")
+            arg.reshape(-1)[:] = self.scene
 
     def _build(self, arm, controller, compiled: bool, block: int) -> tuple[ca.Function, ...]:
         from planner.plant import plant_step
@@ -217,12 +234,18 @@ class FusedStep:
         def columns(bodies):
             return ca.horzcat(*[vt[:, b * v : (b + 1) * v] for b in bodies])
 
+        # The scene's numbers are the Functions' last input (planner.parameters): the law's,
+        # then the obstacles' vertices at t = 0 (p, K kmax) and velocities (p, K).
+        law_scene = ca.SX.sym("law_scene", controller.scene.size)
+        scene_parts = [law_scene]
         ft_obs = None
         if clr.base is not None:
-            kmax = clr.base.shape[1]
-            base = ca.DM(clr.base.reshape(-1, p).T)
-            vel = ca.DM(np.repeat(clr.velocity, kmax, axis=0).T)
-            ft_obs = base + t * vel
+            nk, kmax = clr.base.shape[0], clr.base.shape[1]
+            base = ca.SX.sym("obstacle_vertices", p, nk * kmax)
+            vel = ca.SX.sym("obstacle_velocities", p, nk)
+            scene_parts += [ca.vec(base), ca.vec(vel)]
+            ft_obs = base + t * ca.horzcat(*[ca.repmat(vel[:, j], 1, kmax) for j in range(nk)])
+        scene = ca.vertcat(*scene_parts)
         data_in, fns = [], []
         for g in self.groups:
             ht = columns(g.bodies)
@@ -234,7 +257,8 @@ class FusedStep:
         for (ht, ft), (data, _, _) in zip(data_in, fns, strict=True):
             lp_outs.extend(data(ht, ft))
         names = [f"{nm}{i}" for i in range(len(self.groups)) for nm in ("A", "bu", "bl", "scale")]
-        lp_data = ca.Function("lp_data", [x, t], lp_outs, ["x", "t"], names, {"cse": True})
+        lp_data = ca.Function("lp_data", [x, t, scene], lp_outs, ["x", "t", "scene"], names,
+                              {"cse": True})
 
         state = ca.SX.sym("state", controller.state.size)
         step = self._plant_function or plant_step(arm)
@@ -262,7 +286,7 @@ class FusedStep:
             law = controller.law(q=q, qd=qd, t=t, dt=dt, state=state, values=values,
                                  points=(link * scale).T, directions=directions.T,
                                  located=located, others=(other * scale).T,
-                                 slopes=norm.T / scale)
+                                 slopes=norm.T / scale, scene=law_scene)
             # Without the plant (a controller for a real robot) x_next is x itself.
             x_next = step(x, law["tau"], dt) if self.plant else x
             return [x_next, law["state_next"], law["tau"], law["desired"], law["active"],
@@ -281,9 +305,9 @@ class FusedStep:
         out_names = ["x_next", "state_next", "tau", "desired", "active", "values", "score", "ee",
                      "vertices", "yielding"]
         closed_loop = ca.Function(
-            "closed_loop", [x, t, dt, state, *cold_in],
+            "closed_loop", [x, t, dt, state, *cold_in, scene],
             sample_outputs(solutions, [finish for _, _, finish in fns]),
-            ["x", "t", "dt", "state", *cold_names], out_names, {"cse": True})
+            ["x", "t", "dt", "state", *cold_names, "scene"], out_names, {"cse": True})
 
         # The warm sample: every pair's LP re-solved on its last basis inside the Function;
         # its multipliers are exact, so the certificate needs no one-weight stand-ins.
@@ -306,9 +330,9 @@ class FusedStep:
                                 ca.sum1(outs[6] <= 1.0) == self.pairs)
         basis_names = [f"basis{i}" for i in range(len(self.groups))]
         warm_loop = ca.Function(
-            "warm_loop", [x, t, dt, state, *bases], [*outs, accepted, *extra],
-            ["x", "t", "dt", "state", *basis_names], [*out_names, "accepted", *extra_names],
-            {"cse": True})
+            "warm_loop", [x, t, dt, state, *bases, scene], [*outs, accepted, *extra],
+            ["x", "t", "dt", "state", *basis_names, "scene"],
+            [*out_names, "accepted", *extra_names], {"cse": True})
         functions = [lp_data, closed_loop, warm_loop]
         if block:
             # A block of samples with no Python in between: warm_loop accumulated over
@@ -316,9 +340,9 @@ class FusedStep:
             # requiring a finite state and torque so that the first bad sample shows.
             finite = all_finite(outs[0], outs[2])
             sample = ca.Function(
-                "warm_sample", [x, t, dt, state, *bases],
+                "warm_sample", [x, t, dt, state, *bases, scene],
                 [*outs[:10], ca.logic_and(accepted, finite)],
-                ["x", "t", "dt", "state", *basis_names], [*out_names, "accepted"],
+                ["x", "t", "dt", "state", *basis_names, "scene"], [*out_names, "accepted"],
                 {"cse": True})
             acc = sample.mapaccum("horizon_samples", block, [0, 3], [0, 1])
             ins = [ca.MX.sym(nm, *sample.size_in(i)) for i, nm in enumerate(sample.name_in())]
@@ -340,6 +364,7 @@ class FusedStep:
         self.rigid_lp, self.rigid_law = self.functions[:2]
         self.lp_data = self.closed_loop = self.warm_loop = None
         self._lp, self._law = Buffered(self.rigid_lp), Buffered(self.rigid_law)
+        self.scene = controller.scene
         for k, res in enumerate(self._lp.results[:6]):  # rigid_law reads rigid_lp's outputs
             self._law.bind_arg(4 + k, res)
         from planner.rigid_lp import PairResolver
@@ -349,6 +374,7 @@ class FusedStep:
         self._changed: list[np.ndarray | None] = [None] * len(self.groups)
         self.block = self.functions[2].size_in(1)[1] if len(self.functions) > 2 else 0
         self._horizon = Buffered(self.functions[2]) if self.block else None
+        self._set_scene([self._law, self._horizon])
         self.workspace = self.groups[0].workspace
         self._outs = 10
         # Each group's slots live in rigid_lp's own input buffer (P, p + 2, width), so a
@@ -398,10 +424,11 @@ class FusedStep:
         ok, values, link, other, grad, located = lp_in
         norm = ca.sqrt(ca.sum1(grad**2))
         directions = grad / ca.repmat(ca.fmax(norm, 1e-300), p, 1) * ca.repmat(norm > 0, p, 1)
+        scene = ca.MX.sym("scene", controller.scene.size)  # the law's (planner.parameters)
         law = controller.law(q=q, qd=qd, t=t, dt=dt, state=state, values=values,
                              points=(link * scale).T, directions=directions.T,
                              located=located, others=(other * scale).T,
-                             slopes=norm.T / scale)
+                             slopes=norm.T / scale, scene=scene)
         step = self._plant_function or plant_step(arm)
         x_next = step(x, law["tau"], dt) if self.plant else x
         score = ca.if_else(ok > 0.5, 0.0, 2.0)  # > 1: not certified, the plain path redoes it
@@ -411,12 +438,14 @@ class FusedStep:
                 score, arm.functions.end_effector(q), ca.DM.zeros(p, 0), law["yielding"]]
         out_names = ["x_next", "state_next", "tau", "desired", "active", "values", "score", "ee",
                      "vertices", "yielding"]
-        rigid_law = ca.Function("rigid_law", [x, t, dt, state, *lp_in], [*outs, accepted],
-                                ["x", "t", "dt", "state", *lp_names], [*out_names, "accepted"])
-        names = ["x", "t", "dt", "state", *code_names]
-        warm = ca.Function("warm_loop", [x, t, dt, state, *codes],
-                           rigid_law(x, t, dt, state, *rigid_lp(x, t, *codes)[:6]), names,
-                           [*out_names, "accepted"])
+        rigid_law = ca.Function("rigid_law", [x, t, dt, state, *lp_in, scene],
+                                [*outs, accepted],
+                                ["x", "t", "dt", "state", *lp_names, "scene"],
+                                [*out_names, "accepted"])
+        names = ["x", "t", "dt", "state", *code_names, "scene"]
+        warm = ca.Function("warm_loop", [x, t, dt, state, *codes, scene],
+                           rigid_law(x, t, dt, state, *rigid_lp(x, t, *codes)[:6], scene),
+                           names, [*out_names, "accepted"])
         functions = [rigid_lp, rigid_law]
         if not compiled:
             functions = [f.expand() for f in functions]

@@ -41,7 +41,7 @@ def write_tiny(folder: Path, *, seed: int = 3, scenes: int = 4, duration: float 
 
 
 # Columns that depend on the machine or the moment, not on the scene.
-VOLATILE = {"wall", "setup", "worker"}
+VOLATILE = {"wall", "setup", "worker", "functions"}  # functions: the process's history
 
 
 def stable(row: dict) -> dict:

@@ -147,15 +147,16 @@ def test_a_failing_daqp_solve_in_the_fused_step_is_redone_exactly(monkeypatch, p
 
 
 @pytest.mark.parametrize("engine", ["compiled", "horizon"])
-def test_engines_that_compile_say_so_without_a_c_compiler(engine, monkeypatch):
-    import dataclasses
+def test_engines_that_compile_say_so_without_a_c_compiler(engine, monkeypatch, tmp_path):
     import shutil
 
+    import planner.rollout as ro
+
     monkeypatch.setattr(shutil, "which", lambda name: None)  # planner._compile looks it up
-    p = load("paper-fig4")
-    p = p.replace(simulation=dataclasses.replace(p.simulation, duration=0.0123))  # not cached
+    monkeypatch.setenv("PLANNER_CACHE_DIR", str(tmp_path))  # no library of this shape yet
+    ro.clear_functions()
     with pytest.raises(PlannerError, match="C compiler"):
-        rollout(p, engine=engine)
+        rollout(load("paper-fig4"), engine=engine)
 
 
 @pytest.mark.skipif(not HAVE_CC, reason="no C compiler")
@@ -293,7 +294,7 @@ def test_a_compiled_problem_is_loaded_from_the_cache_without_building_anything(
     import planner.step as step
 
     monkeypatch.setenv("PLANNER_CACHE_DIR", str(tmp_path))
-    ro._functions.cache_clear()
+    ro.clear_functions()
     first = rollout(load("paper-fig4"), engine="compiled")  # compiles into tmp_path
     assert len(list(tmp_path.glob("step_k*.so"))) == 1
 
@@ -301,11 +302,40 @@ def test_a_compiled_problem_is_loaded_from_the_cache_without_building_anything(
         raise AssertionError("built although the library was cached")
 
     monkeypatch.setattr(step.FusedStep, "_build", no_build)
-    ro._functions.cache_clear()  # as a new process would start
+    ro.clear_functions()  # as a new process would start
     again = rollout(load("paper-fig4"), engine="compiled")
-    ro._functions.cache_clear()
+    ro.clear_functions()
     assert np.array_equal(again.q, first.q) and np.max(np.abs(again.q - plain.q)) <= 1e-9
     assert again.setup_time < first.setup_time
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler")
+def test_one_compiled_library_serves_every_scene_of_a_shape(monkeypatch, tmp_path):
+    # Issue 12: the scene's numbers are inputs of the compiled Functions, so a second scene
+    # of the shape compiles nothing, in this process or the next, and is still its own run.
+    import planner.rollout as ro
+    import planner.step as step
+    from tests.test_parameters import _changed_scene
+
+    monkeypatch.setenv("PLANNER_CACHE_DIR", str(tmp_path))
+    first, other = load("paper-fig4"), _changed_scene()
+    ro.clear_functions()
+    a = rollout(first, engine="compiled")
+
+    def no_build(*args, **kwargs):
+        raise AssertionError("built although a library of this shape exists")
+
+    monkeypatch.setattr(step.FusedStep, "_build", no_build)
+    b = rollout(other, engine="compiled")
+    ro.clear_functions()  # as a new process would start
+    c = rollout(other, engine="compiled")
+    ro.clear_functions()
+    monkeypatch.undo()
+    assert (a.functions, b.functions, c.functions) == ("built", "reused", "loaded")
+    assert len(list(tmp_path.glob("step_k*.so"))) == 1
+    plain = rollout(other, engine="plain")
+    ro.clear_functions()
+    assert np.max(np.abs(b.q - plain.q)) <= 1e-9 and np.array_equal(b.q, c.q)
 
 
 def test_the_compiled_cache_keeps_the_newest_libraries(tmp_path, monkeypatch):

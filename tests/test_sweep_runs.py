@@ -33,6 +33,20 @@ def test_a_row_has_every_column_and_the_rollouts_verdict(spec):
     assert row["status"] == "completed" and row["error"] == ""
 
 
+def test_scenes_of_one_shape_build_their_functions_once_per_process(spec):
+    # Runs 0, 1 are scene 0 under the two metrics (two shapes), runs 2, 3 scene 1: a new
+    # random scene of the same shapes reuses what scene 0 built.
+    import planner.rollout as ro
+
+    ro.clear_functions()
+    rows = [run_one(spec, r) for r in range(4)]
+    ro.clear_functions()
+    assert [r["status"] for r in rows] == ["completed"] * 4
+    assert rows[0]["scene_hash"] != rows[2]["scene_hash"]
+    assert [r["functions"] for r in rows] == ["built", "built", "reused", "reused"]
+    assert rows[2]["setup"] < rows[0]["setup"] and rows[3]["setup"] < rows[1]["setup"]
+
+
 def test_a_failing_run_is_a_row_with_its_error(spec, monkeypatch):
     import planner.rollout
 

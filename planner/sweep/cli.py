@@ -72,6 +72,12 @@ def _run(name: str, args: argparse.Namespace) -> int:
         print(f"time      {done.wall:.1f} s on {where} ({done.startup:.1f} s starting the "
               f"cluster), chunks of {done.chunk}, {done.chunks} written"
               + (f", {done.split} split after killing workers" if done.split else ""))
+    if done.functions:
+        kind = "compiled libraries" if spec.engine in ("compiled", "horizon") else "Function sets"
+        f = done.functions
+        print(f"functions {kind}: {f.get('built', 0)} built, {f.get('loaded', 0)} loaded from "
+              f"the cache, {f.get('reused', 0)} runs reused one (one per problem shape and "
+              "worker)")
     if args.csv is not None:
         print(f"wrote     {read_results(done.folder).to_csv(args.csv)}")
     if done.interrupted:

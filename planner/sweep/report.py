@@ -122,13 +122,22 @@ def format_report(results: Results) -> str:
     if np.any(ok):
         setup = np.asarray(cols["setup"], dtype=float)
         wall = np.asarray(cols["wall"], dtype=float)
-        lines += ["", "per-run setup (arm, controller and the problem's Functions, built for "
-                  "every new problem; every random scene is one):"]
+        origin = cols.get("functions")  # absent from sweeps run before it was recorded
+        lines += ["", "per-run setup (arm, controller and the engine's Functions, built once "
+                  "per problem shape and worker; planner.rollout.shape_key):"]
         for engine in sorted({str(e) for e in cols["engine"][ok]}):
             sel = ok & (cols["engine"] == engine)
             s_, w_ = float(np.median(setup[sel])), float(np.median(wall[sel]))
-            lines.append(f"  engine {engine:9s} median {s_:.3g} s of a median run of {w_:.3g} s "
-                         f"({s_ / w_:.0%}), {int(sel.sum())} runs")
+            line = (f"  engine {engine:9s} median {s_:.3g} s of a median run of {w_:.3g} s "
+                    f"({s_ / w_:.0%}), {int(sel.sum())} runs")
+            if origin is not None:
+                counts = {k: int(np.sum(sel & (origin == k)))
+                          for k in ("built", "loaded", "reused")}
+                what = "compiled libraries" if engine in ("compiled", "horizon") else \
+                    "Function sets"
+                line += (f"; {what} built {counts['built']}, loaded {counts['loaded']}, "
+                         f"reused {counts['reused']}")
+            lines.append(line)
     return "\n".join(lines)
 
 

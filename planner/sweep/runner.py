@@ -74,6 +74,9 @@ class SweepRun:
     wall: float
     chunk: int
     errors: tuple[str, ...] = field(default=())
+    # How the runs got their Functions: {"built": k, "loaded": k, "reused": k} (a compiled
+    # engine's "built" is a library compiled; each worker builds a shape once).
+    functions: dict[str, int] = field(default_factory=dict)
 
     @property
     def complete(self) -> bool:
@@ -181,6 +184,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
     distributed = _require_distributed()
     bar = None
     ran = failed = written = split = lost = 0
+    origins: dict[str, int] = {}
     errors: list[str] = []
     interrupted = False
     size = 0
@@ -212,6 +216,9 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
                 written += 1
                 ran += len(rows)
                 failed += sum(r["status"] != "completed" for r in rows)
+                for r in rows:
+                    if r.get("functions"):
+                        origins[r["functions"]] = origins.get(r["functions"], 0) + 1
                 if bar is not None:
                     bar.update(len(rows))
                     bar.set_postfix(done=skipped + ran, failed=failed, refresh=False)
@@ -272,4 +279,4 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
     return SweepRun(folder=store.folder, total=total, skipped=skipped, ran=ran, failed=failed,
                     chunks=written, split=split, lost=lost, interrupted=interrupted,
                     workers=n_workers, startup=startup, wall=time.perf_counter() - start,
-                    chunk=size, errors=tuple(errors[:5]))
+                    chunk=size, errors=tuple(errors[:5]), functions=dict(origins))

@@ -52,6 +52,7 @@ FIXED_COLUMNS: tuple[tuple[str, str], ...] = (
     ("wall", "double"),          # s, the whole run (drawing, validating, rollout)
     ("setup", "double"),         # s of the rollout before its first sample (building Functions)
     ("engine", "string"),        # the engine that ran
+    ("functions", "string"),     # its Functions: built (compiled: a library), loaded, reused
     ("error_type", "string"),
     ("error", "string"),
     ("worker", "string"),        # host:pid that ran it
@@ -99,7 +100,8 @@ def run_one(spec: SweepSpec, run: int) -> dict[str, Any]:
                collided=None, first_contact=math.nan, min_clearance=math.nan, min_j=math.nan,
                rms_error=math.nan, max_error=math.nan, active_max=None, active_mean=math.nan,
                active_fraction=math.nan, simulated=math.nan, setup=math.nan,
-               engine=spec.engine, error_type="", error="", worker=_worker(), problem="")
+               engine=spec.engine, functions="", error_type="", error="", worker=_worker(),
+               problem="")
     try:
         scene = draw_scene(spec, scene_index)
         row.update(dict(scene.values), scene_hash=scene.hash, redraws=scene.redraws,
@@ -120,7 +122,7 @@ def run_one(spec: SweepSpec, run: int) -> dict[str, Any]:
             max_error=s.max_error, active_max=int(active.max()) if active.size else 0,
             active_mean=float(active.mean()) if active.size else 0.0,
             active_fraction=float(np.mean(active > 0)) if active.size else 0.0,
-            simulated=s.simulated, setup=s.setup, engine=s.engine)
+            simulated=s.simulated, setup=s.setup, engine=s.engine, functions=s.functions)
         if not traj.ok:
             row.update(error_type="SimulationError", error=traj.message)
     except KeyboardInterrupt as exc:
@@ -149,6 +151,6 @@ def failed_row(spec: SweepSpec, run: int, error_type: str, error: str) -> dict[s
     row: dict[str, Any] = {name: None for name, _ in columns(spec)}
     row.update(dict(spec.grid[point]))
     row.update(run=run, scene=scene_index, point=point, seed=spec.seed, status="failed",
-               engine=spec.engine, error_type=error_type, error=error, problem="",
+               engine=spec.engine, functions="", error_type=error_type, error=error, problem="",
                wall=math.nan)
     return row
