@@ -208,12 +208,23 @@ def pair_function(s: int, k: int, p: int, form: str, scale: float) -> ca.Functio
         ["ok", "value", "link", "other", "gradient", "located"], {"cse": True})
 
 
-def conditioning_function(batch: RigidBatch, n: int) -> ca.Function:
+def conditioning_function(batch: RigidBatch, n: int, obstacle_inputs: bool = False
+                          ) -> ca.Function:
     """``(frames, t) -> (centre, sigma)``: the plain path's conditioning of the batch at the
     configuration whose joint frames are given (:func:`planner.describing._conditioning_sx`
-    on all its padded sets, in problem units), SX."""
+    on all its padded sets, in problem units), SX. With ``obstacle_inputs`` the obstacles'
+    vertices at t = 0 (p, K k) and velocities (p, K) are inputs too (an obstacle batch's
+    scene numbers, :mod:`planner.parameters`), not the batch's constants."""
     p = batch.p
     frames, t = ca.SX.sym("frames", 3, 4 * n), ca.SX.sym("t")
+    kk, count = batch.k, len(batch.others)
+    base = ca.SX.sym("obstacle_vertices", p, count * kk) if obstacle_inputs else None
+    vel = ca.SX.sym("obstacle_velocities", p, count) if obstacle_inputs else None
+
+    def obstacle(j, o):
+        if base is None:
+            return ca.DM(o[1].T) + t * ca.repmat(ca.DM(o[2]), 1, o[1].shape[0])
+        return base[:, j * kk : (j + 1) * kk] + t * ca.repmat(vel[:, j], 1, kk)
 
     def world(joint, local):
         if joint < 0:
@@ -225,16 +236,17 @@ def conditioning_function(batch: RigidBatch, n: int) -> ca.Function:
     if batch.same:
         others = links
     else:
-        others = ca.horzcat(*[ca.DM(o[1].T) + t * ca.repmat(ca.DM(o[2]), 1, o[1].shape[0])
-                              if o[0] == "obstacle" else world(o[1], o[2])
-                              for o in batch.others])
+        others = ca.horzcat(*[obstacle(j, o) if o[0] == "obstacle" else world(o[1], o[2])
+                              for j, o in enumerate(batch.others)])
     pts = ca.horzcat(links, others)
     centre = ca.sum2(pts) / pts.shape[1] if batch.form == "l1" else ca.DM.zeros(p, 1)
     sigma = ca.fmax(ca.mmax(ca.fabs(pts - ca.repmat(centre, 1, pts.shape[1]))),
                     _EXTENT_FLOOR * ca.mmax(ca.fabs(pts)))
-    return ca.Function("rigid_conditioning", [frames, t],
-                       [centre, ca.if_else(sigma > 0, sigma, 1.0)], ["frames", "t"],
-                       ["centre", "sigma"], {"cse": True})
+    ins, names = [frames, t], ["frames", "t"]
+    if base is not None:
+        ins, names = [*ins, base, vel], [*names, "obstacle_vertices", "obstacle_velocities"]
+    return ca.Function("rigid_conditioning", ins, [centre, ca.if_else(sigma > 0, sigma, 1.0)],
+                       names, ["centre", "sigma"], {"cse": True})
 
 
 def rigid_vertex_function(batch: RigidBatch, frames: ca.Function, n: int) -> ca.Function:
@@ -257,13 +269,19 @@ def rigid_vertex_function(batch: RigidBatch, frames: ca.Function, n: int) -> ca.
                        ["ok", "values", "link", "other", "gradient", "located"])
 
 
-def _rigid_outputs(batch: RigidBatch, f, t, code, conditioning: bool = False) -> list:
+def _rigid_outputs(batch: RigidBatch, f, t, code, conditioning: bool = False,
+                   obstacles=None) -> list:
     """The batch's outputs from the joint frames ``f`` (3, 4n), time t and the slots (any
     CasADi type: MX inside the fused step); with ``conditioning``, also its centre and
-    sigma (what :class:`PairResolver` needs)."""
+    sigma (what :class:`PairResolver` needs). ``obstacles``: (vertices (p, K k), velocities
+    (p, K)) in the problem's unit as expressions (the scene's inputs) instead of the batch's
+    numbers (an obstacle batch only)."""
     p, nz = batch.p, batch.p + 2
     fn = pair_function(batch.s, batch.k, p, batch.form, batch.scale)
-    centre, sigma = conditioning_function(batch, f.shape[1] // 4)(f, t)
+    if obstacles is None:
+        centre, sigma = conditioning_function(batch, f.shape[1] // 4)(f, t)
+    else:
+        centre, sigma = conditioning_function(batch, f.shape[1] // 4, True)(f, t, *obstacles)
     eye = ca.DM.eye(p)
 
     def pose(joint):
@@ -276,13 +294,18 @@ def _rigid_outputs(batch: RigidBatch, f, t, code, conditioning: bool = False) ->
         joint_a, local_a = batch.links[i]
         r_a, o_a = pose(joint_a)
         other = batch.others[j]
-        if other[0] == "obstacle":
+        if other[0] == "obstacle" and obstacles is not None:
+            kk = batch.k
+            r_b, o_b = eye, t * obstacles[1][:, j] * batch.scale
+            local_b = obstacles[0][:, j * kk : (j + 1) * kk].T * batch.scale
+        elif other[0] == "obstacle":
             r_b, o_b = eye, t * ca.DM(other[2]) * batch.scale
             local_b = other[1] * batch.scale
         else:
             r_b, o_b = pose(other[1])
             local_b = other[2]
-        out = fn(r_a, o_a, r_b, o_b, ca.DM(local_a), ca.DM(local_b),
+        out = fn(r_a, o_a, r_b, o_b, ca.DM(local_a), local_b if obstacles is not None and
+                 other[0] == "obstacle" else ca.DM(local_b),
                  code[:, qi * nz : (qi + 1) * nz], centre, sigma)
         for acc, o in zip(res, out, strict=True):
             acc.append(o)

@@ -54,10 +54,9 @@ def shape_key(problem: Problem) -> str:
 
     Left out: the desired line's start, end, duration and, but for whether there is one,
     approach and blend; every gain (``[control]``; whether a posture hold exists stays);
-    ``j_min``, ``band``, ``margin`` and the joint-limit threshold; a planar problem's
-    obstacle vertices and velocities (their counts stay; a spatial arm's obstacles are
-    constants of its rigid LP Functions, so they stay) and ``q0`` (the start pose, the
-    approach's origin and the posture reference are inputs; a held orientation is not);
+    ``j_min``, ``band``, ``margin`` and the joint-limit threshold; the obstacles' vertices
+    and velocities (their counts stay) and ``q0`` (the start pose, the approach's origin and
+    the posture reference are inputs; a held orientation is not);
     names, descriptions and durations, which no Function reads. Everything else (the arm,
     the unit, the metric and law, the plant and its substeps) is part of the shape.
     """
@@ -78,9 +77,8 @@ def shape_key(problem: Problem) -> str:
         robot = replace(robot, q0=(0.0,) * len(robot.q0), dq0=(0.0,) * len(robot.dq0))
     else:
         robot = replace(robot, dq0=(0.0,) * len(robot.dq0))
-    obstacles = problem.obstacles if problem.spatial else tuple(
-        replace(o, name="", vertices=len(o.vertices), velocity=len(o.velocity))
-        for o in problem.obstacles)
+    obstacles = tuple(replace(o, name="", vertices=len(o.vertices), velocity=len(o.velocity))
+                      for o in problem.obstacles)
     return repr(replace(shape, robot=robot, obstacles=obstacles))
 
 

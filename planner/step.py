@@ -119,6 +119,16 @@ def function_names(arm, block: int) -> tuple[str, ...]:
     return ("lp_data", "closed_loop", "warm_loop", "horizon")[: 4 if block else 3]
 
 
+def _scene_vector(controller: ConfigurationController) -> np.ndarray:
+    """The fused step's scene numbers (its Functions' last input): the law's
+    (``controller.scene``), then the obstacles' vertices at t = 0 (padded, (K kmax, p) row
+    by row) and velocities (K, p), in the problem's unit."""
+    clr = controller.clearance
+    if clr.base is None:
+        return controller.scene
+    return np.concatenate([controller.scene, clr.base.reshape(-1), clr.velocity.reshape(-1)])
+
+
 def rigid_mode(arm) -> bool:
     """The fused step re-solves a spatial arm's LPs on rigid vertex sets (planner.rigid_lp)."""
     return arm.dim == 3 and hasattr(arm, "joint_frames")
@@ -193,9 +203,7 @@ class FusedStep:
         self._warm = Buffered(self.warm_loop)
         self.block = self.functions[3].size_in(1)[1] if len(self.functions) > 3 else 0
         self._horizon = Buffered(self.functions[3]) if self.block else None
-        clr = controller.clearance
-        self.scene = controller.scene if clr.base is None else np.concatenate(
-            [controller.scene, clr.base.reshape(-1), clr.velocity.reshape(-1)])
+        self.scene = _scene_vector(controller)
         self._set_scene([self._data, self._loop, self._warm, self._horizon])
         self.workspace = self.groups[0].workspace
         nz = self.p + 2
@@ -357,6 +365,7 @@ class FusedStep:
     def _init_rigid(self, arm, controller, compiled, block, functions) -> None:
         from planner.rigid_lp import encode
 
+        self.scene = _scene_vector(controller)
         self._encode = encode
         nz = self.p + 2
         self.batches = [_rigid_batch(arm, controller, g) for g in self.groups]
@@ -364,7 +373,6 @@ class FusedStep:
         self.rigid_lp, self.rigid_law = self.functions[:2]
         self.lp_data = self.closed_loop = self.warm_loop = None
         self._lp, self._law = Buffered(self.rigid_lp), Buffered(self.rigid_law)
-        self.scene = controller.scene
         for k, res in enumerate(self._lp.results[:6]):  # rigid_law reads rigid_lp's outputs
             self._law.bind_arg(4 + k, res)
         from planner.rigid_lp import PairResolver
@@ -374,7 +382,7 @@ class FusedStep:
         self._changed: list[np.ndarray | None] = [None] * len(self.groups)
         self.block = self.functions[2].size_in(1)[1] if len(self.functions) > 2 else 0
         self._horizon = Buffered(self.functions[2]) if self.block else None
-        self._set_scene([self._law, self._horizon])
+        self._set_scene([self._lp, self._law, self._horizon])
         self.workspace = self.groups[0].workspace
         self._outs = 10
         # Each group's slots live in rigid_lp's own input buffer (P, p + 2, width), so a
@@ -406,8 +414,18 @@ class FusedStep:
         frames = arm.joint_frames()(q)
         codes = [ca.MX.sym(f"code{i}", b.width, (p + 2) * g.count)
                  for i, (g, b) in enumerate(zip(self.groups, self.batches, strict=True))]
-        parts = [_rigid_outputs(b, frames, t, c, conditioning=True)
-                 for b, c in zip(self.batches, codes, strict=True)]
+        # The scene's numbers (planner.parameters), the last input of every Function: the
+        # law's, then the obstacles' vertices at t = 0 (p, K kmax) and velocities (p, K).
+        clr, nl = controller.clearance, controller.scene.size
+        scene = ca.MX.sym("scene", self.scene.size)
+        obstacles = None
+        if clr.base is not None:
+            nk, kmax = clr.base.shape[0], clr.base.shape[1]
+            obstacles = (ca.reshape(scene[nl : nl + p * nk * kmax], p, nk * kmax),
+                         ca.reshape(scene[nl + p * nk * kmax :], p, nk))
+        parts = [_rigid_outputs(b, frames, t, c, conditioning=True,
+                                obstacles=obstacles if g.kind == "obstacles" else None)
+                 for g, b, c in zip(self.groups, self.batches, codes, strict=True)]
         lp_outs = [ca.vertcat(*[o[0] for o in parts]), ca.vertcat(*[o[1] for o in parts]),
                    *(ca.horzcat(*[o[k] for o in parts]) for k in (2, 3, 4)),
                    ca.vertcat(*[o[5] for o in parts])]
@@ -418,17 +436,16 @@ class FusedStep:
         extra = [frames, *(v for o in parts for v in o[6:8])]
         extra_names = ["frames", *(f"{nm}{i}" for i in range(len(parts))
                                    for nm in ("centre", "sigma"))]
-        rigid_lp = ca.Function("rigid_lp", [x, t, *codes], [*lp_outs, *extra],
-                               ["x", "t", *code_names], [*lp_names, *extra_names])
+        rigid_lp = ca.Function("rigid_lp", [x, t, *codes, scene], [*lp_outs, *extra],
+                               ["x", "t", *code_names, "scene"], [*lp_names, *extra_names])
         lp_in = [ca.MX.sym(nm, o.sparsity()) for nm, o in zip(lp_names, lp_outs, strict=True)]
         ok, values, link, other, grad, located = lp_in
         norm = ca.sqrt(ca.sum1(grad**2))
         directions = grad / ca.repmat(ca.fmax(norm, 1e-300), p, 1) * ca.repmat(norm > 0, p, 1)
-        scene = ca.MX.sym("scene", controller.scene.size)  # the law's (planner.parameters)
         law = controller.law(q=q, qd=qd, t=t, dt=dt, state=state, values=values,
                              points=(link * scale).T, directions=directions.T,
                              located=located, others=(other * scale).T,
-                             slopes=norm.T / scale, scene=scene)
+                             slopes=norm.T / scale, scene=scene[:nl])
         step = self._plant_function or plant_step(arm)
         x_next = step(x, law["tau"], dt) if self.plant else x
         score = ca.if_else(ok > 0.5, 0.0, 2.0)  # > 1: not certified, the plain path redoes it
@@ -444,7 +461,8 @@ class FusedStep:
                                 [*out_names, "accepted"])
         names = ["x", "t", "dt", "state", *code_names, "scene"]
         warm = ca.Function("warm_loop", [x, t, dt, state, *codes, scene],
-                           rigid_law(x, t, dt, state, *rigid_lp(x, t, *codes)[:6], scene),
+                           rigid_law(x, t, dt, state, *rigid_lp(x, t, *codes, scene)[:6],
+                                     scene),
                            names, [*out_names, "accepted"])
         functions = [rigid_lp, rigid_law]
         if not compiled:

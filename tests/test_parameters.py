@@ -131,3 +131,28 @@ def test_functions_of_another_shape_are_refused_by_name():
     kin = build_controller(p, arm).kinematics.function
     with pytest.raises(PlannerError, match="functions: the law reads"):
         build_controller(p, arm, functions=(kin, law))
+
+
+def test_a_spatial_scene_reuses_the_rigid_step_of_its_shape():
+    # The Panda's rigid LPs read the obstacles' vertices and velocities as inputs too.
+    pytest.importorskip("pinocchio")
+    import dataclasses
+
+    p = load("panda-shelf")
+    p = p.replace(simulation=dataclasses.replace(p.simulation, duration=0.3))
+    box = p.obstacles[0]
+    moved = tuple(tuple(np.add(v, [0.0, 0.03, -0.02])) for v in box.vertices)
+    q = p.replace(obstacles=(dataclasses.replace(box, vertices=moved,
+                                                 velocity=(0.0, 0.05, 0.0)),
+                             *p.obstacles[1:]),
+                  avoidance=dataclasses.replace(p.avoidance, j_min=0.04))
+    assert shape_key(p) == shape_key(q)
+    ro.clear_functions()
+    a = rollout(p, engine="fused")
+    b = rollout(q, engine="fused")
+    plain = rollout(q, engine="plain")
+    ro.clear_functions()
+    assert (a.functions, b.functions) == ("built", "reused")
+    assert np.max(np.abs(b.q - plain.q)) <= 1e-9
+    assert np.max(np.abs(b.J - plain.J)) <= 1e-9
+    assert np.max(np.abs(a.q - b.q)) > 1e-3
