@@ -36,6 +36,8 @@ NAMES = [
     "05_avoidance_laws.ipynb",
     "06_sweeps.ipynb",
     "07_panda.ipynb",
+    "08_panda_crossing.ipynb",
+    "09_panda_orientation.ipynb",
 ]
 # s of wall time per cell, against a hung kernel: the suite's wall bound (pyproject.toml). Each
 # notebook, one test, also stays within the suite's 30 s of CPU per test (tests/conftest.py;

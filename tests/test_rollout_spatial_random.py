@@ -37,7 +37,7 @@ KNOWN = {0: SATURATION}
 # run: 0.30 mm at most): the return to the line after giving way is slower than the window.
 RECOVERY = ("seed 1: 2.58 mm at 3.19 s, 0.34 s after the law stopped giving way (no channel "
             "active), against 0.30 mm without the boxes")
-KNOWN_TRACKING = {0: SATURATION, 1: RECOVERY}
+KNOWN_TRACKING = {1: RECOVERY}
 
 
 def seeds(*checks: str):
@@ -83,6 +83,12 @@ def test_where_the_law_did_not_give_way_the_tracking_stays_within_1_mm_of_the_fr
     # way (0.3 s either side), the hand follows its line as well as the same arm does with no
     # obstacle, to 1 mm (the redundancy did the work).
     traj, free = run(seed, True), drawn(seed)[1]
+    if traj.summary().failed:
+        # A run that collided or left its limits is the avoidance test's finding (seed 0:
+        # SATURATION, a strict xfail there); the tracking of a lost arm is not judged. Seed 0's
+        # tracking away from giving way is within the bound on one machine and not on another
+        # (its saturated end is chaotic), so it cannot be a strict xfail here.
+        pytest.xfail(f"seed {seed}: the run failed (see the avoidance test)")
     settle = traj.problem.trajectory.approach
     gave = traj.yielding > 0
     rate = round(1.0 / float(traj.t[1] - traj.t[0]))

@@ -29,6 +29,7 @@ def test_a_row_has_every_column_and_the_rollouts_verdict(spec):
     s = traj.summary()
     assert row["collided"] == traj.collided
     assert row["min_clearance"] == s.min_clearance and row["rms_error"] == s.rms_error
+    assert row["start_ratio"] == s.start_ratio and row["min_j"] == s.min_j
     assert row["active_max"] == int(traj.active.max())
     assert row["status"] == "completed" and row["error"] == ""
 

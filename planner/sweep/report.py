@@ -124,7 +124,9 @@ def format_report(results: Results) -> str:
         wall = np.asarray(cols["wall"], dtype=float)
         origin = cols.get("functions")  # absent from sweeps run before it was recorded
         lines += ["", "per-run setup (arm, controller and the engine's Functions, built once "
-                  "per problem shape and worker; planner.rollout.shape_key):"]
+                  "per problem shape and worker; planner.rollout.shape_key):" if origin is not None
+                  else "per-run setup (arm, controller and the problem's Functions; these rows "
+                  "are older than Functions shared per problem shape: built for every scene):"]
         for engine in sorted({str(e) for e in cols["engine"][ok]}):
             sel = ok & (cols["engine"] == engine)
             s_, w_ = float(np.median(setup[sel])), float(np.median(wall[sel]))

@@ -43,6 +43,7 @@ FIXED_COLUMNS: tuple[tuple[str, str], ...] = (
     ("first_contact", "double"),  # s, NaN when none
     ("min_clearance", "double"),  # geometric, length_unit
     ("min_j", "double"),         # the controller's measure (J, L1 or D)
+    ("start_ratio", "double"),   # J / J_min at t = 0 (< 1: the scene started inside the band)
     ("rms_error", "double"),     # tracking, after the first 0.2 s, length_unit
     ("max_error", "double"),
     ("active_max", "int64"),     # avoidance channels active at once, the most
@@ -98,6 +99,7 @@ def run_one(spec: SweepSpec, run: int) -> dict[str, Any]:
     row.update(dict(spec.grid[point]))
     row.update(run=run, scene=scene_index, point=point, seed=spec.seed, status="failed",
                collided=None, first_contact=math.nan, min_clearance=math.nan, min_j=math.nan,
+               start_ratio=math.nan,
                rms_error=math.nan, max_error=math.nan, active_max=None, active_mean=math.nan,
                active_fraction=math.nan, simulated=math.nan, setup=math.nan,
                engine=spec.engine, functions="", error_type="", error="", worker=_worker(),
@@ -118,7 +120,8 @@ def run_one(spec: SweepSpec, run: int) -> dict[str, Any]:
         row.update(
             status=traj.status, collided=s.collided,
             first_contact=math.nan if s.first_contact is None else s.first_contact,
-            min_clearance=s.min_clearance, min_j=s.min_j, rms_error=s.rms_error,
+            min_clearance=s.min_clearance, min_j=s.min_j, start_ratio=s.start_ratio,
+            rms_error=s.rms_error,
             max_error=s.max_error, active_max=int(active.max()) if active.size else 0,
             active_mean=float(active.mean()) if active.size else 0.0,
             active_fraction=float(np.mean(active > 0)) if active.size else 0.0,
@@ -133,7 +136,7 @@ def run_one(spec: SweepSpec, run: int) -> dict[str, Any]:
         row.update(status="failed", error_type=type(exc).__name__, error=str(exc))
     except Exception as exc:  # a bug or a library failure: the sweep goes on, the row says it
         row.update(status="failed", error_type=type(exc).__name__, error=str(exc) or repr(exc))
-    for key in ("min_clearance", "min_j"):  # Parquet keeps inf; CSV readers mostly do too
+    for key in ("min_clearance", "min_j", "start_ratio"):  # Parquet keeps inf; CSV mostly too
         if row[key] is not None and not math.isfinite(row[key]) and row[key] > 0:
             row[key] = math.inf
     row["wall"] = time.perf_counter() - start
