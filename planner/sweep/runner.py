@@ -4,8 +4,8 @@
 submits one Dask task per chunk and writes each chunk's rows as soon as it comes back (on the
 client: workers need no shared file system). Dask re-runs the tasks of a worker that dies
 (``distributed.scheduler.allowed-failures`` times, 3 by default); a chunk that still kills its
-workers is split into single runs, a single run that does is tried once more alone (tasks
-merely waiting on a dying worker are blamed too), and if it kills that worker too it is
+workers is split into single runs, a single run that does is tried alone (twice; tasks
+merely waiting on a dying worker are blamed too), and if it kills its worker both times it is
 recorded as a failed row (``KilledWorker``), so one bad scene does not stop the sweep. A
 chunk whose task fails for a reason that is not the scene's (e.g. a worker that cannot
 import planner) is not recorded: the same command runs it again. Ctrl-C cancels the tasks,
@@ -40,6 +40,7 @@ __all__ = ["MAX_CHUNK", "SweepRun", "chunk_size", "chunks", "run_sweep"]
 MAX_CHUNK = 25
 CONNECT_TIMEOUT = "10s"  # to reach a --scheduler
 CHUNKS_PER_WORKER = 4
+SUSPECT_TRIES = 2  # a run blamed for killed workers is re-run alone this often before it is a row
 
 
 @dataclass(frozen=True)
@@ -256,15 +257,21 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
                         continue
                     if rows is not None:
                         record(rows)
-                # One at a time, so that no other task shares a worker with a suspect: a run
-                # that still kills its worker is the killer, and becomes a failed row.
+                # One at a time, so that no task of ours shares a worker with a suspect: a run
+                # that kills its worker SUSPECT_TRIES times alone is the killer, and becomes a
+                # failed row. Not once: Dask may be recomputing a result lost with the last
+                # dead worker on the same worker (measured under load: an innocent run blamed
+                # on its one retry).
                 for r in sorted(suspects):
-                    fut = client.submit(run_chunk, spec, (r,), pure=False)
-                    try:
-                        rows = outcome(fut)
-                    except distributed.KilledWorker as exc:
-                        rows = [failed_row(spec, r, "KilledWorker", "its worker died every "
-                                           f"time it ran this scene ({exc})")]
+                    for attempt in range(SUSPECT_TRIES):
+                        fut = client.submit(run_chunk, spec, (r,), pure=False)
+                        try:
+                            rows = outcome(fut)
+                            break
+                        except distributed.KilledWorker as exc:
+                            rows = [failed_row(spec, r, "KilledWorker", "its worker died every "
+                                               f"time it ran this scene alone ({attempt + 1} "
+                                               f"times: {exc})")]
                     if rows is not None:
                         record(rows)
             except KeyboardInterrupt:
