@@ -39,12 +39,17 @@ __all__ = ["Contact", "Summary", "Trajectory", "build_arm", "build_controller", 
 FloatArray = NDArray[np.float64]
 
 
-@functools.lru_cache(maxsize=16)
 def plant_function(problem: Problem):
-    """The problem's plant step (:func:`planner.plant.plant_step`), built once per problem."""
-    arm = build_arm(problem)
+    """The problem's plant step (:func:`planner.plant.plant_step`), built once per arm (arms
+    are built once per robot, :func:`planner.problem.build_arm`): scenes of one robot share
+    it (a planar plant takes 30-80 ms to build, as much as the rest of a reused setup)."""
     comp = problem.spatial and problem.robot.gravity_compensation
-    return plant_step(arm, gravity_compensation=comp)
+    return _plant_of(build_arm(problem), bool(comp))
+
+
+@functools.lru_cache(maxsize=16)
+def _plant_of(arm, gravity_compensation: bool):
+    return plant_step(arm, gravity_compensation=gravity_compensation)
 
 
 def shape_key(problem: Problem) -> str:
