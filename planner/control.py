@@ -26,7 +26,9 @@ Between samples only the clearance (the J LPs, certified, see :mod:`planner.desc
 computed outside CasADi.
 
 No inverse kinematics and no dynamic model: the controller reads measured q, qd and the arm's
-kinematics only (joint positions, Je, the link vertex sets), never H, l or g.
+kinematics only (joint positions, Je, the link vertex sets), never H, l or g. The gains are
+sized once, before the run, from the arm's masses, reach and its joints' least effective
+inertia (:meth:`Gains.for_arm`), as constants of the law.
 
 Design choices where the paper is silent (each is stated in the README):
 
@@ -48,9 +50,11 @@ Design choices where the paper is silent (each is stated in the README):
   so the torque is continuous when a pair crosses the threshold; the channel is active only
   while J < J_min, as eq. 28-29 say. An inactive channel's integrators leak to their initial
   values with time constant ``leak``.
-* Self-motion damping: T_h = -B (I - Je^+ Je) qd with the damped pseudo-inverse
+* Self-motion damping: T_h = -B N qd, N = I - Je^+ Je with the damped pseudo-inverse
   Je^+ = Je^T (Je Je^T + lambda^2 I)^-1: it resists only motion the end effector does not see
-  and stays bounded at singular poses.
+  and stays bounded at singular poses. On a light joint B is capped (-N D N qd,
+  D = diag(min(B, b_j))) so that its sampled damper stays well inside the zero-order-hold
+  bound (b dt / I < 2; capped at 0.5, see :data:`DAMPING_BOUND`).
 * The "nullspace" law's projector is kinematic (the law reads no inertia), so a projected
   torque still accelerates the end effector a little; the tracking loop takes that up. Its
   floor, the release and the relief of the task are described in :class:`ClearanceFloor`,
@@ -100,6 +104,14 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 GAIN_CAP = 2.0  # Kp and Kv adapt within [K(0), GAIN_CAP K(0)]
+# The most a joint-space damper b_j may take of a joint's least effective inertia I_j per
+# sample: b_j dt / I_j <= DAMPING_BOUND. A damper sampled with a zero-order hold scales qd_j
+# by (1 - b_j dt / I_j) a sample: stable below 2, alternating in sign (a control-rate
+# oscillation) above 1; 0.5 halves the rate a sample and leaves a factor of 2 to 1 for the
+# coupling between joints (Gains.for_arm). A joint-space spring k_j is capped where the
+# capped damper still damps it critically, k_j <= b_max^2 / (4 I_j): its frequency
+# w_j dt = sqrt(k_j dt^2 / I_j) <= DAMPING_BOUND / 2, 25 samples a period at the cap.
+DAMPING_BOUND = 0.5
 
 
 # --------------------------------------------------------------------------- kinematics
@@ -266,7 +278,11 @@ class Gains:
     floor (:class:`ClearanceFloor`): damping ``kb`` [N s/m], time constant ``floor_time`` tau
     [s] of the allowed approach, ``floor_speed`` [m/s] the largest speed excess it acts on,
     ``floor_integral`` [1/s] the rate of its integral. Self-motion clearance
-    (:class:`SelfMotionClearance`): damping ``kn`` [N s/m].
+    (:class:`SelfMotionClearance`): damping ``kn`` [N s/m]. Posture: ``kq`` [N m/rad],
+    ``d1_q``, ``a1_q``; joint-limit channels: ``kq_l`` [N m/rad], ``kv_l`` [N m s/rad].
+    ``damping_cap`` [N m s/rad] and ``stiffness_cap`` [N m/rad], one per joint (empty: none):
+    the most damping and stiffness a joint-space term puts on that joint
+    (:meth:`joint_damping`, :meth:`joint_stiffness`).
     """
 
     kp: float
@@ -295,9 +311,35 @@ class Gains:
     a1_q: float = 0.0
     kq_l: float = 0.0
     kv_l: float = 0.0
+    damping_cap: tuple[float, ...] = ()
+    stiffness_cap: tuple[float, ...] = ()
+
+    @property
+    def capped(self) -> bool:
+        """True where the joint-space terms have per-joint caps (:meth:`for_arm` was given the
+        joints' inertia)."""
+        cap = self.damping_cap
+        return bool(cap.shape[0] if is_symbolic(cap) else len(cap))
+
+    def joint_damping(self, damping):
+        """Per-joint dampings min(``damping``, ``damping_cap``) (N m s/rad): (n,) numbers, or
+        an (n, 1) column on a symbolic copy; ``damping`` itself where there are no caps."""
+        return self._capped(damping, self.damping_cap)
+
+    def joint_stiffness(self, stiffness):
+        """Per-joint stiffnesses min(``stiffness``, ``stiffness_cap``) (N m/rad), as
+        :meth:`joint_damping`."""
+        return self._capped(stiffness, self.stiffness_cap)
+
+    def _capped(self, value, cap):
+        if not self.capped:
+            return value
+        return ca.fmin(value, cap) if is_symbolic(cap) else np.minimum(
+            value, np.asarray(cap, float))
 
     @classmethod
-    def for_arm(cls, total_mass: float, reach: float, spec, n_links: int = 1) -> Gains:
+    def for_arm(cls, total_mass: float, reach: float, spec, n_links: int = 1,
+                joint_inertia=None) -> Gains:
         """Gains from a :class:`planner.problem.ControlSpec` and the arm's mass and reach.
 
         The scales are a typical link's mass m = M / n (kg) and length l = R / n (m): the
@@ -319,7 +361,29 @@ class Gains:
         Kq = m l^2 w_q^2, integral rate d1_q = m l^2 w_q^3 / (8 w_p); 0 switches it off.
         Joint-limit channels (:class:`JointLimitChannels`): K = avoidance_gain m l^2 w^2,
         D = avoidance_damping 2 m l^2 w (N m/rad, N m s/rad).
+
+        Sized on a typical link, a joint-space damper is too strong for a light joint: the
+        xArm7's last joint (effective inertia 1.3e-4 kg m^2, 1/150 of m l^2) takes
+        B dt / I = 3.0 from the self-motion damping, past the bound 2 of a damper sampled with
+        a zero-order hold, and spins at +-70 rad/s, alternating every sample. So, given
+        ``joint_inertia`` (I_j, kg m^2, per joint: the least effective inertia,
+        :meth:`planner.robots.base.ArmMethods.least_joint_inertia`; not H_jj, the inertia with
+        the other joints held: with the Kinova's wrist straight a wrist joint alone moves 1/5
+        of it, and caps on H_jj left two joints spinning at 150 rad/s), every joint-space
+        term on joint j is capped: dampers (the self-motion damping B, the joint-limit
+        channels' D) at ``damping_cap`` b_j = DAMPING_BOUND I_j / dt, springs (the posture's
+        Kq, the joint-limit channels' K) at ``stiffness_cap`` b_j^2 / (4 I_j) (dt = 1 /
+        ``spec.rate_hz``): then b dt / I <= 0.5 and w dt <= 0.25 on every joint, and a joint as
+        heavy as the scale assumes keeps its gains (on the Panda and the UR5 only the last
+        joint's joint-limit channel is capped: D to 0.43 and 0.55, the Panda's K to 0.89). The
+        inertia is read once, from the model, to size gains as the masses are; the law never
+        reads H.
         """
+        if joint_inertia is not None:
+            inertia = np.asarray(joint_inertia, dtype=float)
+            if inertia.shape != (n_links,) or not np.all(np.isfinite(inertia) & (inertia > 0)):
+                raise InputError(f"joint_inertia: must be {n_links} positive numbers (kg m^2), "
+                                 f"got {joint_inertia!r}")
         m, r = float(total_mass) / n_links, float(reach)
         w, z = spec.frequency, spec.damping_ratio
         wq = float(getattr(spec, "posture", 0.0))
@@ -342,6 +406,10 @@ class Gains:
             d1_q=rate * m * (r / n_links) ** 2 * wq**3 / (8 * wp),
             kq_l=spec.avoidance_gain * m * (r / n_links) ** 2 * w**2,
             kv_l=spec.avoidance_damping * 2 * m * (r / n_links) ** 2 * w,
+            damping_cap=() if joint_inertia is None else tuple(
+                float(c) for c in DAMPING_BOUND * spec.rate_hz * inertia),
+            stiffness_cap=() if joint_inertia is None else tuple(
+                float(c) for c in (DAMPING_BOUND * spec.rate_hz) ** 2 * inertia / 4.0),
         )
 
 
@@ -521,7 +589,17 @@ class TrackingTask:
 
 
 class SelfMotionDamping:
-    """The homogeneous solution (section 3.3 step 4): T_h = -B (I - Je^+ Je) qd."""
+    """The homogeneous solution (section 3.3 step 4): T_h = -B N qd, N = I - Je^+ Je, with B
+    capped per joint: T_h = -B N qd + N^T (B I - D) N qd, D = diag(min(B, b_j)).
+
+    The damping B of a typical link is too much for a light joint's sampled loop (it
+    oscillated at the control rate, or diverged): D caps it at the gains' ``damping_cap`` b_j
+    (:meth:`Gains.for_arm`). N is symmetric (Je^+ = Je^T (Je Je^T + lambda^2 I)^-1) with
+    eigenvalues mu in (0, 1] (1 on the self-motion, lambda^2 / (sigma^2 + lambda^2) along the
+    task's directions), so T_h = -N D N qd - B (N - N^2) qd: both parts only dissipate
+    (qd^T T_h <= 0), and the second is nil but near a singular pose (mu (1 - mu) <= 1/4).
+    Written so, the torque is the uncapped -B N qd to the last bit where no cap binds.
+    """
 
     name = "self-motion damping"
 
@@ -532,9 +610,14 @@ class SelfMotionDamping:
         return np.zeros(0)
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
-        k = damped_pseudo_inverse_rows(s.jacobian, self.gains.regularisation)
+        g = self.gains
+        k = damped_pseudo_inverse_rows(s.jacobian, g.regularisation)
         pinv_rate = k.T @ (s.jacobian @ s.qd)  # Je^+ Je qd, the part the end effector sees
-        return TaskTerm(-self.gains.null * (s.qd - pinv_rate), ca.SX(0, 1))
+        torque = -g.null * (s.qd - pinv_rate)  # -B N qd
+        if g.capped:  # + N (B - D) N qd: exactly 0 where every b_j >= B
+            excess = (g.null - column(g.joint_damping(g.null))) * (s.qd - pinv_rate)
+            torque = torque + (excess - k.T @ (s.jacobian @ excess))
+        return TaskTerm(torque, ca.SX(0, 1))
 
 
 class PostureTask:
@@ -546,7 +629,9 @@ class PostureTask:
     de_q = -qd, F_q = f_q + Kq e_q (f_q integrating r = w_p e_q + de_q, no damping term: that
     is :class:`SelfMotionDamping`'s), and projects it into the task's null space with the
     kinematic projector N^T = I - J^T (J J^T + lambda^2 I)^-1 J: it holds the self-motion
-    against gravity without reading g(q). States: (f, Kq, 0, 0) per joint.
+    against gravity without reading g(q). States: (f, Kq, 0, 0) per joint. Kq(0) is capped
+    per joint (:meth:`Gains.for_arm`; of the named robots it binds only on the Kinova's last
+    joint, by 2%; the integral adds its rate d1 as stiffness, 1/4 of Kq at the defaults).
 
     The self-motion is also what the avoidance uses, so the posture gives way to it: with a
     ``policy`` and the law's ``pairs`` pairs, a = max over pairs of a weight rising from 0 at
@@ -563,8 +648,13 @@ class PostureTask:
         self.gains = gains
         self.policy, self.pairs = policy, pairs
 
+    def _stiffness(self, j: int):
+        """Joint j's Kq(0): the gains' Kq capped per joint (:meth:`Gains.joint_stiffness`)."""
+        return _entry(self.gains.joint_stiffness(self.gains.kq), j)
+
     def initial_state(self) -> FloatArray:
-        return np.tile([0.0, self.gains.kq, 0.0, 0.0], self.reference.shape[0])
+        return np.concatenate([[0.0, self._stiffness(j), 0.0, 0.0]
+                               for j in range(self.reference.shape[0])])
 
     def activity(self, s: LawSymbols):
         """a in [0, 1]: how near the closest pair is (0 beyond 2 J_min, 1 at J_min)."""
@@ -584,8 +674,8 @@ class PostureTask:
             st = [state[4 * j + k] for k in range(4)]
             _, new = adaptive_update(
                 st, e[j], de[j], 0.0, free, s.dt,
-                kp0=g.kq, kv0=0.0, kj0=0.0, kj_max=0.0, wp=g.wp, d1=g.d1_q, a1=g.a1_q, b1=0.0,
-                g1=0.0)
+                kp0=self._stiffness(j), kv0=0.0, kj0=0.0, kj_max=0.0, wp=g.wp, d1=g.d1_q,
+                a1=g.a1_q, b1=0.0, g1=0.0)
             forces.append(st[0] + free * st[1] * e[j])
             nxt.extend(new)
         je = s.jacobian
@@ -1082,8 +1172,11 @@ class JointLimitChannels:
     the last ``band`` of theta as the obstacle channels are. Gains in joint space on a typical
     link's inertia m l^2 at the tracking bandwidth w_t: K = avoidance_gain m l^2 w_t^2,
     D = avoidance_damping 2 m l^2 w_t (the posture task's scale; a Cartesian damper on a lever
-    was measured unstable on the Panda's 0.007 kg m^2 last joint). Not projected: a joint at
-    its limit must stop whatever the end effector wants. No states.
+    was measured unstable on the Panda's 0.007 kg m^2 last joint). ``stiffness`` and
+    ``damping`` are one K and D or one per joint: capped per joint as every joint-space term
+    is (:meth:`Gains.for_arm`; uncapped, D dt / I is 18 and K dt^2 / I 1.1 on the xArm7's
+    last joint: near its limit it oscillated at 13 rad/s RMS). Not projected: a joint at its limit
+    must stop whatever the end effector wants. No states.
     """
 
     name = "joint limits"
@@ -1121,13 +1214,19 @@ class JointLimitChannels:
             side = ca.if_else(low <= high, 1.0, -1.0)
             value = ca.fmin(low, high)
             w = smoothstep_weight(value, self.threshold, self.band)
-            force = ca.fmax(0.0, w * (self.stiffness * (self.threshold - value)
-                                      - self.damping * side * s.qd[j]))
+            force = ca.fmax(0.0, w * (_entry(self.stiffness, j) * (self.threshold - value)
+                                      - _entry(self.damping, j) * side * s.qd[j]))
             torque[j] = side * force
             active.append(ca.if_else(w > 0, 1.0, 0.0))
         return TaskTerm(torque, ca.SX(0, 1),
                         {"joint_channels": ca.sum1(ca.vertcat(*active)) if active
                          else ca.DM(0.0)})
+
+
+def _entry(value, j: int):
+    """Joint j's entry of a per-joint gain, or the gain itself if it is one for all joints."""
+    many = value.numel() > 1 if is_symbolic(value) else np.ndim(value) > 0
+    return value[j] if many else value
 
 
 # --------------------------------------------------------------------------- the law
@@ -1405,7 +1504,9 @@ class ConfigurationController:
         limits = None
         if joint_limits is not None:
             lower, upper, threshold = joint_limits
-            limits = JointLimitChannels(lower, upper, threshold, band, gains.kq_l, gains.kv_l)
+            limits = JointLimitChannels(lower, upper, threshold, band,
+                                        gains.joint_stiffness(gains.kq_l),
+                                        gains.joint_damping(gains.kv_l))
         posture = None if posture is None or not gains.kq > 0 else np.asarray(posture, float)
         self.tasks = self._task_list(path, gains, self.policy, self.specs, band, limits, posture,
                                      avoiding)
@@ -1435,7 +1536,8 @@ class ConfigurationController:
             velocity=sym_obstacles[spec.obstacle][1]) for spec in self.specs]
         sym_limits = None if limits is None else symbolic_copy(
             limits, threshold=params.add("limit_threshold", limits.threshold), band=sym_band,
-            stiffness=sym_gains.kq_l, damping=sym_gains.kv_l)
+            stiffness=sym_gains.joint_stiffness(sym_gains.kq_l),
+            damping=sym_gains.joint_damping(sym_gains.kv_l))
         sym_posture = None if posture is None else params.add("posture", posture)
         law_tasks = self._task_list(sym_path, sym_gains, sym_policy, sym_specs, sym_band,
                                     sym_limits, sym_posture, avoiding)

@@ -134,10 +134,12 @@ def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = N
     """The configuration controller of a problem (gains resolved for its arm).
 
     A spatial arm's gains scale with the mass its joints move (``arm.masses``, the URDF's
-    links) and its reach; it also gets the posture hold (``control.posture``) at q0, its
-    joint-limit channels (``joint_limits``, kept also with avoidance off: they are the arm's,
-    not the scene's) and, with ``trajectory.orientation = "hold"``, the 6-D task that keeps
-    q0's hand orientation.
+    links) and its reach; every arm's joint-space dampers and springs are capped by its
+    joints' least effective inertia (``arm.least_joint_inertia()``, read once from the model:
+    see :meth:`Gains.for_arm`). A spatial arm also gets the posture hold (``control.posture``)
+    at q0, its joint-limit channels (``joint_limits``, kept also with avoidance off: they are
+    the arm's, not the scene's) and, with ``trajectory.orientation = "hold"``, the 6-D task
+    that keeps q0's hand orientation.
     """
     s = problem.scale
     tr = problem.trajectory
@@ -149,7 +151,7 @@ def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = N
     masses = arm.masses if spatial else problem.robot.masses
     gains = Gains.for_arm(float(np.sum(masses)), arm.reach,
                           problem.control if spatial else replace(problem.control, posture=0.0),
-                          arm.n)
+                          arm.n, joint_inertia=arm.least_joint_inertia())
     task = TaskSpace()
     if spatial and tr.orientation == "hold":
         task = TaskSpace(arm.end_effector_rotation(q0), arm.reach / arm.n)

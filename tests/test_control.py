@@ -192,6 +192,50 @@ def test_gains_scale_with_the_arms_mass_and_reach():
     assert long.kp == pytest.approx(light.kp) and long.length == pytest.approx(10 * light.length)
 
 
+# A light last link (its effective inertia 1/100 of the others'): the caps bind there.
+LIGHT = PlanarArm([0.1] * 4, [1.0, 1.0, 1.0, 0.01])
+LIGHT_GAINS = Gains.for_arm(3.01, LIGHT.reach, ControlSpec(), 4,
+                            joint_inertia=LIGHT.least_joint_inertia())
+
+
+def test_gains_cap_each_joints_dampers_and_springs_at_the_sampled_bound():
+    g, dt, inertia = LIGHT_GAINS, 1.0 / ControlSpec().rate_hz, LIGHT.least_joint_inertia()
+    for value in (g.null, g.kv_l):
+        damping = g.joint_damping(value)
+        assert np.all(damping * dt / inertia <= control.DAMPING_BOUND * (1 + 1e-12))
+        assert np.all(damping <= value) and damping[0] == value  # the heavy joints keep it
+    for value in (g.kq, g.kq_l):
+        stiffness = g.joint_stiffness(value)
+        assert np.all(np.sqrt(stiffness * dt**2 / inertia)
+                      <= control.DAMPING_BOUND / 2 * (1 + 1e-12))
+    assert g.joint_damping(g.null)[-1] < g.null  # it binds on the light link
+    assert GAINS.joint_damping(GAINS.null) == GAINS.null  # no inertia given: no cap
+    with pytest.raises(InputError, match=r"^joint_inertia: "):
+        Gains.for_arm(3.01, LIGHT.reach, ControlSpec(), 4, joint_inertia=[1.0, 1.0, 0.0, 1.0])
+    with pytest.raises(InputError, match=r"^joint_inertia: "):
+        Gains.for_arm(3.01, LIGHT.reach, ControlSpec(), 4, joint_inertia=[1.0])
+
+
+def test_capped_self_motion_damping_is_minus_n_d_n_qd_off_singular_poses_and_dissipates():
+    g = LIGHT_GAINS
+    ctl = ConfigurationController(LIGHT, LinePath(np.zeros(2), np.zeros(2), 1.0), g)
+    d = np.minimum(g.null, np.asarray(g.damping_cap))
+    for _ in range(10):
+        q, qd = RNG.uniform(-2, 2, 4), RNG.normal(size=4)
+        tau = ctl.step(0.0, q, qd, 1e-3).contributions["self_motion_damping"]
+        je = LIGHT.jacobian(q)
+        projector = np.eye(4) - je.T @ np.linalg.solve(
+            je @ je.T + g.regularisation**2 * np.eye(2), je)
+        exact = -projector @ (d * (projector @ qd)) - g.null * (
+            projector - projector @ projector) @ qd
+        np.testing.assert_allclose(tau, exact, rtol=1e-9, atol=1e-14)
+        if np.linalg.svd(je, compute_uv=False)[-1] > 0.1 * LIGHT.reach:  # away from singular
+            np.testing.assert_allclose(tau, -projector @ (d * (projector @ qd)), rtol=0,
+                                       atol=1e-4 * np.linalg.norm(tau))
+        assert np.linalg.norm(je @ tau) < 1e-4 * np.linalg.norm(tau) + 1e-12
+        assert tau @ qd <= 1e-15
+
+
 # --------------------------------------------------------------------------- the two laws
 
 

@@ -275,6 +275,22 @@ def two_link() -> PlanarArm:
     return PlanarArm([0.7, 0.5], [2.0, 1.3], inertias=[0.11, 0.04], com=[0.3, 0.2], gravity=G)
 
 
+def test_least_joint_inertia_is_the_two_link_closed_forms_least_effective_inertia() -> None:
+    # 1 / (H^-1)_jj = det H / H_kk (k the other joint): the inertia a torque on joint j alone
+    # accelerates with the other joint free; both depend on q2 only, minimised on a fine grid.
+    arm = two_link()
+    (l1, _), (m1, m2), (i1, i2), (c1, c2) = arm.lengths, arm.masses, arm.inertias, arm.com
+    cos2 = np.cos(np.linspace(-np.pi, np.pi, 200001))
+    h11 = i1 + i2 + m1 * c1**2 + m2 * (l1**2 + c2**2 + 2 * l1 * c2 * cos2)
+    h12 = i2 + m2 * (c2**2 + l1 * c2 * cos2)
+    h22 = i2 + m2 * c2**2
+    least = np.array([np.min(h11 - h12**2 / h22), np.min(h22 - h12**2 / h11)])
+    got = arm.least_joint_inertia()
+    assert got.shape == (2,) and np.all(got >= least * (1 - 1e-12))  # sampled: never below
+    np.testing.assert_allclose(got, least, rtol=1e-3)
+    assert got[1] < 0.5 * h22  # well below H_22, the inertia with joint 1 held
+
+
 @SETTINGS
 @given(q=angles(1), qd=rates(1), tau=st.floats(-20.0, 20.0))
 def test_one_link_arm_is_the_pendulum(q: np.ndarray, qd: np.ndarray, tau: float) -> None:
@@ -567,6 +583,8 @@ BAD_INPUTS: list[tuple[str, Callable[[], object]]] = [
     ("lengths", lambda: PlanarArm([[1.0]], [1.0])),
     ("lengths", lambda: PlanarArm("abc", [1.0])),
     ("masses", lambda: PlanarArm([1.0, 1.0], [1.0])),
+    ("states", lambda: two_link().least_joint_inertia(0)),
+    ("states", lambda: two_link().least_joint_inertia(2.5)),
     ("masses", lambda: PlanarArm([1.0], [0.0])),
     ("masses", lambda: PlanarArm([1.0], [np.nan])),
     ("inertias", lambda: PlanarArm([1.0], [1.0], inertias=[-0.1])),

@@ -181,3 +181,51 @@ duration = 1.3
 """)
     assert main(["run", str(scene), "--fail-on-collision", "--quiet"]) == 3
     assert "left its limits" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- light joints
+
+
+def _free_run(model: str, q0: list[float], duration: float = 0.2):
+    """The named arm following a 10 cm line from q0's hand position along y, no obstacles."""
+    from planner.robots import named_arm
+
+    x0 = named_arm(model).end_effector(q0)
+    return rollout(from_dict({
+        "name": f"{model}-free", "robot": {"model": model, "q0": q0},
+        "trajectory": {"start": x0.tolist(), "end": (x0 + [0.0, 0.1, 0.0]).tolist(),
+                       "duration": 1.0, "profile": "quintic"},
+        "avoidance": {"enabled": False, "self_collision": False},
+        "simulation": {"duration": duration}}),
+        engine="plain")
+
+
+def _control_rate_content(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per joint: the share of the torque's power above 250 Hz (half the Nyquist frequency
+    of a 1 kHz loop) and the share of samples where its slope changes sign. A smooth torque
+    changes slope only at its extrema (~1% of samples); one alternating at the control rate,
+    at every sample."""
+    x = tau - tau.mean(axis=0)
+    power = np.abs(np.fft.rfft(x, axis=0)) ** 2
+    high = np.fft.rfftfreq(tau.shape[0], 1e-3) > 250.0
+    d = np.diff(tau, axis=0)
+    return (power[high].sum(axis=0) / power.sum(axis=0),
+            np.mean(np.sign(d[1:]) != np.sign(d[:-1]), axis=0))
+
+
+@pytest.mark.parametrize(("model", "q0"), [
+    # The xArm7's last joint: effective inertia 1.3e-4 kg m^2, the typical link's self-motion
+    # damping B took B dt / I = 3.0 (it spun at +-90 rad/s, the torque alternating each sample).
+    ("xarm7", [0.0, -0.3, 0.0, 0.6, 0.0, 0.9, 0.0]),
+    # The Kinova Jaco with its wrist almost straight (axes 4 and 6 within 2.4 degrees): each of
+    # the two joints alone moves 5x less inertia than H_jj says (B dt / I = 2.4 and 3.1); a
+    # cap sized on H_jj left them spinning at 150 rad/s.
+    ("kinova", [0.0, 3.0, 1.5, 0.0, 3.1, 0.0]),
+])
+def test_a_light_joint_does_not_oscillate_at_the_control_rate_without_obstacles(model, q0):
+    traj = _free_run(model, q0)
+    high, flips = _control_rate_content(traj.tau)
+    assert traj.ok and traj.summary().saturated == 0
+    assert np.all(high < 0.1), f"torque power above 250 Hz: {np.round(high, 3)}"
+    assert np.all(flips < 0.1), f"slope sign changes a sample: {np.round(flips, 3)}"
+    assert np.max(np.abs(traj.dq)) < 3.0  # rad/s: a 10 cm line, no joint spinning

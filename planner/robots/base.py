@@ -34,6 +34,11 @@ FloatArray = npt.NDArray[np.float64]
 # cosines; for n = 4 it cuts `model` from 919 to 719 instructions (2.0 -> 1.35 us per call).
 _OPTS = {"cse": True}
 
+# Poses sampled by ArmMethods.least_joint_inertia: 256 find the least over 2000 poses to within
+# 6% on every joint of the Panda, UR5, xArm7 and Kinova but the Kinova's first (0.14 x there,
+# where its damping stays 2x inside the bound even at the smaller value), in ~5 ms.
+LEAST_INERTIA_STATES = 256
+
 
 @dataclass(frozen=True)
 class ArmFunctions:
@@ -205,6 +210,35 @@ class ArmMethods:
     def mass_matrix(self, q: ArrayLike) -> FloatArray:
         """Joint-space inertia matrix H(q) (kg m^2), shape (n, n), eq. 4."""
         return _matrix(self._functions.mass_matrix(self._q(q)))
+
+    def least_joint_inertia(self, states: int = LEAST_INERTIA_STATES) -> FloatArray:
+        """Per joint j, the least over ``states`` poses of 1 / (H^-1)_jj (kg m^2), shape (n,):
+        the inertia that a torque on joint j alone accelerates, the other joints free (what a
+        damper on joint j sampled at dt sees: it changes qd_j by dt (H^-1)_jj tau_j). Never
+        larger than H_jj (the inertia with the other joints held), and much smaller where a
+        joint's motion is coupled to its neighbours' (the Kinova Jaco's wrist: 0.2 x).
+
+        The poses are a fixed pseudo-random sample (seed 0), uniform inside the position
+        limits (in [-pi, pi] where a joint has none), so the result is a constant of the arm;
+        computed once per arm. Model use at build time, to size gains
+        (:meth:`planner.control.Gains.for_arm`): the control law never reads H.
+        """
+        if (isinstance(states, bool) or not isinstance(states, (int, np.integer))
+                or states < 1):
+            raise InputError(f"states: must be a positive integer, got {states!r}")
+        cached = self.__dict__.get("_least_joint_inertia")
+        if cached is not None and cached[0] == states:
+            return cached[1]
+        k, limits = int(states), self.limits
+        lower = np.where(np.isfinite(limits.lower), limits.lower, -np.pi)
+        upper = np.where(np.isfinite(limits.upper), limits.upper, np.pi)
+        q = np.random.default_rng(0).uniform(lower, upper, (k, self._n))
+        mass = np.asarray(self._functions.mass_matrix.map(k)(q.T))  # (n, n k): H side by side
+        blocks = mass.reshape(self._n, k, self._n).transpose(1, 0, 2)
+        effective = 1.0 / np.diagonal(np.linalg.inv(blocks), axis1=1, axis2=2)
+        least = _frozen(np.min(effective, axis=0))
+        self.__dict__["_least_joint_inertia"] = (k, least)
+        return least
 
     def coriolis(self, q: ArrayLike, qd: ArrayLike) -> FloatArray:
         """Centrifugal and Coriolis torques l(q, qd) (N m), shape (n,), eq. 4."""
