@@ -18,6 +18,11 @@ every skipped sample whose bound lies below it is measured too, so that the run'
 exact wherever it is near contact (farther, it is the least measured distance, and every
 skipped sample is certified to be no closer than its bound). Where a sample stays skipped,
 its value is that certified lower bound (``measured`` is False there).
+
+Non-convex meshes (the UR5's, the Kinova's) are screened (``screen``, module notes of
+:mod:`planner.geometry.spatial`): a mesh pair is measured on its mesh only where its certified
+hull bound does not prove it farther than the sample's least distance. The verdict is the
+all-mesh one bit for bit (tested); the check is 3-7x faster on those arms (README).
 """
 
 from __future__ import annotations
@@ -84,9 +89,12 @@ def joint_margins(q: FloatArray, lower: FloatArray, upper: FloatArray) -> FloatA
 
 def spatial_verdict(robot, arm, q: FloatArray, obstacles: list[FloatArray],
                     names: list[str], *, self_collision: bool = True,
-                    stride: int = CHECK_STRIDE) -> SpatialVerdict:
+                    stride: int = CHECK_STRIDE, screen: bool = True) -> SpatialVerdict:
     """The verdict on configurations ``q`` (N, n), rad, in ``arm.joint_names`` order, against
-    ``obstacles``: each (N, k, 3), its vertices at every sample, in metres (world frame)."""
+    ``obstacles``: each (N, k, 3), its vertices at every sample, in metres (world frame).
+    ``screen``: non-convex mesh pairs measured only where their hull bound does not prove
+    them farther than the sample's minimum (:meth:`~planner.geometry.ArmCollision.
+    obstacle_clearance`); False measures every pair on its mesh (the reference)."""
     check = collision_model(robot)
     if tuple(check.joint_names) != tuple(arm.joint_names):
         raise RuntimeError(f"the collision model's joints {check.joint_names} differ from the "
@@ -102,14 +110,15 @@ def spatial_verdict(robot, arm, q: FloatArray, obstacles: list[FloatArray],
     if obstacles:
         clr, pair, seen, touch = _refined(
             lambda qq, idx, s: check.obstacle_clearance(
-                qq, [o[idx] for o in obstacles], names=names, stride=s), q, stride)
+                qq, [o[idx] for o in obstacles], names=names, stride=s, screen=screen), q,
+            stride)
         measured &= seen
         contacts += _contacts(touch, link, lambda other: (other, index[other]))
     else:
         clr, pair = np.full(n, np.inf), (("", ""),) * n
     if self_collision:
         own, own_pair, seen, touch = _refined(
-            lambda qq, idx, s: check.self_clearance(qq, stride=s), q, stride)
+            lambda qq, idx, s: check.self_clearance(qq, stride=s, screen=screen), q, stride)
         measured &= seen
         contacts += _contacts(touch, link, lambda other: (link[other], -1))
     else:

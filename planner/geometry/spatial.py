@@ -60,6 +60,26 @@ lower bound at j, less both motions, bounds the pair at m; a skipped sample whos
 better of its two measured neighbours) is not positive is measured too, so a stride never
 skips a collision.
 
+Screen. coal measures a ``"mesh"`` pair on its BVH in 0.1-3 ms (a convex pair: ~10 us). With
+``screen=True`` (the default), per sample, the other pairs are measured first, and each mesh
+pair gets a certified lower bound B: its bounding spheres', and where those do not clear the
+least distance so far, the plane bound (above) along coal's GJK witnesses on the pair's convex
+hulls (~10 us; a mesh lies in its hull, and the bound holds whatever GJK answered). In
+increasing B, a mesh pair is measured on its mesh only while B is within twice the
+certificate's tolerance of the least distance so far. After the certificate, each screened
+pair's B must exceed by that tolerance the largest least distance the certificate held at its
+sample (that rises where coal's minimum was wrong); a pair that fails is measured and the
+sample certified again. A screened pair thus can neither attain the minimum nor touch, and it
+takes no part in the certificate of the others: distances, pairs, contacts and upper bounds
+are the all-mesh reference's (``screen=False``) bit for bit, wherever coal's mesh distances
+are no lower than the certified bounds (where one is, coal is wrong, and only the screened
+answer is right); a screened pair's per-pair distance is NaN and its bound is B. The swept
+bound of a stride is built on the strided samples' per-pair bounds, so there only the spheres
+screen (where they decide, the reference's bound is the sphere bound too): the skipped
+samples' bounds are the reference's as well. Elsewhere a screened pair's B can only raise a
+sample's least certified bound (``lower``), so ``certified`` can only gain samples. Measured in
+the README ("3D geometry and the URDF collision check").
+
 Measured: ``planner bench geometry3d`` and the README (the Panda against 3 boxes ~0.36 ms a
 sample, its 44 self pairs ~0.32 ms, on a loaded 2-core VM).
 """
@@ -332,9 +352,12 @@ def _refined_lower(ha: ConvexPolytope, pose_a: tuple[_Array, _Array], hb: Convex
     edges = []
     for hull, rot, x, sign in ((ha, ra, la, 1.0), (hb, rb, lb, -1.0)):
         tol = 1e-9 * max(1.0, hull.size)
-        on = np.abs(hull.equations[:, :3] @ x + hull.equations[:, 3]) <= tol
+        plane = hull.equations[:, :3] @ x + hull.equations[:, 3]
+        on = np.abs(plane) <= tol
         cands += list(sign * hull.equations[on, :3] @ rot.T)
-        if hull.edges.size:
+        # A witness deep inside the hull (a non-convex mesh's, in a hollow of it) lies farther
+        # than 2 tol from every facet plane, so from every edge: none is near, none is tried.
+        if hull.edges.size and not plane.max() < -2.0 * tol:
             p0, p1 = hull.vertices[hull.edges[:, 0]], hull.vertices[hull.edges[:, 1]]
             e = p1 - p0
             t = np.clip(np.einsum("ij,ij->i", x - p0, e) / np.maximum(
@@ -344,7 +367,7 @@ def _refined_lower(ha: ConvexPolytope, pose_a: tuple[_Array, _Array], hb: Convex
         else:
             edges.append(np.zeros((0, 3)))
     if edges[0].size and edges[1].size:
-        cross = np.cross(edges[0][:, None], edges[1][None]).reshape(-1, 3)
+        cross = _cross(edges[0][:, None], edges[1][None]).reshape(-1, 3)
         cands += list(cross) + list(-cross)
     n = np.array(cands, dtype=float)
     norm = np.linalg.norm(n, axis=1)
@@ -391,7 +414,7 @@ class Clearance:
         pair: (N,) the index into ``pairs`` of the pair that attains it.
         pairs: (P,) the pairs measured, as (body name, other name): the other is a body
             (self pairs) or an obstacle.
-        per_pair: (N, P) every pair's distance, same convention.
+        per_pair: (N, P) every pair's distance, same convention; NaN where ``screened``.
         lower, upper: (N,) certified bounds on the least distance (module notes): where
             ``certified`` holds, upper - lower <= tol times the pair's size.
         certified: (N,) the certificate holds for the sample.
@@ -401,6 +424,11 @@ class Clearance:
             bound from its measured neighbours proves it free (module notes): there
             ``distance``, ``per_pair`` and ``upper`` are NaN, ``pair`` is -1 and ``lower`` is
             that bound (> 0).
+        screened: (N, P) True where a pair with a ``"mesh"`` body was not measured because a
+            certified lower bound (its bounding spheres, or the plane bound of its convex
+            hull's distance: the mesh lies in its hull) exceeds the sample's least distance
+            by more than the certificate's tolerance (module notes): the pair cannot attain
+            the minimum, and does not touch.
     """
 
     distance: _Array
@@ -412,6 +440,7 @@ class Clearance:
     certified: NDArray[np.bool_]
     exact: NDArray[np.bool_]
     measured: NDArray[np.bool_]
+    screened: NDArray[np.bool_]
 
     @property
     def collides(self) -> NDArray[np.bool_]:
@@ -438,6 +467,10 @@ class _Body:
     support: Any  # (n_local (N, 3)) -> (N,) max over the body of n . x, local frame
     centre: _Array  # bounding sphere, local frame
     radius: float
+    screen: Any = None  # "mesh" kind: the coal Convex of its hull (the cheap query that bounds
+    # the mesh's distances from below: the mesh lies in its hull)
+    hull_support: Any = None  # "mesh" kind: the support over the hull's vertices (the mesh's)
+    tri_spheres: Any = None  # "mesh" kind: _triangle_spheres(tris), kept for _mesh_distance
 
 
 @dataclass
@@ -641,7 +674,7 @@ class ArmCollision:
 
     def obstacle_clearance(self, q: Any, obstacles: Sequence[Any], *,
                            names: Sequence[str] | None = None, tol: float = 1e-9,
-                           stride: int = 1) -> Clearance:
+                           stride: int = 1, screen: bool = True) -> Clearance:
         """Least distance per sample between the bodies and convex obstacles, certified.
 
         Args:
@@ -654,6 +687,10 @@ class ArmCollision:
             stride: 1 (default) measures every sample; k > 1 measures every k-th and the
                 last, then every skipped sample that the swept-distance bound from its
                 measured neighbours does not prove free (so no collision is ever skipped).
+            screen: True (default): a pair with a ``"mesh"`` body is measured on its mesh only
+                where its certified hull bound does not prove it farther than the sample's
+                least distance (module notes: the same distances, pairs and contacts; per
+                pair NaN where screened); False: every pair on its mesh (the reference).
 
         Returns:
             The :class:`Clearance`; pairs are (body name, obstacle name).
@@ -677,40 +714,48 @@ class ArmCollision:
         for b, j in pairs:
             geom.addCollisionPair(pin.CollisionPair(b, ids[j]))
         moving = [(j, ids[j]) for j, o in enumerate(obs) if np.any(o.offsets != 0.0)]
-        return self._strided(q, qp, geom, pairs, obs, moving, tol, stride)
+        return self._strided(q, qp, geom, pairs, obs, moving, tol, stride, screen)
 
-    def self_clearance(self, q: Any, *, tol: float = 1e-9, stride: int = 1) -> Clearance:
+    def self_clearance(self, q: Any, *, tol: float = 1e-9, stride: int = 1,
+                       screen: bool = True) -> Clearance:
         """Least distance per sample over the self pairs (:attr:`self_pairs`), certified.
 
         Args:
             q: (N, n) configurations, radians, columns in :attr:`joint_names` order.
             tol: the certificate's tolerance, relative to a pair's size.
-            stride: as in :meth:`obstacle_clearance`.
+            stride, screen: as in :meth:`obstacle_clearance`.
         """
         _check_tol(tol)
         _check_stride(stride)
         qp = self._configurations(q)
-        return self._strided(q, qp, self._geom, list(self.self_pairs), None, [], tol, stride)
+        return self._strided(q, qp, self._geom, list(self.self_pairs), None, [], tol, stride,
+                             screen)
 
     # ------------------------------------------------------------------ stride
 
     def _strided(self, q: Any, qp: _Array, geom: Any, pairs: list[tuple[int, int]],
                  obs: list[_Obstacle] | None, moving: list[tuple[int, int]], tol: float,
-                 stride: int) -> Clearance:
+                 stride: int, screen: bool) -> Clearance:
         """Every sample (stride 1), or every stride-th and the last, then each skipped
         sample the swept-distance bound does not prove free; the parts assembled."""
         n = qp.shape[0]
+        # The screen by hulls changes the per-pair lower bounds of the screened pairs (they
+        # become the hulls' bounds); the swept bound is built on the strided samples' ones, so
+        # there only the bounding spheres screen (where they decide, the bound is theirs in
+        # the reference too): the skipped samples' bounds stay the reference's, bit for bit.
+        hulls, spheres = ("hulls", "spheres") if screen else ("", "")
         if stride == 1 or n <= 2:
-            return self._measure(qp, geom, pairs, obs, moving, tol, np.arange(n))[0]
+            return self._measure(qp, geom, pairs, obs, moving, tol, np.arange(n), hulls)[0]
         angles = np.atleast_2d(np.asarray(q, dtype=float))
         picked = np.unique(np.r_[np.arange(0, n, stride), n - 1])
-        first, low = self._measure(qp, geom, pairs, obs, moving, tol, picked)
+        first, low = self._measure(qp, geom, pairs, obs, moving, tol, picked, spheres)
         skipped = np.setdiff1d(np.arange(n), picked)
         bound = self._swept_bound(angles, pairs, obs, picked, low, skipped)
         again = skipped[bound <= 0.0]
         parts = [(picked, first)]
         if again.size:
-            parts.append((again, self._measure(qp, geom, pairs, obs, moving, tol, again)[0]))
+            parts.append((again, self._measure(qp, geom, pairs, obs, moving, tol, again,
+                                               hulls)[0]))
         free = skipped[bound > 0.0]
         npair = len(pairs)
         distance = np.full(n, np.nan)
@@ -720,15 +765,17 @@ class ArmCollision:
         upper = np.full(n, np.nan)
         certified = np.zeros(n, dtype=bool)
         exact = np.zeros((n, npair), dtype=bool)
+        screened = np.zeros((n, npair), dtype=bool)
         for idx, c in parts:
             distance[idx], best[idx], per_pair[idx] = c.distance, c.pair, c.per_pair
             lower[idx], upper[idx], certified[idx], exact[idx] = (c.lower, c.upper, c.certified,
                                                                   c.exact)
+            screened[idx] = c.screened
         lower[free] = bound[bound > 0.0]
         measured = np.ones(n, dtype=bool)
         measured[free] = False
         return Clearance(distance, best, first.pairs, per_pair, lower, upper, certified, exact,
-                         measured)
+                         measured, screened)
 
     def _swept_bound(self, angles: _Array, pairs: list[tuple[int, int]],
                      obs: list[_Obstacle] | None, picked: NDArray[np.int64], low: _Array,
@@ -819,9 +866,12 @@ class ArmCollision:
 
     def _measure(self, qp: _Array, geom: Any, pairs: list[tuple[int, int]],
                  obs: list[_Obstacle] | None, moving: list[tuple[int, int]], tol: float,
-                 idx: NDArray[np.int64]) -> tuple[Clearance, _Array]:
+                 idx: NDArray[np.int64], screen: str = "") -> tuple[Clearance, _Array]:
         """coal on every pair at the samples idx (one Pinocchio call a sample), then the
-        certificate; the Clearance of those samples and each pair's certified lower bound."""
+        certificate; the Clearance of those samples and each pair's certified lower bound.
+        ``screen``: "" every pair measured; "spheres" or "hulls": pairs with a ``"mesh"``
+        body screened by their bounding spheres, or by those and their hulls
+        (:meth:`_screened`)."""
         n = idx.size
         names = tuple((self.bodies[a].name, obs[b].name if obs is not None
                        else self.bodies[b].name) for a, b in pairs)
@@ -829,12 +879,154 @@ class ArmCollision:
             empty = np.full(n, np.inf)
             return Clearance(empty, np.zeros(n, dtype=np.int64), names, np.zeros((n, 0)),
                              empty, empty, np.ones(n, dtype=bool), np.zeros((n, 0), dtype=bool),
-                             np.ones(n, dtype=bool)), np.zeros((n, 0))
+                             np.ones(n, dtype=bool), np.zeros((n, 0), dtype=bool)), np.zeros((n, 0))
         if obs is not None:
             obs = [dataclasses.replace(o, offsets=o.offsets[idx]) for o in obs]
-        raw = self._raw(qp[idx], geom, len(pairs),
-                        [(gid, obs[j].offsets) for j, gid in moving] if obs is not None else [])
-        return self._certify(*raw[:2], pairs, obs, *raw[2:], names, tol)
+        offsets = [(gid, obs[j].offsets) for j, gid in moving] if obs is not None else []
+        heavy = np.array([self._bodies[a].info.kind == "mesh" or (
+            obs is None and self._bodies[b].info.kind == "mesh") for a, b in pairs])
+        if screen and heavy.any():
+            return self._screened(qp[idx], geom, pairs, obs, offsets, heavy, names, tol,
+                                  screen == "hulls")
+        raw = self._raw(qp[idx], geom, len(pairs), offsets)
+        return self._certify(*raw[:2], pairs, obs, *raw[2:], names, tol)[:2]
+
+    # ------------------------------------------------------------------ screening
+
+    def _screened(self, qp: _Array, geom: Any, pairs: list[tuple[int, int]],
+                  obs: list[_Obstacle] | None, moving: list[tuple[int, _Array]],
+                  heavy: NDArray[np.bool_], names, tol: float, hulls: bool
+                  ) -> tuple[Clearance, _Array]:
+        """:meth:`_screened_raw`, the certificate on the pairs measured, then the check that
+        makes the screen safe: every screened pair's bound must exceed, by the certificate's
+        tolerance, the largest least distance the certificate held at its sample while it
+        worked. A pair that fails is measured after all and the samples certified again (the
+        certificate can raise a least distance where coal's minimum was wrong)."""
+        gd = self._gdata if geom is self._geom else _geometry_data(self._pin, geom)
+        rot, trans, dist, p1, p2, bound, screened = self._screened_raw(
+            qp, geom, gd, pairs, obs, moving, heavy, tol, hulls)
+        sphere, size = self._spheres(rot, trans, pairs, obs)
+        bound = np.maximum(sphere, bound)  # the certificate's own sphere bounds (same bits)
+        while True:
+            c, low, top = self._certify(rot, trans, pairs, obs, dist, p1, p2, names, tol,
+                                        screened, bound)
+            late = screened & ~(bound > top[:, None] + tol * size)
+            if not late.any():
+                return c, low
+            for k in np.flatnonzero(late.any(axis=1)):
+                self._place(qp[k], geom, gd, moving, k)
+                for i in np.flatnonzero(late[k]):
+                    dist[k, i], p1[k, i], p2[k, i] = self._pair_distance(geom, gd, i)
+                    screened[k, i] = False
+
+    def _screened_raw(self, qp: _Array, geom: Any, gd: Any, pairs: list[tuple[int, int]],
+                      obs: list[_Obstacle] | None, moving: list[tuple[int, _Array]],
+                      heavy: NDArray[np.bool_], tol: float, hulls: bool
+                      ) -> tuple[_Array, _Array, _Array, _Array, _Array, _Array,
+                                 NDArray[np.bool_]]:
+        """coal's answers as :meth:`_raw`, with the pairs that have a ``"mesh"`` body
+        screened: per sample, the other pairs first (e: their least distance); then a bound
+        B on each mesh pair (its bounding spheres; with ``hulls``, where those do not clear e,
+        the better of them and the plane bound of its hull's distance, :meth:`_hull_bound`);
+        then the mesh pairs in increasing B, each measured on its mesh (coal's BVH: 0.1-3 ms
+        a pair) unless B exceeds max(e, 0) by twice the tolerance, e lowered by each distance
+        measured. Returns poses, distances and witnesses (inf and NaN where screened), the
+        hull bounds (N, P) (-inf where none was computed) and the screened pairs (N, P)."""
+        n, nb, npair = qp.shape[0], len(self._bodies), len(pairs)
+        dist = np.full((n, npair), np.inf)
+        p1 = np.full((n, npair, 3), np.nan)
+        p2 = np.full((n, npair, 3), np.nan)
+        bound = np.full((n, npair), -np.inf)
+        screened = np.zeros((n, npair), dtype=bool)
+        rot = np.empty((n, nb, 3, 3))
+        trans = np.empty((n, nb, 3))
+        cheap, mesh = np.flatnonzero(~heavy), np.flatnonzero(heavy)
+        first = np.array([pairs[i][0] for i in mesh])
+        second = np.array([pairs[i][1] for i in mesh])
+        centres = np.array([b.centre for b in self._bodies])
+        radii = np.array([b.radius for b in self._bodies])
+        req = self._coal.DistanceRequest()
+        req.gjk_tolerance = _GJK_TOL
+        for k, qk in enumerate(qp):
+            self._place(qk, geom, gd, moving, k)
+            for b in range(nb):
+                m = gd.oMg[b]
+                rot[k, b] = m.rotation
+                trans[k, b] = m.translation
+            for i in cheap:
+                dist[k, i], p1[k, i], p2[k, i] = self._pair_distance(geom, gd, i)
+            e = max(float(dist[k, cheap].min()), 0.0) if cheap.size else np.inf
+            # the bounding spheres (as _spheres): a lower bound, and the pair's size
+            ca = np.einsum("bij,bj->bi", rot[k, first], centres[first]) + trans[k, first]
+            if obs is None:
+                cb = np.einsum("bij,bj->bi", rot[k, second], centres[second]) + trans[k, second]
+                rb = radii[second]
+            else:
+                cb = np.array([obs[j].centre + obs[j].offsets[k] for j in second])
+                rb = np.array([obs[j].radius for j in second])
+            gap = np.linalg.norm(cb - ca, axis=1)
+            low = gap - radii[first] - rb
+            slack = 2.0 * tol * np.maximum(0.5 * (gap + radii[first] + rb), np.finfo(float).tiny)
+            for j in np.flatnonzero(~(low > e + slack)) if hulls else ():
+                bound[k, mesh[j]] = self._hull_bound(pairs[mesh[j]], obs, rot[k], trans[k], k,
+                                                     req)
+                low[j] = max(low[j], bound[k, mesh[j]])
+            for j in np.argsort(low, kind="stable"):
+                i = mesh[j]
+                if low[j] > e + slack[j]:
+                    screened[k, i] = True
+                    continue
+                dist[k, i], p1[k, i], p2[k, i] = self._pair_distance(geom, gd, i)
+                e = min(e, max(float(dist[k, i]), 0.0))
+        return rot, trans, dist, p1, p2, bound, screened
+
+    def _hull_bound(self, pair: tuple[int, int], obs: list[_Obstacle] | None, rot: _Array,
+                    trans: _Array, k: int, req: Any) -> float:
+        """A certified lower bound on a mesh pair's distance at sample k from coal's GJK on
+        the hulls (~10 us): the plane bound (module notes) along the hulls' witnesses, over
+        the hulls' vertices (a mesh lies in its hull; the bound holds for any direction, so
+        whatever GJK answered). -inf without a direction (the hulls overlap)."""
+        coal = self._coal
+        a, b = pair
+        body = self._bodies[a]
+        ra, ta = rot[a], trans[a]
+        if obs is None:
+            other = self._bodies[b]
+            rb, tb = rot[b], trans[b]
+            gb = other.geometry if other.screen is None else other.screen
+        else:
+            rb, tb = np.eye(3), obs[b].offsets[k]
+            gb = obs[b].shape.geometry
+        res = coal.DistanceResult()
+        coal.distance(body.geometry if body.screen is None else body.screen,
+                      coal.Transform3s(ra, ta), gb, coal.Transform3s(rb, tb), req, res)
+        w = np.array(res.getNearestPoint2()) - np.array(res.getNearestPoint1())
+        length = float(np.linalg.norm(w))
+        if not (np.isfinite(length) and length > 0.0):
+            return -np.inf
+        n = w / length
+        support = body.support if body.hull_support is None else body.hull_support
+        top = float(support((ra.T @ n)[None])[0] + n @ ta)
+        if obs is None:
+            support = other.support if other.hull_support is None else other.hull_support
+            bottom = float(n @ tb - support((rb.T @ -n)[None])[0])
+        else:
+            bottom = float((obs[b].shape.vertices @ n).min() + n @ tb)
+        return bottom - top
+
+    def _place(self, qk: _Array, geom: Any, gd: Any, moving: list[tuple[int, _Array]],
+               k: int) -> None:
+        """Pinocchio's body placements at configuration qk, the moving obstacles at row k."""
+        pin = self._pin
+        pin.forwardKinematics(self._model, self._data, qk)
+        pin.updateGeometryPlacements(self._model, self._data, geom, gd)
+        for idx, offsets in moving:
+            gd.oMg[idx] = pin.SE3(np.eye(3), offsets[k])
+
+    def _pair_distance(self, geom: Any, gd: Any, i: int) -> tuple[float, _Array, _Array]:
+        """coal's distance and witnesses (world frame) of collision pair i, as placed."""
+        r = self._pin.computeDistance(geom, gd, int(i))
+        return r.min_distance, np.array(r.getNearestPoint1()), np.array(r.getNearestPoint2())
 
     def _raw(self, qp: _Array, geom: Any, npair: int, moving: list[tuple[int, _Array]]
              ) -> tuple[_Array, _Array, _Array, _Array, _Array]:
@@ -877,14 +1069,24 @@ class ArmCollision:
             return self._bodies[a], rot[k, a], trans[k, a], self._bodies[b], rot[k, b], trans[k, b]
         return self._bodies[a], rot[k, a], trans[k, a], obs[b], np.eye(3), obs[b].offsets[k]
 
-    def _certify(self, rot, trans, pairs, obs, dist, p1, p2, names, tol) -> Clearance:
+    def _certify(self, rot, trans, pairs, obs, dist, p1, p2, names, tol, screened=None,
+                 bound=None):
+        """The certificate on coal's answers (module notes): (Clearance, each pair's certified
+        lower bound (N, P), the largest least distance each sample held while certifying).
+        Screening: ``screened`` (N, P) the pairs not measured, ``bound`` (N, P) certified
+        lower bounds on the pairs' distances (-inf where none); None without a screen."""
         n, npair = dist.shape
+        if screened is None:
+            screened = np.zeros((n, npair), dtype=bool)
         per_pair = dist.copy()
         low = np.full((n, npair), -np.inf)  # certified lower bounds on each pair's clearance
         known = np.zeros((n, npair), dtype=bool)  # clearance known exactly (0 or re-measured)
         exact = np.zeros((n, npair), dtype=bool)
         sphere, sizes = self._spheres(rot, trans, pairs, obs)
         slack = tol * sizes
+        # Bounding spheres or hulls apart: neither shape holds a point of the other (screening
+        # only: without it the reference tests every pair, as it always did).
+        apart = screened if bound is None else screened | (sphere > slack) | (bound > slack)
         touch = np.zeros((n, npair))  # for a certified contact: how near the common point is
         for i, pair in enumerate(pairs):
             for k in np.flatnonzero(dist[:, i] <= 0.0):  # contacts: a common point, or exact
@@ -896,7 +1098,7 @@ class ArmCollision:
                     self._remeasure(rot, trans, pair, obs, k, i, per_pair, low, known, exact)
             if self._bodies[pair[0]].info.kind == "mesh" or (
                     obs is None and self._bodies[pair[1]].info.kind == "mesh"):
-                for k in np.flatnonzero(dist[:, i] > 0.0):  # a surface distance: solid?
+                for k in np.flatnonzero((dist[:, i] > 0.0) & ~apart[:, i]):  # solid?
                     if self._contained(pair, obs, rot, trans, k):
                         per_pair[k, i], low[k, i], known[k, i], exact[k, i] = 0.0, 0.0, True, True
         # Separated pairs: bounding spheres first (cheap); the plane bound where a pair's
@@ -904,12 +1106,17 @@ class ArmCollision:
         # that does not (the pair could be the true minimum). Re-measures can raise the least
         # distance, so repeat until every pair clears it or is known.
         low = np.where(known, low, sphere)
+        if bound is not None:
+            low[screened] = bound[screened]  # with the sphere bound: its bits where that wins
+            known |= screened  # a screened pair is proven farther than the minimum: left out
         planed = known.copy()
         refined = known.copy()
         stuck = np.zeros_like(known)  # no exact measure exists (curved or non-convex shapes)
+        top = np.full(n, -np.inf)  # the largest least distance held (the screen's check)
         while True:
             clear = np.maximum(per_pair, 0.0)
             c_min = clear.min(axis=1)
+            top = np.maximum(top, c_min)
             need = ~known & ~stuck & (low < c_min[:, None] - slack)
             # coal's number below its own certified bound: coal is wrong there; measure again.
             wrong = ~known & ~stuck & (low > clear + slack)
@@ -952,8 +1159,10 @@ class ArmCollision:
                 upper[ks] = self._upper(pairs[i], obs, rot, trans, ks, p1[ks, i], p2[ks, i])
         lower = np.maximum(low.min(axis=1), 0.0)
         certified = upper - lower <= slack[rows, best]
+        per_pair[screened] = np.nan  # not measured (its bound is in low)
         return Clearance(d_min, best.astype(np.int64), names, per_pair, lower, upper,
-                         certified, exact, np.ones(n, dtype=bool)), np.maximum(low, 0.0)
+                         certified, exact, np.ones(n, dtype=bool), screened), \
+            np.maximum(low, 0.0), top
 
     def _spheres(self, rot, trans, pairs, obs) -> tuple[_Array, _Array]:
         """(N, P) bounding-sphere lower bounds on each pair's distance, and each pair's size:
@@ -1075,7 +1284,7 @@ def _outside(shape: Any, x: _Array) -> _Array:
     if isinstance(shape, _Obstacle):
         return _hull_outside(shape.shape.hull, x)
     if shape.info.kind == "mesh":
-        return _mesh_distance(x, shape.tris)
+        return _mesh_distance(x, shape.tris, shape.tri_spheres)
     if shape.hull is not None:
         return _hull_outside(shape.hull, x)
     return np.maximum([shape.support.outside(p) for p in x], 0.0)
@@ -1130,6 +1339,10 @@ def _make_body(coal: Any, model: Any, g: Any, shapes: str, convex_tol: float,
         info = CollisionBody(g.name, link, kind, gap, verts)
         body = _Body(info, geometry, hull, verts[tris] if kind == "mesh" else None,
                      _VertexSupport(verts), *_sphere(verts))
+        if kind == "mesh":
+            body.screen = _coal_convex(coal, hull)
+            body.hull_support = _VertexSupport(hull.vertices)
+            body.tri_spheres = _triangle_spheres(body.tris)
         return body
     if isinstance(geo, coal.Box):
         half = np.asarray(geo.halfSide, dtype=float)
@@ -1166,13 +1379,13 @@ def _inside_mesh(x: _Array, tris: _Array) -> bool:
     ray /= np.linalg.norm(ray)
     a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
     e1, e2 = b - a, c - a
-    h = np.cross(ray, e2)
+    h = _cross(ray, e2)
     det = np.einsum("ij,ij->i", e1, h)
     ok = np.abs(det) > 1e-300
     inv = 1.0 / np.where(ok, det, 1.0)
     s = x - a
     u = np.einsum("ij,ij->i", s, h) * inv
-    qv = np.cross(s, e1)
+    qv = _cross(s, e1)
     v = (qv @ ray) * inv
     t = np.einsum("ij,ij->i", e2, qv) * inv
     hits = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
@@ -1220,16 +1433,40 @@ class _CurvedSupport:
         return float(np.hypot(max(dr, 0.0), max(dz, 0.0))) if (dr > 0 or dz > 0) else max(dr, dz)
 
 
-def _mesh_distance(x: _Array, tris: _Array) -> _Array:
-    """Least distance from each point x (m, 3) to the triangles (t, 3, 3), pruned: a triangle
-    whose bounding sphere lies farther than the nearest one's far side cannot be nearest."""
+def _triangle_spheres(tris: _Array) -> tuple[_Array, _Array]:
+    """(centres (t, 3), radii (t,)): a sphere around each triangle (t, 3, 3)."""
     centres = tris.mean(axis=1)
-    radii = np.linalg.norm(tris - centres[:, None], axis=2).max(axis=1)
+    return centres, np.linalg.norm(tris - centres[:, None], axis=2).max(axis=1)
+
+
+def _mesh_distance(x: _Array, tris: _Array,
+                   spheres: tuple[_Array, _Array] | None = None) -> _Array:
+    """Least distance from each point x (m, 3) to the triangles (t, 3, 3), pruned: a triangle
+    whose bounding sphere lies farther than the nearest one's far side cannot be nearest.
+    ``spheres``: :func:`_triangle_spheres` of ``tris``, if kept."""
+    centres, radii = _triangle_spheres(tris) if spheres is None else spheres
     out = np.empty(x.shape[0])
-    for m, p in enumerate(x):
-        gap = np.linalg.norm(centres - p, axis=1)
-        keep = gap - radii <= (gap + radii).min()
-        out[m] = _point_triangles(p[None], tris[keep])[0]
+    # Points in chunks of ~2^18 point-triangle gaps; each chunk measured against the union of
+    # its points' kept triangles: a point's least distance over the union is its least over
+    # its own (its nearest triangle is in both, the others are no nearer), and each
+    # point-triangle distance is computed on its own (_point_triangles is elementwise), so
+    # the chunking changes no bit of the answer.
+    step = max(1, (1 << 18) // max(1, radii.size))
+    for lo in range(0, x.shape[0], step):
+        pts = x[lo:lo + step]
+        gap = np.linalg.norm(centres[None] - pts[:, None], axis=2)
+        keep = (gap - radii <= (gap + radii).min(axis=1, keepdims=True)).any(axis=0)
+        out[lo:lo + step] = _point_triangles(pts, tris[keep])
+    return out
+
+
+def _cross(u: _Array, v: _Array) -> _Array:
+    """np.cross of broadcastable (..., 3) arrays, the same products and differences in the
+    same order (so the same bits), without np.cross's overhead (~50 us a call)."""
+    out = np.empty(np.broadcast_shapes(u.shape, v.shape))
+    out[..., 0] = u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1]
+    out[..., 1] = u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2]
+    out[..., 2] = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
     return out
 
 
@@ -1237,7 +1474,7 @@ def _point_triangles(x: _Array, tris: _Array) -> _Array:
     """Least distance from each point x (m, 3) (or one, (3,)) to the triangles (t, 3, 3)."""
     pts = np.atleast_2d(x)[:, None, :]  # (m, 1, 3)
     a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
-    normal = np.cross(b - a, c - a)
+    normal = _cross(b - a, c - a)
     area = np.linalg.norm(normal, axis=1)
     unit = normal / np.where(area > 0, area, 1.0)[:, None]
     off = np.einsum("mtj,tj->mt", pts - a, unit)
@@ -1245,7 +1482,7 @@ def _point_triangles(x: _Array, tris: _Array) -> _Array:
     inside = np.broadcast_to(area > 0, off.shape).copy()
     best = np.full(off.shape, np.inf)
     for p, q in ((a, b), (b, c), (c, a)):
-        inside &= np.einsum("mtj,tj->mt", np.cross(q - p, foot - p), unit) >= 0.0
+        inside &= np.einsum("mtj,tj->mt", _cross(q - p, foot - p), unit) >= 0.0
         e = q - p
         ee = np.einsum("ij,ij->i", e, e)
         t = np.clip(np.einsum("mtj,tj->mt", pts - p, e) / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
