@@ -33,6 +33,14 @@ except ImportError:  # pragma: no cover (Windows: the children's CPU is not coun
     resource = None
 from hypothesis import Phase, settings
 
+# One BLAS thread per process, set before NumPy is imported (pytest and hypothesis do not
+# import it; the notebooks' kernels inherit it): the package's matrices are small, and on 2
+# cores shared by the pytest-xdist workers OpenBLAS threads only spin (measured: a 4099 x 3
+# by 3 x 45 product in planner.verdict 36x slower, and their spinning counted as the tests'
+# CPU). Dask's workers set the same for a sweep.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 settings.register_profile("ci", derandomize=True, deadline=None, database=None, print_blob=True)
 settings.register_profile("dev", deadline=None)
 settings.register_profile(
