@@ -45,6 +45,15 @@ EXIT_OK, EXIT_ERROR, EXIT_INPUT, EXIT_COLLISION, EXIT_INTERRUPTED, EXIT_PIPE = \
 # --------------------------------------------------------------------------- numbers
 
 
+
+# What the time line adds about the run's Functions (Summary.functions, compiled or not): the
+# first run of a problem shape builds them, later ones of any scene of that shape reuse them.
+_FUNCTIONS = {
+    ("built", True): " (compiled this problem shape's library; later runs of the shape load it)",
+    ("loaded", True): " (this problem shape's library, compiled earlier, loaded)",
+}
+
+
 def significant(value: float, digits: int) -> float:
     """``value`` rounded to ``digits`` significant digits; -0.0 becomes 0.0, inf stays."""
     if not math.isfinite(value) or value == 0.0:
@@ -321,9 +330,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
                     if s.gave_way_from is not None else "never")
             print(f"law       {problem.avoidance.law}: min {name}/{name}_min {s.min_ratio:.3g}"
                   f"{floor}; the end effector gave way {gave}")
+        origin = _FUNCTIONS.get((s.functions, s.engine in ("compiled", "horizon")), "")
         print(f"time      {s.simulated:.3f} s simulated in {s.wall:.3f} s wall "
               f"({_g(s.simulated / max(s.wall, 1e-9), 3)}x real time), engine {s.engine}; "
-              f"{s.setup:.3f} s of it setting up")
+              f"{s.setup:.3f} s of it setting up{origin}")
         for w in written:
             print(f"wrote     {w}")
     if traj.status == "interrupted":

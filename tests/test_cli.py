@@ -253,3 +253,19 @@ def test_a_run_that_starts_inside_the_band_says_so_and_the_law_holds_its_start_v
     assert s["start_ratio"] < s["floor"] and s["min_ratio"] >= s["start_ratio"] - 1e-9
     assert main(["run", "paper-fig4"]) == 0
     assert "started inside" not in capsys.readouterr().out
+
+
+@pytest.mark.skipif(not (__import__("shutil").which("cc") or __import__("shutil").which("gcc")),
+                    reason="no C compiler")
+def test_run_says_when_a_compiled_library_of_the_shape_is_loaded(capsys, tmp_path, monkeypatch):
+    # A second scene of the shape (another J_min) in a new process: its library is loaded.
+    import planner.rollout as ro
+
+    monkeypatch.setenv("PLANNER_CACHE_DIR", str(tmp_path))
+    ro.clear_functions()
+    assert main(["run", "paper-fig4", "--engine", "compiled"]) == 0
+    assert "compiled this problem shape's library" in capsys.readouterr().out
+    ro.clear_functions()  # as a new process would start
+    assert main(["run", "paper-fig4", "--engine", "compiled", "--j-min", "0.06"]) == 0
+    ro.clear_functions()
+    assert "library, compiled earlier, loaded" in capsys.readouterr().out
