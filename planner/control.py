@@ -1553,6 +1553,7 @@ class ConfigurationController:
         self.kinematics = KinematicsEvaluator(arm, kin_f)
         self.law = law_f
         self._law = Buffered(law_f)
+        self._law.args[11][:] = self.scene  # written once: the law's buffer keeps it
         self.state = np.concatenate([t.initial_state() for t in self.tasks])
         self._outputs = law_f.name_out()
 
@@ -1583,7 +1584,6 @@ class ConfigurationController:
         args = self._law.args
         args[0][:], args[1][:], args[2][...], args[3][...] = q, qd, t, dt
         args[4][:] = self.state
-        args[11][:] = self.scene
         if clearance is not None:
             values, points, others, located, directions, slopes = clearance.flat()
             args[5][:] = values

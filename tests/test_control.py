@@ -245,7 +245,8 @@ def law_inputs(ctl, q, qd, t=0.0):
     c = ctl.clearance(kin.vertices, t)
     return dict(q=q, qd=qd, t=t, dt=1e-3, state=ctl.state, values=c.values.ravel(),
                 points=c.link_points.reshape(-1, 2), directions=c.directions.reshape(-1, 2),
-                located=c.located.ravel().astype(float), slopes=c.slopes.ravel())
+                located=c.located.ravel().astype(float), slopes=c.slopes.ravel(),
+                scene=ctl.scene)  # the scene's numbers: a missing input would be zeros
 
 
 def near_scene(law: str, gap: float):
@@ -398,3 +399,6 @@ def test_a_pair_in_contact_keeps_its_last_direction_and_critical_point():
     for name in ("tau", "state_next"):
         np.testing.assert_allclose(np.array(outs[0][name]), np.array(outs[1][name]),
                                    rtol=0, atol=1e-12)
+    # ... and they are the law's torques at this state, not a trivial zero
+    step = ctl.step(1e-3, q, qd, 1e-3)
+    assert np.linalg.norm(np.array(outs[0]["tau"])) > 1e-3 * np.linalg.norm(step.torque) > 0
