@@ -2,7 +2,7 @@
 
 One sample of the closed loop is, in the common case, one call::
 
-    warm_loop(x, t, dt, s, basis)        -> every pair's LP re-solved exactly on its last basis
+    warm_loop(x, t, dt, s, basis, scene) -> every pair's LP re-solved exactly on its last basis
                                             (the p + 2 constraints active at its last optimum,
                                             :func:`planner.describing._vertex_sx`), its
                                             certificate, critical points and directions, the
@@ -13,9 +13,9 @@ A 1 kHz loop moves the arm by about a milliradian a sample, so a pair's optimal 
 hundreds of samples (measured: 4 renewals in 7000 pair-samples on the Fig. 4 rollout, 19 in
 30000 on five-link-two-obstacles). Where one went stale, the sample is::
 
-    lp_data(x, t)                        -> the conditioned dual LP rows of every pair
+    lp_data(x, t, scene)                 -> the conditioned dual LP rows of every pair
     daqp, on the stale pairs             -> their solution, multipliers and a new basis
-    closed_loop(x, t, dt, s, z, lam)     -> the rest of warm_loop
+    closed_loop(x, t, dt, s, z, lam, scene) -> the rest of warm_loop
 
 so no LP solver runs inside CasADi: the conic interfaces that code-generate (qrqp, osqp,
 daqp through casadi) were measured wrong or inexact on this LP (``docs/design-notes.md``);
@@ -31,6 +31,11 @@ A spatial arm (:func:`rigid_mode`) re-solves its pairs on rigid vertex sets
 basis) and ``rigid_law`` (the law and the plant on those answers; it reads rigid_lp's output
 buffers), both expanded to SX when not compiled: where daqp renewed some bases, those pairs
 alone are re-solved (:class:`planner.rigid_lp.PairResolver`) and the law runs once.
+
+``scene`` is the scene's numbers (:mod:`planner.parameters`: the law's, then the obstacles'
+vertices and velocities), so that one set of Functions, and one compiled library, serves
+every scene of a problem shape (:func:`planner.rollout.shape_key`); :class:`FusedStep` writes
+them into the Functions' buffers once.
 
 The controller part is :func:`planner.control.control_law` itself and the plant part is the
 arm's own ``step``; nothing is written twice. A pair whose certificate fails (score > 1, or
