@@ -306,6 +306,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if problem.spatial:
             print(f"self      min {_g(s.min_self_clearance)} {unit} (between the arm's own "
                   "bodies, meshes)")
+            for line in s.self_pairs_left_out:
+                print(f"self      {line}")
             limits = ("LEFT a joint limit" if s.left_limits else "inside every joint limit")
             print(f"limits    {limits}: min margin {_g(s.min_joint_margin)} rad; torques "
                   f"saturated in {s.saturated} samples")

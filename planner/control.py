@@ -1463,7 +1463,10 @@ class ConfigurationController:
         task_space: the tracked coordinates (default the end-effector position).
         posture: the reference pose q_ref (rad) of :class:`PostureTask` (default none).
         self_collision: also pair the arm's bodies with each other
-            (``arm.self_collision_pairs``).
+            (``arm.self_collision_pairs``, or ``self_pairs``).
+        self_pairs: the self pairs to avoid where ``self_collision`` (default every one of
+            ``arm.self_collision_pairs``); :func:`planner.rollout.build_controller` passes
+            those its joints can hold at j_min (:mod:`planner.self_pairs`).
         joint_limits: (lower, upper, threshold rad) for :class:`JointLimitChannels`, or None.
 
     Pairs: every body a joint moves (``arm.body_joints`` >= 0: a body fixed to the base has
@@ -1479,12 +1482,14 @@ class ConfigurationController:
                  functions: tuple[ca.Function, ca.Function] | None = None,
                  task_space: TaskSpace | None = None, posture: FloatArray | None = None,
                  self_collision: bool = False,
-                 joint_limits: tuple[FloatArray, FloatArray, float] | None = None) -> None:
+                 joint_limits: tuple[FloatArray, FloatArray, float] | None = None,
+                 self_pairs: Sequence[tuple[int, int]] | None = None) -> None:
         self.n, self.k = arm.n, len(obstacles)
         self.body_joints = tuple(getattr(arm, "body_joints", range(arm.n)))
         self.paired = tuple(b for b, j in enumerate(self.body_joints) if j >= 0)
         self.bodies = len(self.paired)
-        self.self_pairs = tuple(arm.self_collision_pairs) if self_collision else ()
+        chosen = arm.self_collision_pairs if self_pairs is None else self_pairs
+        self.self_pairs = tuple((int(a), int(b)) for a, b in chosen) if self_collision else ()
         self.dim = getattr(arm, "dim", 2)
         self.scale = scale
         self.task_space = task_space or TaskSpace()

@@ -32,6 +32,7 @@ from planner.geometry import planar_clearance
 from planner.plant import plant_step
 from planner.problem import Problem, build_arm
 from planner.robots import PlanarArm
+from planner.self_pairs import problem_self_pairs
 
 __all__ = ["Contact", "Summary", "Trajectory", "build_arm", "build_controller", "read_csv_header",
            "rollout", "write_csv"]
@@ -63,7 +64,9 @@ def shape_key(problem: Problem) -> str:
     and velocities (their counts stay) and ``q0`` (the start pose, the approach's origin and
     the posture reference are inputs; a held orientation is not);
     names, descriptions and durations, which no Function reads. Everything else (the arm,
-    the unit, the metric and law, the plant and its substeps) is part of the shape.
+    the unit, the metric and law, the plant and its substeps) is part of the shape, and so
+    are a spatial arm's avoided self pairs: which pairs those are depends on ``j_min``
+    (:mod:`planner.self_pairs`), so the key names the resulting pair list.
     """
     tr, av, ctl = problem.trajectory, problem.avoidance, problem.control
     blend = tr.resolved_blend(ctl.frequency)
@@ -84,7 +87,9 @@ def shape_key(problem: Problem) -> str:
         robot = replace(robot, dq0=(0.0,) * len(robot.dq0))
     obstacles = tuple(replace(o, name="", vertices=len(o.vertices), velocity=len(o.velocity))
                       for o in problem.obstacles)
-    return repr(replace(shape, robot=robot, obstacles=obstacles))
+    chosen = problem_self_pairs(problem, build_arm(problem)) if problem.spatial else None
+    pairs = "" if chosen is None else f" self_pairs={chosen.kept!r}"
+    return repr(replace(shape, robot=robot, obstacles=obstacles)) + pairs
 
 
 # The Functions of each problem shape and engine built in this process (they hold no
@@ -144,7 +149,9 @@ def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = N
     see :meth:`Gains.for_arm`). A spatial arm also gets the posture hold (``control.posture``)
     at q0, its joint-limit channels (``joint_limits``, kept also with avoidance off: they are
     the arm's, not the scene's) and, with ``trajectory.orientation = "hold"``, the 6-D task
-    that keeps q0's hand orientation.
+    that keeps q0's hand orientation. Its self pairs are those its joints can hold at
+    ``avoidance.j_min`` (:func:`planner.self_pairs.problem_self_pairs`: a pair whose J stays
+    below j_min in every sampled pose is left to the mesh check).
     """
     s = problem.scale
     tr = problem.trajectory
@@ -161,6 +168,7 @@ def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = N
     if spatial and tr.orientation == "hold":
         task = TaskSpace(arm.end_effector_rotation(q0), arm.reach / arm.n)
     av = problem.avoidance
+    chosen = problem_self_pairs(problem, arm)
     return ConfigurationController(
         arm, path, gains,
         obstacles=[(np.asarray(o.vertices), np.asarray(o.velocity)) for o in problem.obstacles],
@@ -170,6 +178,7 @@ def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = N
         self_collision=spatial and av.self_collision,
         joint_limits=((arm.limits.lower, arm.limits.upper, problem.joint_limits.threshold)
                       if spatial and problem.joint_limits.enabled else None),
+        self_pairs=None if chosen is None else chosen.kept,
     )
 
 
@@ -224,6 +233,10 @@ class Summary:
     min_joint_margin: float = math.inf  # rad to the nearest joint limit (< 0: left it)
     left_limits: bool = False
     saturated: int = 0  # samples with at least one torque clipped at its effort limit
+    # Self pairs the controller does not avoid (planner.self_pairs: J below j_min in every
+    # sampled pose, so no motion holds them at j_min), one line each naming the bodies and
+    # the largest J; the mesh check still checks them (min_self_clearance).
+    self_pairs_left_out: tuple[str, ...] = ()
 
     @property
     def failed(self) -> bool:
@@ -363,6 +376,11 @@ class Trajectory:
                 left_limits=self.left_limits,
                 saturated=int(np.count_nonzero(self.saturated)))
         av = self.problem.avoidance
+        chosen = (problem_self_pairs(self.problem, build_arm(self.problem))
+                  if self.spatial else None)
+        if chosen is not None:
+            spatial["self_pairs_left_out"] = tuple(
+                chosen.describe(build_arm(self.problem).bodies))
         on = av.enabled and bool(self.problem.obstacles)
         gave = np.flatnonzero(self.yielding > 0.0) if self.yielding.size else np.zeros(0, int)
         dt = float(self.t[1] - self.t[0]) if self.t.size > 1 else 0.0

@@ -471,6 +471,7 @@ def test_with_an_srdf_the_mesh_check_pairs_are_the_controllers_pairs_on_every_na
     # Kinova run "self-collides" at t = 0 (found on a scene nobody had tuned for).
     from planner.problem import SpatialRobotSpec
     from planner.robots import ROBOTS, named_arm
+    from planner.self_pairs import avoided_self_pairs
     from planner.verdict import collision_model
 
     for name in ROBOTS:
@@ -482,3 +483,10 @@ def test_with_an_srdf_the_mesh_check_pairs_are_the_controllers_pairs_on_every_na
         controller = {frozenset((arm.bodies[a], arm.bodies[b]))
                       for a, b in arm.self_collision_pairs}
         assert verdict == controller, name
+        # The law avoids a subset (planner.self_pairs: not the pairs no motion holds at
+        # j_min); the difference is exactly the pairs the rule removed (at the spatial
+        # default, l1 and 30 mm: none on these four; tests/test_self_pairs.py removes some).
+        chosen = avoided_self_pairs(arm, "l1", 0.03, 1.0)
+        kept = {frozenset((arm.bodies[a], arm.bodies[b])) for a, b in chosen.kept}
+        removed = {frozenset((arm.bodies[a], arm.bodies[b])) for a, b in chosen.removed}
+        assert kept <= verdict and verdict - kept == removed, name
