@@ -1544,15 +1544,18 @@ class ConfigurationController:
             stiffness=sym_gains.joint_stiffness(sym_gains.kq_l),
             damping=sym_gains.joint_damping(sym_gains.kv_l))
         sym_posture = None if posture is None else params.add("posture", posture)
-        law_tasks = self._task_list(sym_path, sym_gains, sym_policy, sym_specs, sym_band,
-                                    sym_limits, sym_posture, avoiding)
         self.scene = params.values
         self.scene_layout = params.layout
-        kin_f, law_f = functions or (kinematics_function(arm),
-                                     control_law(arm, law_tasks, self.pairs, self.task_space,
-                                                 params.symbol))
+        if functions is None:  # the tasks on the symbols: only to build the law
+            law_tasks = self._task_list(sym_path, sym_gains, sym_policy, sym_specs, sym_band,
+                                        sym_limits, sym_posture, avoiding)
+            functions = (kinematics_function(arm),
+                         control_law(arm, law_tasks, self.pairs, self.task_space,
+                                     params.symbol))
+        kin_f, law_f = functions
         if law_f.numel_in(law_f.index_in("scene")) != self.scene.size:
-            raise PlannerError(f"functions: the law reads {law_f.numel_in('scene')} scene "
+            raise PlannerError(f"functions: the law reads "
+                               f"{law_f.numel_in(law_f.index_in('scene'))} scene "
                                f"numbers, this controller has {self.scene.size} (built for "
                                "another shape of problem)")
         self.kinematics = KinematicsEvaluator(arm, kin_f)
