@@ -65,7 +65,8 @@ Design choices where the paper is silent (each is stated in the README):
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from itertools import pairwise
 from typing import ClassVar
 
 import casadi as ca
@@ -89,6 +90,7 @@ __all__ = [
     "JointLimitChannels",
     "LawSymbols",
     "LinePath",
+    "PairGeometry",
     "PairSpec",
     "PostureTask",
     "SelfMotionDamping",
@@ -486,7 +488,8 @@ class LawSymbols:
     self-motion. ``task_error`` holds the task coordinates' errors beyond the position
     (l_o e_o, or none). ``axes`` (a, n) are the joint axes (a = 1 planar: e_z; 3 spatial);
     ``others`` the other side's critical points of every pair (an obstacle's, or a self
-    pair's second body's); ``frames`` (3, 4n) a spatial arm's joint frames [R_j | o_j].
+    pair's second body's); ``frames`` (3, 4n) a spatial arm's joint frames [R_j | o_j];
+    ``pairs`` each pair's critical point, direction, row and speed (:class:`PairGeometry`).
     """
 
     q: ca.SX  # (n, 1) rad
@@ -504,6 +507,7 @@ class LawSymbols:
     task_error: ca.SX | None = None  # (m - p, 1) m
     others: ca.SX | None = None  # (P, p) m: the other side's critical points
     frames: ca.SX | None = None  # (3, 4n) spatial arms: [R_j | o_j] world from joint j
+    pairs: tuple[_Pair, ...] = ()  # every pair's geometry, once PairGeometry prepared it
 
     @property
     def end_effector(self) -> ca.SX:
@@ -876,8 +880,11 @@ class AvoidancePolicy:
             value, d = s.values[p], s.directions[p, :].T
             valid = ca.logic_and(ca.logic_and(ca.norm_2(d) > 0, value > self.contact),
                                  s.located[p] > 0)
-            other = s.others[p, :].T if s.others is not None else None
-            row, speed = pair_row(s, spec, s.points[p, :].T, other, d)  # a_p^T (n, 1)
+            if s.pairs:  # where valid, the shared geometry's row is the LP point's
+                row, speed = s.pairs[p].row, s.pairs[p].speed
+            else:
+                other = s.others[p, :].T if s.others is not None else None
+                row, speed = pair_row(s, spec, s.points[p, :].T, other, d)  # a_p^T (n, 1)
             sigma, kept = self.pair_yield(value, s.slopes[p], speed, held[p], s.dt)
             sigma = ca.if_else(valid, sigma, 0.0)
             held_next.append(ca.if_else(valid, kept, held[p]))
@@ -1002,9 +1009,40 @@ class _PairTask:
     def pairs(self) -> int:
         return len(self.specs)
 
-    def _pairs(self):
-        """(pair index, its PairSpec) of every pair."""
-        yield from enumerate(self.specs)
+    def _pairs(self, s: LawSymbols):
+        """(pair index, its PairSpec, its geometry :class:`_Pair`) of every pair."""
+        if len(s.pairs) != len(self.specs):
+            raise PlannerError(f"{self.name}: the law needs a PairGeometry of its "
+                               f"{len(self.specs)} pairs before the tasks that act per pair")
+        yield from zip(range(len(self.specs)), self.specs, s.pairs, strict=True)
+
+
+class PairGeometry(_PairTask):
+    """Every pair's geometry at the sample (:func:`_pair`: critical point, direction n, row
+    a^T = Jc^T n, speed away), computed once for all the tasks that act per pair, and the
+    memory each pair keeps for contact (its last direction, critical point(s) and slope).
+
+    No torque: :func:`control_law` calls :meth:`prepare` before any task's term, so the
+    avoidance channels, the self-motion clearance, the clearance floor and the tracking
+    task's relief read one geometry (each used to compute its own from its own copy of the
+    same memory: a third of the Panda law's instructions). States per pair: the memory.
+    """
+
+    name = "pair geometry"
+
+    def initial_state(self) -> FloatArray:
+        return np.zeros(self.memory * self.pairs)
+
+    def prepare(self, s: LawSymbols, state: ca.SX) -> LawSymbols:
+        """``s`` with every pair's geometry (``pairs``), from this task's states."""
+        dim = self.memory
+        pairs = tuple(_pair(s, self.policy, p, spec, state[dim * p : dim * (p + 1)])
+                      for p, spec in enumerate(self.specs))
+        return replace(s, pairs=pairs)
+
+    def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
+        kept = [k for _, _, pair in self._pairs(s) for k in pair.kept]
+        return TaskTerm(ca.SX.zeros(s.q.shape[0], 1), ca.vertcat(*kept))
 
 
 class AvoidanceChannels(_PairTask):
@@ -1014,9 +1052,8 @@ class AvoidanceChannels(_PairTask):
     n, away from the obstacle, towards J_min; ``policy`` says how its torque Jc^T n F_c
     reaches the joints: summed as it is (eq. 12) or, under the "nullspace" law, through the
     null space of Je only (the channel asks for J_min, softly; what the end effector gives
-    way to is the floor). States per pair: (f, Kp, Kv) of its adaptive law and the pair's
-    memory (its last direction and critical point, see ``_pair``). ``obstacles``: per
-    obstacle (centroid at t = 0 [m], velocity [m/s]).
+    way to is the floor). States per pair: (f, Kp, Kv) of its adaptive law. The pairs'
+    geometry is :class:`PairGeometry`'s.
     """
 
     name = "avoidance"
@@ -1030,15 +1067,14 @@ class AvoidanceChannels(_PairTask):
 
     def initial_state(self) -> FloatArray:
         g = self.gains
-        return np.tile([0.0, g.kp_c, g.kv_c] + [0.0] * self.memory, self.pairs)
+        return np.tile([0.0, g.kp_c, g.kv_c], self.pairs)
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
-        g, pol, width = self.gains, self.policy, 3 + self.memory
+        g, pol, width = self.gains, self.policy, 3
         leak = ca.exp(-s.dt / g.leak)
         nxt, forces, active, torques = [], [], [], []
-        for p, spec in self._pairs():
+        for p, _, pair in self._pairs(s):
             st = [state[width * p + k] for k in range(width)]
-            pair = _pair(s, pol, p, spec, ca.vertcat(*st[3:]))
             w = smoothstep_weight(pair.value, self.j_min, self.band)
             on = ca.logic_and(w > 0, s.located[p] > 0)
             e = (self.j_min - pair.value) / self.j_min * g.length
@@ -1050,7 +1086,6 @@ class AvoidanceChannels(_PairTask):
             decayed = (st[0] * leak, g.kp_c + (st[1] - g.kp_c) * leak,
                        g.kv_c + (st[2] - g.kv_c) * leak)
             nxt += [ca.if_else(on, a, b) for a, b in zip(adapted[:3], decayed, strict=True)]
-            nxt += pair.kept
             forces.append(force)
             active.append(ca.if_else(on, 1.0, 0.0))
         on_any = ca.mmax(ca.vertcat(*active)) if active else ca.DM(0.0)
@@ -1074,24 +1109,21 @@ class SelfMotionClearance(_PairTask):
     rho makes the push along a (kinematically) K_n E wherever the null space reaches the point
     at all, rather than weak where it reaches it through a long lever; eps = 0.1 bounds that
     gain at 100. No end-effector force (up to the projector's leak); it cannot make the end
-    effector give way, so it never holds a floor: :class:`ClearanceFloor` does. States per
-    pair: its memory (``_pair``).
+    effector give way, so it never holds a floor: :class:`ClearanceFloor` does. No states
+    (the pairs' geometry is :class:`PairGeometry`'s).
     """
 
     name = "self-motion clearance"
     EPS = 0.1
 
     def initial_state(self) -> FloatArray:
-        return np.zeros(self.memory * self.pairs)
+        return np.zeros(0)
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
-        g, pol, dim = self.gains, self.policy, self.memory
+        g, pol = self.gains, self.policy
         k = damped_pseudo_inverse_rows(s.jacobian, pol.regularisation)
         torque = ca.SX.zeros(s.q.shape[0], 1)
-        nxt = []
-        for p, spec in self._pairs():
-            pair = _pair(s, pol, p, spec, state[dim * p : dim * (p + 1)])
-            nxt += pair.kept
+        for p, _, pair in self._pairs(s):
             excess = ca.fmin(ca.fmax(-pair.speed, 0.0), g.floor_speed)
             # From 0 at 12 J_min to 1 at J_min: weak far away, where a tie moves the critical
             # point along a link (the l1 LP has them on links at 45 degrees) and would chatter.
@@ -1101,7 +1133,7 @@ class SelfMotionClearance(_PairTask):
             rho = ca.dot(pair.row, reach) / ca.fmax(ca.dot(pair.row, pair.row), 1e-30)
             push = g.kn * excess / (rho + self.EPS**2)
             torque += ca.if_else(on, w * push, 0.0) * reach
-        return TaskTerm(torque, ca.vertcat(*nxt))
+        return TaskTerm(torque, ca.SX(0, 1))
 
 
 class ClearanceFloor(_PairTask):
@@ -1124,23 +1156,21 @@ class ClearanceFloor(_PairTask):
     Its torque goes through the null space while the pair's yield weight sigma_p is 0 and
     reaches the end effector as sigma_p rises to 1 (:meth:`AvoidancePolicy.pair_yield`):
     where the redundancy cannot hold the floor, the end effector gives way. ``yielding``
-    reports the largest sigma_p of a pair the floor pushes. States per pair: its memory
-    (``_pair``), f_b and the held part of sigma_p.
+    reports the largest sigma_p of a pair the floor pushes. States per pair: f_b and the
+    held part of sigma_p (the pairs' geometry is :class:`PairGeometry`'s).
     """
 
     name = "clearance floor"
 
     def initial_state(self) -> FloatArray:
-        return np.zeros((self.memory + 2) * self.pairs)
+        return np.zeros(2 * self.pairs)
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
-        g, pol, dim = self.gains, self.policy, self.memory
-        width = dim + 2
+        g, pol, width = self.gains, self.policy, 2
         leak = ca.exp(-s.dt / g.leak)
         nxt, torques, sigmas, forces, yields = [], [], [], [], []
-        for p, spec in self._pairs():
-            integral = state[width * p + dim]
-            pair = _pair(s, pol, p, spec, state[width * p : width * p + dim])
+        for p, _, pair in self._pairs(s):
+            integral = state[width * p]
             allowed = pol.allowed_speed(pair.value, pair.slope)
             excess = ca.fmin(ca.fmax(-allowed - pair.speed, 0.0), g.floor_speed)
             w = smoothstep_weight(pair.value, pol.influence, 0.25)
@@ -1148,13 +1178,12 @@ class ClearanceFloor(_PairTask):
             grown = integral + s.dt * g.floor_integral * g.kb * excess
             force = ca.if_else(on, w * (g.kb * excess + integral), 0.0)
             sigma, held = pol.pair_yield(pair.value, pair.slope, pair.speed,
-                                         state[width * p + dim + 1], s.dt)
+                                         state[width * p + 1], s.dt)
             torques.append(pair.row * force)
             sigmas.append(sigma)
             yields.append(ca.if_else(force > 0, sigma, 0.0))
             forces.append(force)
-            nxt += [*pair.kept, ca.if_else(ca.logic_and(on, excess > 0), grown, integral * leak),
-                    held]
+            nxt += [ca.if_else(ca.logic_and(on, excess > 0), grown, integral * leak), held]
         return TaskTerm(pol.route(s, torques, sigmas), ca.vertcat(*nxt),
                         {"floor_forces": ca.vertcat(*forces),
                          "yielding": ca.mmax(ca.vertcat(*yields)) if yields else ca.DM(0.0)})
@@ -1246,7 +1275,8 @@ def control_law(arm, tasks: Sequence, pairs: int, task_space: TaskSpace | None =
     points); p = 2 or 3, the arm's dimension. Outputs: tau (n), state_next, desired (p),
     active (1), avoidance_forces (pairs), yielding (1: how far the avoidance may move the end
     effector now, 0 to 1, see :class:`AvoidancePolicy`), joint_channels (1: active joint-limit
-    channels), and one torque output per task (``torque_<name>``). ``task_space`` gives the
+    channels), and one torque output per task that acts (``torque_<name>``; not for one that
+    only prepares shared symbols, :class:`PairGeometry`). ``task_space`` gives the
     tracked coordinates (default: the end-effector position). ``scene``: the symbols of the
     scene's numbers the tasks were built on (:class:`planner.parameters.SceneParameters`),
     the last input; tasks built on numbers need none (an empty input).
@@ -1268,19 +1298,23 @@ def control_law(arm, tasks: Sequence, pairs: int, task_space: TaskSpace | None =
     axes = f.joint_axes(q) if hasattr(f, "joint_axes") else None
     sym = LawSymbols(q, qd, t, dt, joints, jacobian, values, pts, dirs, located, slopes, axes,
                      task_error, others, frames)
-    terms, offset = [], 0
-    for task, size in zip(tasks, sizes, strict=True):
-        terms.append(task.term(sym, state[offset : offset + size]))
-        offset += size
+    offsets = np.cumsum([0, *sizes]).tolist()
+    slices = [state[a:b] for a, b in pairwise(offsets)]
+    for task, part in zip(tasks, slices, strict=True):  # shared symbols first (PairGeometry)
+        if hasattr(task, "prepare"):
+            sym = task.prepare(sym, part)
+    terms = [task.term(sym, part) for task, part in zip(tasks, slices, strict=True)]
     extra = {"desired": ca.DM.zeros(dim), "active": ca.DM(0.0),
              "avoidance_forces": ca.DM.zeros(pairs), "yielding": ca.DM(0.0),
              "joint_channels": ca.DM(0.0)}
     for term in terms:
         extra.update({k: v for k, v in term.outputs.items() if k in extra})
     tau = sum((term.torque for term in terms), ca.SX.zeros(n))
-    names_out = ["tau", "state_next", *extra, *(f"torque_{_slug(t.name)}" for t in tasks)]
+    acting = [(t, term) for t, term in zip(tasks, terms, strict=True)
+              if not hasattr(t, "prepare")]  # a task that only prepares symbols has no torque
+    names_out = ["tau", "state_next", *extra, *(f"torque_{_slug(t.name)}" for t, _ in acting)]
     outs = [tau, ca.vertcat(*(term.next_state for term in terms)), *extra.values(),
-            *(term.torque for term in terms)]
+            *(term.torque for _, term in acting)]
     scene = ca.SX(0, 1) if scene is None else scene
     return ca.Function("control_law", [q, qd, t, dt, state, values, pts, dirs, located, slopes,
                                         others, scene], outs, LAW_INPUTS, names_out,
@@ -1576,6 +1610,7 @@ class ConfigurationController:
             tasks.append(PostureTask(posture, gains, policy if avoiding else None,
                                      len(specs) if avoiding else 0))
         if avoiding:
+            tasks.append(PairGeometry(specs, policy, gains, self.dim))
             tasks.append(AvoidanceChannels(specs, policy, band, gains, self.dim))
             if policy.law != "paper":
                 tasks += [SelfMotionClearance(specs, policy, gains, self.dim),

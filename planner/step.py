@@ -471,7 +471,8 @@ class FusedStep:
                            names, [*out_names, "accepted"])
         functions = [rigid_lp, rigid_law]
         if not compiled:
-            functions = [f.expand() for f in functions]
+            # cse: the batches' conditionings transform the same bodies' vertices
+            functions = [f.expand(f.name(), {"cse": True}) for f in functions]
         if block:
             acc = warm.mapaccum("horizon_samples", block, [0, 3], [0, 1])
             ins = [ca.MX.sym(nm, *warm.size_in(i)) for i, nm in enumerate(warm.name_in())]
