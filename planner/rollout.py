@@ -149,7 +149,8 @@ def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = N
     see :meth:`Gains.for_arm`). A spatial arm also gets the posture hold (``control.posture``)
     at q0, its joint-limit channels (``joint_limits``, kept also with avoidance off: they are
     the arm's, not the scene's) and, with ``trajectory.orientation = "hold"``, the 6-D task
-    that keeps q0's hand orientation. Its self pairs are those its joints can hold at
+    that keeps q0's hand orientation, and its URDF's effort limits for the law's anti-windup
+    (:func:`planner.control.control_law`). Its self pairs are those its joints can hold at
     ``avoidance.j_min`` (:func:`planner.self_pairs.problem_self_pairs`: a pair whose J stays
     below j_min in every sampled pose is left to the mesh check).
     """
@@ -179,6 +180,7 @@ def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = N
         joint_limits=((arm.limits.lower, arm.limits.upper, problem.joint_limits.threshold)
                       if spatial and problem.joint_limits.enabled else None),
         self_pairs=None if chosen is None else chosen.kept,
+        effort=arm.limits.effort if spatial else None,
     )
 
 

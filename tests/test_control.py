@@ -402,3 +402,32 @@ def test_a_pair_in_contact_keeps_its_last_direction_and_critical_point():
     # ... and they are the law's torques at this state, not a trivial zero
     step = ctl.step(1e-3, q, qd, 1e-3)
     assert np.linalg.norm(np.array(outs[0]["tau"])) > 1e-3 * np.linalg.norm(step.torque) > 0
+
+
+# --------------------------------------------------------------------------- anti-windup
+
+
+def test_integrators_hold_while_the_command_exceeds_an_effort_and_the_torque_is_unchanged():
+    q = np.array([np.pi / 4, -np.pi / 2, np.pi / 2, -np.pi / 2])
+    path = LinePath(ARM.end_effector(q), ARM.end_effector(q) + [0, 0.05], 1.0)
+    free = ConfigurationController(ARM, path, GAINS)  # a planar arm: no effort limits
+    held = ConfigurationController(ARM, path, GAINS, effort=np.full(4, 1e-3))
+    start = free.state.copy()
+    qd = RNG.normal(size=4)
+    a, b = free.step(0.3, q, qd, 1e-3), held.step(0.3, q, qd, 1e-3)
+    assert np.max(np.abs(a.torque)) > 1e-3  # the command exceeds the limits
+    np.testing.assert_array_equal(a.torque, b.torque)
+    tracking = slice(0, 8)  # (f, Kp, Kv, Kj) of x and y
+    assert np.any(free.state[tracking] != start[tracking])  # integrating an error
+    np.testing.assert_array_equal(held.state[tracking], start[tracking])
+    roomy = ConfigurationController(ARM, path, GAINS, effort=np.full(4, 1e9))
+    roomy.step(0.3, q, qd, 1e-3)
+    np.testing.assert_array_equal(roomy.state, free.state)  # below the limits: as without
+
+
+@pytest.mark.parametrize("effort", [np.ones(3), np.array([1.0, 1.0, np.nan, 1.0]),
+                                    np.array([1.0, 0.0, 1.0, 1.0])])
+def test_effort_limits_of_the_wrong_shape_or_not_positive_are_refused_naming_effort(effort):
+    path = LinePath(np.array([0.28, 0.0]), np.array([0.28, 0.08]), 1.0)
+    with pytest.raises(InputError, match="effort"):
+        ConfigurationController(ARM, path, GAINS, effort=effort)

@@ -28,9 +28,11 @@ from planner.rollout import rollout
 SEEDS = scene_seeds(3)
 # Findings on the first seeds (measured, not loosened; strict: a fix shows as XPASS).
 SATURATION = ("seed 0: a box rising at 5 cm/s into panda_link4 while a second one descends; "
-              "the floor's command grows to 5994 N m on panda_joint2 (effort 87) before 2.0 s, "
-              "the saturated law loses the arm: link4 touches the box at 1.98 s, then the hand "
-              "its fingers, joints leave their limits (after that chaotic: -84 mm, RMS 426 mm)")
+              "the floor's command reaches 359 N m on panda_joint2 (effort 87) before 2.0 s and "
+              "3605 N m at 2.14 s (its damper: the excess is capped at 0.1 R w = 5.9 m/s), "
+              "saturated for 722 samples; link4 touches box 1 at 2.70 s for 33 ms (-5.5 mm) and "
+              "joints leave their limits by 0.96 rad (RMS 14.9 mm). Before the law's "
+              "anti-windup: 5994 N m, -84 mm, RMS 426 mm")
 KNOWN = {0: SATURATION}
 # Seed 1: the law gives way from 2.63 to 2.85 s (a box at the forearm); 0.34 s after it stopped
 # giving way, with no channel active, the hand is still 2.4-2.6 mm off its line for 0.1 s (free
