@@ -88,6 +88,7 @@ __all__ = [
     "ControlOutput",
     "Gains",
     "JointLimitChannels",
+    "JointSpeedLimits",
     "LawSymbols",
     "LinePath",
     "PairGeometry",
@@ -1259,6 +1260,44 @@ class JointLimitChannels:
                          else ca.DM(0.0)})
 
 
+class JointSpeedLimits:
+    """A brake per joint with a velocity limit (a limit, not in the paper): above ``FRACTION``
+    of joint j's limit vmax_j (the URDF's), the torque -b_j (|qd_j| - 0.9 vmax_j) sign(qd_j)
+    on joint j alone; nothing below it.
+
+    The law's other terms know positions, not speeds: giving way and self-motion can swing a
+    joint faster than its actuator allows (the bundled panda-crossing reached 2.29 rad/s on
+    panda_joint1, whose limit is 2.175; a random scene 9 rad/s on panda_joint2, which then ran
+    0.20 rad past its position limit). b_j is the most a sampled damper may put on joint j,
+    ``damping`` (:attr:`Gains.damping_cap`: DAMPING_BOUND I_j / dt), so an excess decays with
+    a time constant of 1 / DAMPING_BOUND = 2 samples and the speed stays within a few percent
+    of the threshold: 0.9 leaves the last tenth of the limit for that (and for the joint
+    saturating). Not projected, like the joint-limit channels. No states.
+    """
+
+    name = "joint speed limits"
+    FRACTION: ClassVar[float] = 0.9
+
+    def __init__(self, velocity: FloatArray, damping) -> None:
+        velocity = np.asarray(velocity, float)
+        if velocity.ndim != 1 or np.isnan(velocity).any() or not np.all(velocity > 0):
+            raise InputError(f"speed_limits: must be positive joint speeds (rad/s, inf where "
+                             f"none), got {velocity!r}")
+        self.joints = [j for j in range(velocity.size) if np.isfinite(velocity[j])]
+        self.threshold = self.FRACTION * velocity
+        self.damping = damping
+
+    def initial_state(self) -> FloatArray:
+        return np.zeros(0)
+
+    def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
+        torque = ca.SX.zeros(s.q.shape[0], 1)
+        for j in self.joints:
+            excess = ca.fmax(ca.fabs(s.qd[j]) - float(self.threshold[j]), 0.0)
+            torque[j] = -_entry(self.damping, j) * excess * ca.sign(s.qd[j])
+        return TaskTerm(torque, ca.SX(0, 1))
+
+
 def _entry(value, j: int):
     """Joint j's entry of a per-joint gain, or the gain itself if it is one for all joints."""
     many = value.numel() > 1 if is_symbolic(value) else np.ndim(value) > 0
@@ -1528,6 +1567,9 @@ class ConfigurationController:
             (:func:`control_law`), or None (no limits);
             :func:`planner.rollout.build_controller` passes a spatial arm's URDF efforts.
             A limit is a number of the actuator, like a joint's range, not a dynamic model.
+        speed_limits: the joints' velocity limits (rad/s, inf where none) for
+            :class:`JointSpeedLimits`, or None (no brake); ``build_controller`` passes a
+            spatial arm's URDF limits with its joint-limit channels.
 
     Pairs: every body a joint moves (``arm.body_joints`` >= 0: a body fixed to the base has
     Jc = 0 and no channel could move it) against every obstacle, body-major, then the self
@@ -1544,8 +1586,17 @@ class ConfigurationController:
                  self_collision: bool = False,
                  joint_limits: tuple[FloatArray, FloatArray, float] | None = None,
                  self_pairs: Sequence[tuple[int, int]] | None = None,
-                 effort: FloatArray | None = None) -> None:
+                 effort: FloatArray | None = None,
+                 speed_limits: FloatArray | None = None) -> None:
         self.n, self.k = arm.n, len(obstacles)
+        self.speed_limits = None
+        if speed_limits is not None:
+            speeds = np.asarray(speed_limits, float)
+            if speeds.shape != (arm.n,):
+                raise InputError(f"speed_limits: must be {arm.n} joint speeds (rad/s, inf "
+                                 f"where none), got {speed_limits!r}")
+            JointSpeedLimits(speeds, 0.0)  # checks the values
+            self.speed_limits = speeds if np.isfinite(speeds).any() else None
         self.effort = np.full(arm.n, np.inf) if effort is None else np.asarray(effort, float)
         if self.effort.shape != (arm.n,) or np.isnan(self.effort).any() \
                 or not np.all(self.effort > 0):
@@ -1649,6 +1700,11 @@ class ConfigurationController:
                           ClearanceFloor(specs, policy, gains, self.dim)]
         if limits is not None:
             tasks.append(limits)
+        if self.speed_limits is not None:
+            # the most a sampled damper may put on each joint; without the joints' inertia,
+            # the joint-limit channels' damping
+            tasks.append(JointSpeedLimits(self.speed_limits, gains.damping_cap
+                                          if gains.capped else gains.kv_l))
         return tasks
 
     def step(self, t: float, q: FloatArray, qd: FloatArray, dt: float) -> ControlOutput:

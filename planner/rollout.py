@@ -150,9 +150,10 @@ def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = N
     at q0, its joint-limit channels (``joint_limits``, kept also with avoidance off: they are
     the arm's, not the scene's) and, with ``trajectory.orientation = "hold"``, the 6-D task
     that keeps q0's hand orientation, and its URDF's effort limits for the law's anti-windup
-    (:func:`planner.control.control_law`). Its self pairs are those its joints can hold at
-    ``avoidance.j_min`` (:func:`planner.self_pairs.problem_self_pairs`: a pair whose J stays
-    below j_min in every sampled pose is left to the mesh check).
+    (:func:`planner.control.control_law`) and, with the joint-limit channels, its velocity
+    limits (:class:`planner.control.JointSpeedLimits`). Its self pairs are those its joints
+    can hold at ``avoidance.j_min`` (:func:`planner.self_pairs.problem_self_pairs`: a pair
+    whose J stays below j_min in every sampled pose is left to the mesh check).
     """
     s = problem.scale
     tr = problem.trajectory
@@ -181,6 +182,8 @@ def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = N
                       if spatial and problem.joint_limits.enabled else None),
         self_pairs=None if chosen is None else chosen.kept,
         effort=arm.limits.effort if spatial else None,
+        speed_limits=(arm.limits.velocity if spatial and problem.joint_limits.enabled
+                      else None),
     )
 
 

@@ -431,3 +431,31 @@ def test_effort_limits_of_the_wrong_shape_or_not_positive_are_refused_naming_eff
     path = LinePath(np.array([0.28, 0.0]), np.array([0.28, 0.08]), 1.0)
     with pytest.raises(InputError, match="effort"):
         ConfigurationController(ARM, path, GAINS, effort=effort)
+
+
+# --------------------------------------------------------------------------- joint speeds
+
+
+def test_a_joint_is_braked_only_above_nine_tenths_of_its_speed_limit_and_alone():
+    q = np.array([np.pi / 4, -np.pi / 2, np.pi / 2, -np.pi / 2])
+    path = LinePath(ARM.end_effector(q), ARM.end_effector(q) + [0, 0.05], 1.0)
+    limits = np.array([np.inf, 2.0, np.inf, 1.0])
+    gains = Gains.for_arm(4.0, ARM.reach, ControlSpec(), 4,
+                          joint_inertia=ARM.least_joint_inertia())
+    ctl = ConfigurationController(ARM, path, gains, speed_limits=limits)
+    slow = np.array([5.0, 1.79, 0.0, -0.89])  # joint 1 has no limit
+    brake = ctl.step(0.3, q, slow, 1e-3).contributions["joint_speed_limits"]
+    np.testing.assert_array_equal(brake, np.zeros(4))
+    fast = np.array([5.0, 2.2, 0.0, -1.5])
+    brake = ConfigurationController(ARM, path, gains, speed_limits=limits).step(
+        0.3, q, fast, 1e-3).contributions["joint_speed_limits"]
+    cap = np.asarray(gains.damping_cap)
+    expected = [0.0, -cap[1] * (2.2 - 1.8), 0.0, cap[3] * (1.5 - 0.9)]
+    np.testing.assert_allclose(brake, expected, rtol=1e-12)
+
+
+def test_speed_limits_that_are_not_positive_or_of_the_wrong_shape_are_refused_by_name():
+    path = LinePath(np.array([0.28, 0.0]), np.array([0.28, 0.08]), 1.0)
+    for bad in (np.ones(3), np.array([1.0, -1.0, 1.0, 1.0]), np.array([1.0, np.nan, 1, 1])):
+        with pytest.raises(InputError, match="speed_limits"):
+            ConfigurationController(ARM, path, GAINS, speed_limits=bad)

@@ -28,16 +28,15 @@ from planner.rollout import rollout
 SEEDS = scene_seeds(3)
 # Findings on the first seeds (measured, not loosened; strict: a fix shows as XPASS).
 SATURATION = ("seed 0: a box rising at 5 cm/s into panda_link4 while a second one descends; "
-              "the floor's command reaches 359 N m on panda_joint2 (effort 87) before 2.0 s and "
-              "3605 N m at 2.14 s (its damper: the excess is capped at 0.1 R w = 5.9 m/s), "
-              "saturated for 722 samples; link4 touches box 1 at 2.70 s for 33 ms (-5.5 mm) and "
-              "joints leave their limits by 0.96 rad (RMS 14.9 mm). Before the law's "
-              "anti-windup: 5994 N m, -84 mm, RMS 426 mm")
+              "the floor's command reaches 297 N m on panda_joint2 (effort 87) before 2.0 s, "
+              "saturated for 478 samples: no collision (11.1 mm) but joints leave their limits "
+              "by 0.26 rad (RMS 82 mm). Before the law's anti-windup and joint-speed brake: "
+              "5994 N m, 84 mm into a box, RMS 426 mm")
 KNOWN = {0: SATURATION}
-# Seed 1: the law gives way from 2.63 to 2.85 s (a box at the forearm); 0.34 s after it stopped
-# giving way, with no channel active, the hand is still 2.4-2.6 mm off its line for 0.1 s (free
-# run: 0.30 mm at most): the return to the line after giving way is slower than the window.
-RECOVERY = ("seed 1: 2.58 mm at 3.19 s, 0.34 s after the law stopped giving way (no channel "
+# Seed 1: the law gives way from 2.63 to 2.85 s (a box at the forearm); 0.37 s after it stopped
+# giving way, with no channel active, the hand is still ~3 mm off its line (free run: 0.30 mm at
+# most): the return to the line after giving way is slower than the window.
+RECOVERY = ("seed 1: 3.11 mm at 3.22 s, 0.37 s after the law stopped giving way (no channel "
             "active), against 0.30 mm without the boxes")
 KNOWN_TRACKING = {1: RECOVERY}
 
