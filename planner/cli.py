@@ -320,6 +320,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
             limits = ("LEFT a joint limit" if s.left_limits else "inside every joint limit")
             print(f"limits    {limits}: min margin {_g(s.min_joint_margin)} rad; torques "
                   f"saturated in {s.saturated} samples")
+            if s.fastest_joint:
+                print(f"speed     max |dq| {_g(s.max_speed_ratio, 3)} of its URDF velocity "
+                      f"limit ({s.fastest_joint})")
         contact = f"yes: {_contacts_text(s.contacts, bodies=bodies)}" if s.collided else "no"
         print(f"collided  {contact}")
         print(f"tracking  RMS {_g(s.rms_error)} {unit}, max {_g(s.max_error)} {unit} "

@@ -238,6 +238,11 @@ class Summary:
     min_joint_margin: float = math.inf  # rad to the nearest joint limit (< 0: left it)
     left_limits: bool = False
     saturated: int = 0  # samples with at least one torque clipped at its effort limit
+    # The largest |dq_j| / the URDF's velocity limit of joint j over the run, and that joint
+    # (0.0 and "" where no joint has a finite limit: planar arms). Reported, not a failure:
+    # the plant does not clip speeds (the controller brakes above 0.9, JointSpeedLimits).
+    max_speed_ratio: float = 0.0
+    fastest_joint: str = ""
     # Self pairs the controller does not avoid (planner.self_pairs: J below j_min in every
     # sampled pose, so no motion holds them at j_min), one line each naming the bodies and
     # the largest J; the mesh check still checks them (min_self_clearance).
@@ -379,7 +384,8 @@ class Trajectory:
                 min_joint_margin=float(np.min(self.joint_margin)) if self.joint_margin.size
                 else math.inf,
                 left_limits=self.left_limits,
-                saturated=int(np.count_nonzero(self.saturated)))
+                saturated=int(np.count_nonzero(self.saturated)),
+                **_speed_ratio(build_arm(self.problem), self.dq))
         av = self.problem.avoidance
         chosen = (problem_self_pairs(self.problem, build_arm(self.problem))
                   if self.spatial else None)
@@ -715,6 +721,20 @@ class _Recorder:
             link_vertices=verts,
             yielding=self.yielding[:k].copy(), **extra,
         )
+
+
+def _speed_ratio(arm, dq: FloatArray) -> dict:
+    """``max_speed_ratio`` and ``fastest_joint`` of :class:`Summary`: max over samples and
+    joints of |dq_j| / velocity_j, over the joints with a finite positive limit."""
+    limit = np.asarray(arm.limits.velocity, dtype=float)
+    has = np.isfinite(limit) & (limit > 0)
+    if not has.any() or dq.size == 0:
+        return {}
+    ratio = np.where(has, np.abs(dq) / np.where(has, limit, 1.0), 0.0).max(axis=0)
+    j = int(np.argmax(ratio))
+    names = getattr(arm, "joint_names", None)
+    return dict(max_speed_ratio=float(ratio[j]),
+                fastest_joint=names[j] if names else f"joint {j + 1}")
 
 
 def _spatial_record(problem: Problem, t: FloatArray, q: FloatArray, tau: FloatArray) -> dict:

@@ -53,6 +53,19 @@ def test_with_avoidance_the_panda_is_collision_free_inside_its_limits_and_on_its
     assert s.rms_error < 1e-3, f"RMS {s.rms_error * 1e3:.3f} mm"
     assert traj.saturated.shape == traj.t.shape  # counted every sample (0 here: below effort)
     assert not s.failed
+    # The joints stay below the URDF's velocity limits (the law brakes above 0.9 of them).
+    assert s.max_speed_ratio < 1.0, f"{s.fastest_joint} at {s.max_speed_ratio:.3f}"
+
+
+def test_the_summary_reports_the_fastest_joint_against_its_urdf_velocity_limit():
+    traj = run("panda-crossing", True)
+    s = traj.summary()
+    velocity = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])  # the Panda URDF's
+    ratio = np.abs(traj.dq) / velocity
+    j = int(np.argmax(ratio.max(axis=0)))
+    assert s.max_speed_ratio == pytest.approx(ratio.max(), rel=1e-12)
+    assert s.fastest_joint == f"panda_joint{j + 1}"
+    assert s.max_speed_ratio > 0.5  # the crossing box makes the arm move fast
 
 
 @pytest.mark.parametrize("name", PANDA)
@@ -161,6 +174,7 @@ def test_the_cli_runs_a_panda_scene_and_fails_on_a_left_joint_limit(tmp_path, ca
     assert main(["run", "panda-shelf", "--plot", str(out), "--quiet"]) == 0
     text = capsys.readouterr().out
     assert "self      min" in text and "limits    inside every joint limit" in text
+    assert "of its URDF velocity limit (panda_joint" in text
     assert out.exists() and out.stat().st_size > 10_000
     scene = tmp_path / "reach.toml"
     scene.write_text("""name = "reach"
