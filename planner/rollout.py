@@ -374,6 +374,7 @@ class Trajectory:
         hits = np.flatnonzero(touching)
         spatial = {}
         clearance = self.clearance
+        arm = build_arm(self.problem) if self.spatial else None
         if self.spatial:
             # The least measured distances (exact where below planner.verdict.NEAR; the
             # skipped samples hold certified lower bounds, not distances).
@@ -385,13 +386,11 @@ class Trajectory:
                 else math.inf,
                 left_limits=self.left_limits,
                 saturated=int(np.count_nonzero(self.saturated)),
-                **_speed_ratio(build_arm(self.problem), self.dq))
+                **_speed_ratio(arm, self.dq))
         av = self.problem.avoidance
-        chosen = (problem_self_pairs(self.problem, build_arm(self.problem))
-                  if self.spatial else None)
+        chosen = problem_self_pairs(self.problem, arm) if self.spatial else None
         if chosen is not None:
-            spatial["self_pairs_left_out"] = tuple(
-                chosen.describe(build_arm(self.problem).bodies))
+            spatial["self_pairs_left_out"] = tuple(chosen.describe(arm.bodies))
         on = av.enabled and bool(self.problem.obstacles)
         gave = np.flatnonzero(self.yielding > 0.0) if self.yielding.size else np.zeros(0, int)
         dt = float(self.t[1] - self.t[0]) if self.t.size > 1 else 0.0
