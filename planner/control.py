@@ -1167,6 +1167,7 @@ class ClearanceFloor(_PairTask):
     """
 
     name = "clearance floor"
+    safety: ClassVar[bool] = True  # JointSpeedLimits does not clip it
 
     def initial_state(self) -> FloatArray:
         return np.zeros(2 * self.pairs)
@@ -1217,6 +1218,7 @@ class JointLimitChannels:
     """
 
     name = "joint limits"
+    safety: ClassVar[bool] = True  # JointSpeedLimits does not clip it
 
     def __init__(self, lower: FloatArray, upper: FloatArray, threshold: float, band: float,
                  stiffness: float, damping: float) -> None:
@@ -1261,22 +1263,52 @@ class JointLimitChannels:
 
 
 class JointSpeedLimits:
-    """A brake per joint with a velocity limit (a limit, not in the paper): above ``FRACTION``
-    of joint j's limit vmax_j (the URDF's), the torque -b_j (|qd_j| - 0.9 vmax_j) sign(qd_j)
-    on joint j alone; nothing below it.
+    """A velocity limit per joint (a limit, not in the paper), in two parts, on joint j alone:
+
+    * a clip: of the torque the other tasks put on joint j along its motion (sign(qd_j) T_j
+      > 0), min(that, 2 b_j (|qd_j| - 0.8 vmax_j)) is taken away above ``CLIP_FROM`` (0.8)
+      of joint j's limit vmax_j (the URDF's); a torque that brakes the joint is never
+      touched. The clearance floor's and the joint-limit channels' torques are not clipped
+      (the tasks marked ``safety``): touching an obstacle or leaving a position limit is a
+      failure, a speed excursion is not (the summary reports it), so where they and the
+      limit disagree they win;
+    * a brake: above ``FRACTION`` (0.9) of vmax_j, the torque -b_j (|qd_j| - 0.9 vmax_j)
+      sign(qd_j).
+
+    Nothing below 0.8 vmax_j. :func:`control_law` calls :meth:`limit` with the other tasks'
+    summed torque; the core still only sums (this term's torque is the brake less the clip).
+
+    b_j is the most a sampled damper may put on joint j, ``damping`` (:attr:`Gains.damping_cap`:
+    DAMPING_BOUND I_j / dt, I_j the joint's least inertia), so an excess decays with a time
+    constant of 1 / DAMPING_BOUND = 2 samples. The clip takes more away the faster the joint
+    turns, so it is a damper too, and its slope is bounded the same way: 2 b_j = I_j / dt, the
+    gain at which a sampled damper stops the joint in one sample. Measured: a clip that took
+    the whole push away over the last tenth below 0.9 vmax was the strongest (12 of 24 random
+    Panda scenes over a limit instead of 19) but chattered at the control rate on the Kinova's
+    light wrist (87% of joint 5's torque power above 250 Hz); with the slope 3 b_j, 24-33% of
+    the samples changed the torque's slope; with 2 b_j neither, and 15 of 24 random scenes
+    pass a limit, by less: 1.02-1.59x, but 2.9x and 4.6x on the two that saturate longest
+    and 12x on seed 0, which saturates and is chaotic (the brake alone: 19 of 24, 1.007-8.9x,
+    and seeds 1-23 are collision-free and inside their limits either way). What is left
+    (replayed per task): the floor's pushes, which the clip leaves alone (seed 17: 18 N m on
+    panda_joint3 along its motion at 1.3x), pushes that grow faster than the clip's slope and
+    the joints' coupling (seed 19: the clip takes 19 of the posture's 22 N m on panda_joint5,
+    which still turns at 1.24x: the law reads no inertia), and saturation. Not projected,
+    like the joint-limit channels. No states.
 
     The law's other terms know positions, not speeds: giving way and self-motion can swing a
     joint faster than its actuator allows (the bundled panda-crossing reached 2.29 rad/s on
-    panda_joint1, whose limit is 2.175; a random scene 9 rad/s on panda_joint2, which then ran
-    0.20 rad past its position limit). b_j is the most a sampled damper may put on joint j,
-    ``damping`` (:attr:`Gains.damping_cap`: DAMPING_BOUND I_j / dt), so an excess decays with
-    a time constant of 1 / DAMPING_BOUND = 2 samples and the speed stays within a few percent
-    of the threshold: 0.9 leaves the last tenth of the limit for that (and for the joint
-    saturating). Not projected, like the joint-limit channels. No states.
+    panda_joint1, whose limit is 2.175, before the brake; a random scene 9 rad/s on
+    panda_joint2, which then ran 0.20 rad past its position limit). The posture's spring, once
+    the avoidance lets go, meets the whole error the avoidance made (7.6 N m on panda_joint7,
+    I = 0.0067 kg m^2: more than the brake's few N m near the limit): that is what the clip
+    takes away.
     """
 
     name = "joint speed limits"
     FRACTION: ClassVar[float] = 0.9
+    CLIP_FROM: ClassVar[float] = 0.8
+    CLIP_GAIN: ClassVar[float] = 2.0
 
     def __init__(self, velocity: FloatArray, damping) -> None:
         velocity = np.asarray(velocity, float)
@@ -1285,16 +1317,27 @@ class JointSpeedLimits:
                              f"none), got {velocity!r}")
         self.joints = [j for j in range(velocity.size) if np.isfinite(velocity[j])]
         self.threshold = self.FRACTION * velocity
+        self.clip_from = self.CLIP_FROM * velocity
         self.damping = damping
 
     def initial_state(self) -> FloatArray:
         return np.zeros(0)
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
+        """The brake alone (nothing to clip)."""
+        return self.limit(s, state, ca.SX.zeros(s.q.shape[0], 1))
+
+    def limit(self, s: LawSymbols, state: ca.SX, others) -> TaskTerm:
+        """The brake, less the clipped part of ``others`` (n, 1): the torque of the tasks the
+        limit may clip, summed."""
         torque = ca.SX.zeros(s.q.shape[0], 1)
         for j in self.joints:
-            excess = ca.fmax(ca.fabs(s.qd[j]) - float(self.threshold[j]), 0.0)
-            torque[j] = -_entry(self.damping, j) * excess * ca.sign(s.qd[j])
+            speed, sign, b = ca.fabs(s.qd[j]), ca.sign(s.qd[j]), _entry(self.damping, j)
+            excess = ca.fmax(speed - float(self.threshold[j]), 0.0)
+            ahead = ca.fmax(sign * others[j], 0.0)
+            clip = ca.fmin(ahead, self.CLIP_GAIN * b * ca.fmax(speed - float(self.clip_from[j]),
+                                                               0.0))
+            torque[j] = -sign * (b * excess + clip)
         return TaskTerm(torque, ca.SX(0, 1))
 
 
@@ -1357,7 +1400,15 @@ def control_law(arm, tasks: Sequence, pairs: int, task_space: TaskSpace | None =
     for task, part in zip(tasks, slices, strict=True):  # shared symbols first (PairGeometry)
         if hasattr(task, "prepare"):
             sym = task.prepare(sym, part)
-    terms = [task.term(sym, part) for task, part in zip(tasks, slices, strict=True)]
+    # A limit (JointSpeedLimits) reads the torque of the tasks it may clip: all but those
+    # marked ``safety``; then the core only sums, the limit's term included.
+    terms = [None if hasattr(task, "limit") else task.term(sym, part)
+             for task, part in zip(tasks, slices, strict=True)]
+    clippable = sum((term.torque for task, term in zip(tasks, terms, strict=True)
+                     if term is not None and not getattr(task, "safety", False)),
+                    ca.SX.zeros(n))
+    terms = [task.limit(sym, part, clippable) if term is None else term
+             for task, part, term in zip(tasks, slices, terms, strict=True)]
     extra = {"desired": ca.DM.zeros(dim), "active": ca.DM(0.0),
              "avoidance_forces": ca.DM.zeros(pairs), "yielding": ca.DM(0.0),
              "joint_channels": ca.DM(0.0)}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import ast
 import inspect
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -13,8 +14,11 @@ from planner.control import (
     AvoidancePolicy,
     ConfigurationController,
     Gains,
+    JointSpeedLimits,
     LinePath,
+    TaskTerm,
     adaptive_update,
+    control_law,
     planar_point_jacobian,
     smoothstep_weight,
 )
@@ -436,22 +440,92 @@ def test_effort_limits_of_the_wrong_shape_or_not_positive_are_refused_naming_eff
 # --------------------------------------------------------------------------- joint speeds
 
 
-def test_a_joint_is_braked_only_above_nine_tenths_of_its_speed_limit_and_alone():
+class _Push:
+    """A task with a constant torque, for the limit's composition."""
+
+    name = "push"
+
+    def __init__(self, torque) -> None:
+        self.torque = np.asarray(torque, float)
+
+    def initial_state(self):
+        return np.zeros(0)
+
+    def term(self, s, state):
+        return TaskTerm(ca.DM(self.torque), ca.SX(0, 1))
+
+
+class _SafePush(_Push):
+    name = "safe push"
+    safety = True
+
+
+def _limited_torque(speeds, pushes, safe, limits, damping):
+    law = control_law(ARM, [_Push(pushes), _SafePush(safe), JointSpeedLimits(limits, damping)],
+                      0)
+    q = np.array([np.pi / 4, -np.pi / 2, np.pi / 2, -np.pi / 2])
+    out = law(q=q, qd=speeds, t=0.3, dt=1e-3, state=np.zeros(0))
+    return np.asarray(out["tau"]).ravel(), np.asarray(out["torque_joint_speed_limits"]).ravel()
+
+
+def test_below_eight_tenths_of_its_speed_limit_a_joint_is_neither_clipped_nor_braked():
+    limits = np.array([np.inf, 2.0, np.inf, 1.0])
+    pushes, safe = np.array([1.0, 2.0, -3.0, -4.0]), np.array([0.5, 0.5, 0.5, 0.5])
+    tau, limit = _limited_torque(np.array([5.0, 1.59, 0.0, -0.79]), pushes, safe, limits, 7.0)
+    np.testing.assert_array_equal(limit, np.zeros(4))
+    np.testing.assert_array_equal(tau, pushes + safe)
+
+
+def test_a_push_along_a_fast_joints_motion_is_clipped_by_at_most_its_damper_but_a_brake_is_not():
+    # Joint 2 at 0.85 of its limit pushed along its motion: 2 b (|qd| - 0.8 vmax) = 1.4 of
+    # its 2 N m taken away; joint 4 at 0.85 too, pushed against its motion (a brake): kept.
+    limits = np.array([np.inf, 2.0, np.inf, 1.0])
+    pushes, safe = np.array([1.0, 2.0, -3.0, 4.0]), np.zeros(4)
+    tau, limit = _limited_torque(np.array([5.0, 1.7, 0.0, -0.85]), pushes, safe, limits, 7.0)
+    np.testing.assert_allclose(limit, [0.0, -2.0 * 7.0 * (1.7 - 1.6), 0.0, 0.0], rtol=1e-12,
+                               atol=1e-12)
+    np.testing.assert_allclose(tau, pushes + limit, rtol=1e-12)
+
+
+def test_above_nine_tenths_a_joint_is_braked_and_clipped_whole_but_a_safety_push_stays():
+    # The safety task (the clearance floor, the joint-limit channels) pushes joint 2 along
+    # its motion too: its push reaches the joint whole; the other task's is taken away.
+    limits = np.array([np.inf, 2.0, np.inf, 1.0])
+    pushes, safe = np.array([1.0, 2.0, -3.0, -4.0]), np.array([0.0, 1.5, 0.0, -0.25])
+    damping = np.array([1.0, 7.0, 1.0, 3.0])
+    tau, limit = _limited_torque(np.array([5.0, 2.2, 0.0, -1.5]), pushes, safe, limits,
+                                 damping)
+    brake = [0.0, -7.0 * (2.2 - 1.8), 0.0, 3.0 * (1.5 - 0.9)]
+    np.testing.assert_allclose(limit, np.add(brake, [0.0, -2.0, 0.0, 4.0]), rtol=1e-12)
+    np.testing.assert_allclose(tau, [1.0, 1.5 + brake[1], -3.0, -0.25 + brake[3]], rtol=1e-12)
+
+
+def test_the_floor_and_the_joint_limit_channels_are_the_tasks_the_speed_limit_leaves_alone():
+    safety = {cls.__name__ for cls in vars(control).values()
+              if isinstance(cls, type) and getattr(cls, "safety", False)}
+    assert safety == {"ClearanceFloor", "JointLimitChannels"}
+
+
+def test_a_controller_with_speed_limits_brakes_a_fast_joint_and_not_a_slow_one():
     q = np.array([np.pi / 4, -np.pi / 2, np.pi / 2, -np.pi / 2])
     path = LinePath(ARM.end_effector(q), ARM.end_effector(q) + [0, 0.05], 1.0)
     limits = np.array([np.inf, 2.0, np.inf, 1.0])
     gains = Gains.for_arm(4.0, ARM.reach, ControlSpec(), 4,
                           joint_inertia=ARM.least_joint_inertia())
-    ctl = ConfigurationController(ARM, path, gains, speed_limits=limits)
-    slow = np.array([5.0, 1.79, 0.0, -0.89])  # joint 1 has no limit
-    brake = ctl.step(0.3, q, slow, 1e-3).contributions["joint_speed_limits"]
-    np.testing.assert_array_equal(brake, np.zeros(4))
+    slow = np.array([5.0, 1.59, 0.0, -0.79])  # joint 1 has no limit
+    out = ConfigurationController(ARM, path, gains, speed_limits=limits).step(0.3, q, slow, 1e-3)
+    np.testing.assert_array_equal(out.contributions["joint_speed_limits"], np.zeros(4))
     fast = np.array([5.0, 2.2, 0.0, -1.5])
-    brake = ConfigurationController(ARM, path, gains, speed_limits=limits).step(
-        0.3, q, fast, 1e-3).contributions["joint_speed_limits"]
+    out = ConfigurationController(ARM, path, gains, speed_limits=limits).step(0.3, q, fast, 1e-3)
+    others = sum(v for k, v in out.contributions.items() if k != "joint_speed_limits")
     cap = np.asarray(gains.damping_cap)
-    expected = [0.0, -cap[1] * (2.2 - 1.8), 0.0, cap[3] * (1.5 - 0.9)]
-    np.testing.assert_allclose(brake, expected, rtol=1e-12)
+    brake = np.array([0.0, -cap[1] * (2.2 - 1.8), 0.0, cap[3] * (1.5 - 0.9)])
+    sign = np.sign(fast)
+    room = 2.0 * cap * np.maximum(np.abs(fast) - 0.8 * limits, 0.0)
+    clipped = np.where(np.isfinite(limits),
+                       sign * np.minimum(np.maximum(sign * others, 0.0), room), 0.0)
+    np.testing.assert_allclose(out.contributions["joint_speed_limits"], brake - clipped,
+                               rtol=1e-12, atol=1e-12)
 
 
 def test_speed_limits_that_are_not_positive_or_of_the_wrong_shape_are_refused_by_name():

@@ -28,24 +28,29 @@ from planner.rollout import rollout
 SEEDS = scene_seeds(3)
 # Findings on the first seeds (measured, not loosened; strict: a fix shows as XPASS).
 SATURATION = ("seed 0: a box rising at 5 cm/s into panda_link4 while a second one descends; "
-              "the floor's command reaches 297 N m on panda_joint2 (effort 87) before 2.0 s, "
-              "saturated for 478 samples: no collision (11.1 mm) but joints leave their limits "
-              "by 0.26 rad (RMS 82 mm). Before the law's anti-windup and joint-speed brake: "
-              "5994 N m, 84 mm into a box, RMS 426 mm")
+              "the floor's command passes the joints' efforts for 554 samples and the arm is "
+              "lost: 5.3 mm into a box, 0.99 rad past a joint limit (fused and plain alike). "
+              "The outcome turns on small changes of the law (a stronger speed clip: 0.32 mm "
+              "clear and inside the limits with the fused engine, 0.48 mm into the box with the "
+              "plain one), so the mark is not strict. Before the speed clip: 11.1 mm clear but "
+              "0.26 rad past a limit; before anti-windup and the brake: 84 mm into a box")
 KNOWN = {0: SATURATION}
+CHAOTIC = {0}  # passes or fails by small changes (SATURATION): not strict, the finding named
 # Seed 1: the law gives way from 2.63 to 2.85 s (a box at the forearm); 0.37 s after it stopped
 # giving way, with no channel active, the hand is still ~3 mm off its line (free run: 0.30 mm at
 # most): the return to the line after giving way is slower than the window.
 RECOVERY = ("seed 1: 3.11 mm at 3.22 s, 0.37 s after the law stopped giving way (no channel "
             "active), against 0.30 mm without the boxes")
-KNOWN_TRACKING = {1: RECOVERY}
+# Seed 0: where a run of it ended collision-free (the stronger clip), its hand was 128 mm off.
+KNOWN_TRACKING = {0: SATURATION, 1: RECOVERY}
 
 
 def seeds(*checks: str):
-    """SEEDS with the known findings of ``checks`` ("avoid", "track") marked xfail (strict)."""
+    """SEEDS with the known findings of ``checks`` ("avoid", "track") marked xfail (strict but
+    for a chaotic run)."""
     known = {**(KNOWN if "avoid" in checks else {}),
              **(KNOWN_TRACKING if "track" in checks else {})}
-    return [pytest.param(s, marks=pytest.mark.xfail(strict=True, reason=known[s]))
+    return [pytest.param(s, marks=pytest.mark.xfail(strict=s not in CHAOTIC, reason=known[s]))
             if s in known else s for s in SEEDS]
 TRACKING = 1e-3  # m: the issue's bound on the extra tracking error the avoidance may cause
 
@@ -85,10 +90,8 @@ def test_where_the_law_did_not_give_way_the_tracking_stays_within_1_mm_of_the_fr
     # obstacle, to 1 mm (the redundancy did the work).
     traj, free = run(seed, True), drawn(seed)[1]
     if traj.summary().failed:
-        # A run that collided or left its limits is the avoidance test's finding (seed 0:
-        # SATURATION, a strict xfail there); the tracking of a lost arm is not judged. Seed 0's
-        # tracking away from giving way is within the bound on one machine and not on another
-        # (its saturated end is chaotic), so it cannot be a strict xfail here.
+        # A run that collided or left its limits is the avoidance test's finding; the tracking
+        # of a lost arm is not judged.
         pytest.xfail(f"seed {seed}: the run failed (see the avoidance test)")
     settle = traj.problem.trajectory.approach
     gave = traj.yielding > 0
