@@ -358,6 +358,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+# planner.bench.ITEMS' names, written out so that `planner --help` does not import the bench
+# (tests/test_cli.py checks that the two agree).
+BENCH_ITEMS = ("j", "scaling", "batch", "hulls", "model", "step", "step-scaling", "rollout",
+               "geometry3d", "spatial", "sweep")
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     json_path = _output("--json", args.json, "bench.json")
     from planner import bench
@@ -471,7 +477,7 @@ def build_parser() -> argparse.ArgumentParser:
                  "(min, max) over\nrepeats, ratios measured in the same run, and the "
                  "project's speed targets beside\nthe measured figures.")
     bench.add_argument("items", nargs="*",
-                       help="j, scaling, model, step, step-scaling, rollout (default all)")
+                       help=f"{', '.join(BENCH_ITEMS)} (default all)")
     bench.add_argument("--json", metavar="FILE", help="also write the table as JSON")
     bench.add_argument("--quick", action="store_true", help="fewer repeats")
     bench.set_defaults(func=_cmd_bench)

@@ -269,3 +269,12 @@ def test_run_says_when_a_compiled_library_of_the_shape_is_loaded(capsys, tmp_pat
     assert main(["run", "paper-fig4", "--engine", "compiled", "--j-min", "0.06"]) == 0
     ro.clear_functions()
     assert "library, compiled earlier, loaded" in capsys.readouterr().out
+
+
+def test_bench_help_names_every_bench_item_in_its_order(capsys):
+    from planner import bench
+    from planner.cli import BENCH_ITEMS
+
+    assert list(BENCH_ITEMS) == list(bench.ITEMS)
+    assert main(["bench", "--help"]) == 0
+    assert ", ".join(bench.ITEMS) in " ".join(capsys.readouterr().out.split())
