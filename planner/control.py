@@ -281,7 +281,8 @@ class Gains:
     floor (:class:`ClearanceFloor`): damping ``kb`` [N s/m], time constant ``floor_time`` tau
     [s] of the allowed approach, ``floor_speed`` [m/s] the largest speed excess it acts on,
     ``floor_integral`` [1/s] the rate of its integral. Self-motion clearance
-    (:class:`SelfMotionClearance`): damping ``kn`` [N s/m]. Posture: ``kq`` [N m/rad],
+    (:class:`SelfMotionClearance`): damping ``kn`` [N s/m], ``kn_time`` [s] its filter's
+    time constant (0: none). Posture: ``kq`` [N m/rad],
     ``d1_q``, ``a1_q``; joint-limit channels: ``kq_l`` [N m/rad], ``kv_l`` [N m s/rad].
     ``damping_cap`` [N m s/rad] and ``stiffness_cap`` [N m/rad], one per joint (empty: none):
     the most damping and stiffness a joint-space term puts on that joint
@@ -309,6 +310,7 @@ class Gains:
     floor_speed: float = 1.0
     floor_integral: float = 0.0
     kn: float = 0.0
+    kn_time: float = 0.0
     kq: float = 0.0
     d1_q: float = 0.0
     a1_q: float = 0.0
@@ -359,8 +361,9 @@ class Gains:
         e^(-w t / 2), slower than the tracking loop settles; excesses up to l_c w; its integral
         grows at 3 w K_b per m/s of excess (doubling the force in about 1 / (3 w)). Self-motion
         clearance: K_n = clearance_damping Kv(0), a gentle brake from far away, in the null
-        space only. Posture (:class:`PostureTask`, spatial arms): the tracking law's structure
-        in joint space on a typical link's inertia m l^2 at ``spec.posture`` rad/s (w_q):
+        space only, filtered with the time constant clearance_smoothing / w. Posture
+        (:class:`PostureTask`, spatial arms): the tracking law's structure in joint space on
+        a typical link's inertia m l^2 at ``spec.posture`` rad/s (w_q):
         Kq = m l^2 w_q^2, integral rate d1_q = m l^2 w_q^3 / (8 w_p); 0 switches it off.
         Joint-limit channels (:class:`JointLimitChannels`): K = avoidance_gain m l^2 w^2,
         D = avoidance_damping 2 m l^2 w (N m/rad, N m s/rad).
@@ -405,6 +408,7 @@ class Gains:
             null=spec.null_damping * m * (r / n_links) ** 2, regularisation=1e-3 * r,
             kb=spec.floor_damping * kv, floor_time=2.0 / w, floor_speed=0.1 * r * w,
             floor_integral=3.0 * w, kn=spec.clearance_damping * kv,
+            kn_time=float(getattr(spec, "clearance_smoothing", 0.0)) / w,
             kq=m * (r / n_links) ** 2 * wq**2,
             d1_q=rate * m * (r / n_links) ** 2 * wq**3 / (8 * wp),
             kq_l=spec.avoidance_gain * m * (r / n_links) ** 2 * w**2,
@@ -1115,15 +1119,32 @@ class SelfMotionClearance(_PairTask):
     rho makes the push along a (kinematically) K_n E wherever the null space reaches the point
     at all, rather than weak where it reaches it through a long lever; eps = 0.1 bounds that
     gain at 100. No end-effector force (up to the projector's leak); it cannot make the end
-    effector give way, so it never holds a floor: :class:`ClearanceFloor` does. No states
-    (the pairs' geometry is :class:`PairGeometry`'s).
+    effector give way, so it never holds a floor: :class:`ClearanceFloor` does. The pairs'
+    geometry is :class:`PairGeometry`'s.
+
+    With ``joints`` = n (a spatial arm's default, ``[control] clearance_smoothing``) the
+    torque goes through a first-order low-pass of time constant ``gains.kn_time`` (the
+    smoothing times the tracking time constant 1 / w), its n states the filtered torque:
+    every basis change of a pair's LP moves its critical point to other vertices, so a, N a^T
+    and rho jump, and with them this brake's torque (on the Panda under the shelf, 324 jumps
+    over 0.1 N m on panda_joint5, up to 5.4 N m of its 12 N m effort: the wrist's chatter).
+    Filtered at 1 / w (16.7 ms at 60 rad/s; nothing this gentle brake does is faster than
+    the tracking loop) the largest is 0.27 N m and the sample-to-sample alternation of the
+    wrist torques 20-55x smaller. A planar arm's brake is not filtered by default (its jumps
+    are under 0.12 N m on Fig. 3 and 4, and the paper's figures stay as they are). Without
+    ``joints``, no states.
     """
 
     name = "self-motion clearance"
     EPS = 0.1
 
+    def __init__(self, pairs: Sequence[PairSpec], policy: AvoidancePolicy, gains: Gains,
+                 dim: int = 2, joints: int = 0) -> None:
+        super().__init__(pairs, policy, gains, dim)
+        self.joints = joints
+
     def initial_state(self) -> FloatArray:
-        return np.zeros(0)
+        return np.zeros(self.joints)
 
     def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
         g, pol = self.gains, self.policy
@@ -1139,7 +1160,10 @@ class SelfMotionClearance(_PairTask):
             rho = ca.dot(pair.row, reach) / ca.fmax(ca.dot(pair.row, pair.row), 1e-30)
             push = g.kn * excess / (rho + self.EPS**2)
             torque += ca.if_else(on, w * push, 0.0) * reach
-        return TaskTerm(torque, ca.SX(0, 1))
+        if not self.joints:
+            return TaskTerm(torque, ca.SX(0, 1))
+        filtered = state + s.dt / (s.dt + g.kn_time) * (torque - state)
+        return TaskTerm(filtered, filtered)
 
 
 class ClearanceFloor(_PairTask):
@@ -1286,10 +1310,11 @@ class JointSpeedLimits:
     the whole push away over the last tenth below 0.9 vmax was the strongest (12 of 24 random
     Panda scenes over a limit instead of 19) but chattered at the control rate on the Kinova's
     light wrist (87% of joint 5's torque power above 250 Hz); with the slope 3 b_j, 24-33% of
-    the samples changed the torque's slope; with 2 b_j neither, and 15 of 24 random scenes
-    pass a limit, by less: 1.02-1.59x, but 2.9x and 4.6x on the two that saturate longest
-    and 12x on seed 0, which saturates and is chaotic (the brake alone: 19 of 24, 1.007-8.9x,
-    and seeds 1-23 are collision-free and inside their limits either way). What is left
+    the samples changed the torque's slope; with 2 b_j neither, and 14 of 24 random scenes
+    pass a limit (with the self-motion brake's filter), by less: 1.02-1.60x, but 3.0x and
+    4.0x on the two that saturate longest and 12x on seed 0, which is lost in saturation (the
+    brake alone: 19 of 24, 1.007-8.9x; seeds 1-23 are collision-free and inside their limits
+    either way). What is left
     (replayed per task): the floor's pushes, which the clip leaves alone (seed 17: 18 N m on
     panda_joint3 along its motion at 1.3x), pushes that grow faster than the clip's slope and
     the joints' coupling (seed 19: the clip takes 19 of the posture's 22 N m on panda_joint5,
@@ -1681,6 +1706,7 @@ class ConfigurationController:
                                         gains.joint_stiffness(gains.kq_l),
                                         gains.joint_damping(gains.kv_l))
         posture = None if posture is None or not gains.kq > 0 else np.asarray(posture, float)
+        self.smoothed = gains.kn_time > 0  # the self-motion clearance's filter (n states)
         self.tasks = self._task_list(path, gains, self.policy, self.specs, band, limits, posture,
                                      avoiding)
         self.pairs = max(self.clearance.pairs if self.clearance is not None else 0, 1)
@@ -1747,7 +1773,8 @@ class ConfigurationController:
             tasks.append(PairGeometry(specs, policy, gains, self.dim))
             tasks.append(AvoidanceChannels(specs, policy, band, gains, self.dim))
             if policy.law != "paper":
-                tasks += [SelfMotionClearance(specs, policy, gains, self.dim),
+                tasks += [SelfMotionClearance(specs, policy, gains, self.dim,
+                                              self.n if self.smoothed else 0),
                           ClearanceFloor(specs, policy, gains, self.dim)]
         if limits is not None:
             tasks.append(limits)

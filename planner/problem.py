@@ -62,6 +62,10 @@ ORIENTATIONS = ("free", "hold")
 # the planar arms' 35-70 rad/s. Measured on the bundled Panda lines: RMS tracking error
 # 1.16 mm at 40 rad/s, 0.35 mm at 60 (README, "Spatial arms").
 SPATIAL_FREQUENCY = 60.0
+# A spatial arm's self-motion brake is low-passed at one tracking time constant: its torque
+# jumps with every basis change of a pair's LP (up to 5.4 N m on the Panda's wrist, whose
+# effort is 12 N m); see planner.control.SelfMotionClearance.
+SPATIAL_CLEARANCE_SMOOTHING = 1.0
 # The default blend of a linear profile is this many tracking time constants (1 / frequency):
 # a critically damped loop has settled to 9% after 4 of them.
 BLEND_SETTLING = 4.0
@@ -248,6 +252,9 @@ class ControlSpec:
     floor_damping: float = 2.0  # K_b = floor_damping * Kv(0): the clearance floor's damper
     clearance_damping: float = 0.03  # K_n = clearance_damping * Kv(0): the self-motion's brake
     posture: float = 20.0  # rad/s, spatial arms: the null-space posture hold (0: off)
+    # The self-motion brake's low-pass, in tracking time constants 1 / frequency (0: none;
+    # a spatial arm's default is 1, see planner.control.SelfMotionClearance)
+    clearance_smoothing: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -628,6 +635,11 @@ def _control(r: _Reader, spatial: bool = False) -> ControlSpec:
     spec = _dataclass_table(r, ControlSpec)
     if spatial and "frequency" not in r.table:
         spec = replace(spec, frequency=SPATIAL_FREQUENCY)
+    if spatial and "clearance_smoothing" not in r.table:
+        spec = replace(spec, clearance_smoothing=SPATIAL_CLEARANCE_SMOOTHING)
+    if not spec.clearance_smoothing >= 0:
+        raise r.fail("clearance_smoothing", f"must be >= 0 (tracking time constants), got "
+                     f"{spec.clearance_smoothing:g}")
     for name in ("rate_hz", "frequency", "damping_ratio", "weight_ratio"):
         if getattr(spec, name) <= 0:
             raise r.fail(name, f"must be > 0, got {getattr(spec, name):g}")

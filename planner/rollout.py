@@ -59,7 +59,8 @@ def shape_key(problem: Problem) -> str:
     one shape share one set of Functions and one compiled library.
 
     Left out: the desired line's start, end, duration and, but for whether there is one,
-    approach and blend; every gain (``[control]``; whether a posture hold exists stays);
+    approach and blend; every gain (``[control]``; whether a posture hold and the
+    self-motion brake's filter exist stays);
     ``j_min``, ``band``, ``margin`` and the joint-limit threshold; the obstacles' vertices
     and velocities (their counts stay) and ``q0`` (the start pose, the approach's origin and
     the posture reference are inputs; a held orientation is not);
@@ -76,8 +77,9 @@ def shape_key(problem: Problem) -> str:
                            approach=float(tr.approach > 0), blend=float(blend > 0)),
         avoidance=replace(av, j_min=1.0, band=1.0, margin=0.5),
         control=replace(ctl, **{f: 1.0 for f in ctl.__dataclass_fields__
-                                if f not in ("posture",)},
-                        posture=float(ctl.posture > 0)),
+                                if f not in ("posture", "clearance_smoothing")},
+                        posture=float(ctl.posture > 0),
+                        clearance_smoothing=float(ctl.clearance_smoothing > 0)),
         simulation=replace(problem.simulation, duration=1.0),
         joint_limits=replace(problem.joint_limits, threshold=1.0))
     robot = problem.robot

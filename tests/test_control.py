@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import dataclasses
 import inspect
 
 import casadi as ca
@@ -279,6 +280,28 @@ def test_nullspace_avoidance_leaves_the_end_effector_alone_until_the_floor(part)
     tau = out.contributions[part]
     assert np.linalg.norm(tau) > 1e-6
     assert np.linalg.norm(ARM.jacobian(q) @ tau) < 1e-4 * np.linalg.norm(tau)
+
+
+def test_the_self_motion_brake_with_smoothing_is_a_first_order_low_pass_of_the_unsmoothed():
+    # kn_time T: y_k = y_(k-1) + dt / (dt + T) (u_k - y_(k-1)), from y = 0, u the unfiltered
+    # brake at the same states; T = 0 is the unfiltered brake itself (no states).
+    ctl, q = near_scene("nullspace", 19.0)
+    raw = [ctl.step(0.0, q, 0.1 * TOWARDS, 1e-3).contributions["self_motion_clearance"],
+           ctl.step(1e-3, q, 0.2 * TOWARDS, 1e-3).contributions["self_motion_clearance"]]
+    assert np.linalg.norm(raw[0]) > 1e-6 and not np.allclose(raw[0], raw[1])
+    base = ctl.state.size
+    smooth = dataclasses.replace(GAINS, kn_time=0.01)
+    mid = ARM.joint_positions(q)[0:2].mean(axis=0) * 1e3 + np.array([-9.5, 9.5])
+    box = mid + np.array([[0.0, 0.0], [0.0, 30.0], [-30.0, 30.0], [-30.0, 0.0]])
+    path = LinePath(ARM.end_effector(q), ARM.end_effector(q), 1.0)
+    ctl = ConfigurationController(ARM, path, smooth, obstacles=[(box, np.zeros(2))],
+                                  metric="l1", j_min=20.0, scale=1e-3, law="nullspace")
+    assert ctl.state.size == base + ARM.n
+    a = 1e-3 / (1e-3 + 0.01)
+    y1 = ctl.step(0.0, q, 0.1 * TOWARDS, 1e-3).contributions["self_motion_clearance"]
+    y2 = ctl.step(1e-3, q, 0.2 * TOWARDS, 1e-3).contributions["self_motion_clearance"]
+    np.testing.assert_allclose(y1, a * raw[0], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(y2, y1 + a * (raw[1] - y1), rtol=1e-9, atol=1e-12)
 
 
 def test_the_floors_share_at_the_end_effector_is_its_yield_weight():

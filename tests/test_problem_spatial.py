@@ -47,6 +47,7 @@ def test_a_panda_problem_loads_with_3d_points_a_box_and_spatial_defaults():
     np.testing.assert_allclose(box.max(axis=0), [0.55, 0.5, 0.3])
     assert p.avoidance.metric == "l1" and p.avoidance.self_collision  # a spatial scene's
     assert p.joint_limits.enabled and p.trajectory.orientation == "free"
+    assert p.control.clearance_smoothing == 1.0  # the self-motion brake's filter
     assert isinstance(build_arm(p), SpatialArm) and build_arm(p).n == 7
 
 
@@ -77,6 +78,7 @@ def test_obstacle_points_become_the_vertices_of_their_convex_hull():
     ("trajectory.orientation", "keep", "trajectory.orientation", "one of free, hold"),
     ("joint_limits.threshold", 0.0, "joint_limits.threshold", "> 0"),
     ("avoidance.j_min", None, "avoidance.j_min", "missing"),
+    ("control.clearance_smoothing", -0.5, "control.clearance_smoothing", ">= 0"),
 ])
 def test_bad_spatial_problems_name_the_key(path, value, key, words):
     data = variant(path, delete=True) if value is None else variant(path, value)
@@ -99,6 +101,11 @@ def test_planar_files_keep_their_rules():
     fails({**planar, "joint_limits": {"threshold": 0.1}}, "joint_limits", "only spatial")
     fails({**planar, "avoidance": {"self_collision": True}}, "avoidance.self_collision",
           "only spatial")
+    assert from_dict(planar).control.clearance_smoothing == 0.0  # the paper's figures as before
+    assert from_dict({**planar, "control": {"clearance_smoothing": 2.0}}
+                     ).control.clearance_smoothing == 2.0
+    assert from_dict(variant("control", {"clearance_smoothing": 0.0})
+                     ).control.clearance_smoothing == 0.0
 
 
 def test_a_urdf_file_loads_relative_to_the_problem_file(tmp_path):

@@ -68,6 +68,18 @@ def test_the_summary_reports_the_fastest_joint_against_its_urdf_velocity_limit()
     assert s.max_speed_ratio > 0.5  # the crossing box makes the arm move fast
 
 
+def test_under_the_shelf_the_wrist_torques_do_not_jump_from_sample_to_sample():
+    # The self-motion brake's torque jumps with every basis change of a pair's LP; unfiltered,
+    # panda_joint5 jumped by up to 5.5 N m a sample here (its effort is 12 N m) and the wrist
+    # torques alternated by 0.2-0.7 N m RMS (second differences); filtered at 1 / w: 0.76 N m
+    # at most and 0.007-0.022 N m.
+    tau = run("panda-shelf", True).tau[:, 4:]
+    jumps = np.abs(np.diff(tau, axis=0)).max(axis=0)
+    alternation = np.sqrt(np.mean(np.diff(tau - tau.mean(axis=0), 2, axis=0) ** 2, axis=0))
+    assert np.all(jumps < 1.0), f"largest change a sample {np.round(jumps, 2)} N m"
+    assert np.all(alternation < 0.05), f"second differences {np.round(alternation, 3)} N m RMS"
+
+
 @pytest.mark.parametrize("name", PANDA)
 def test_without_avoidance_each_panda_scene_collides(name):
     traj = run(name, False)

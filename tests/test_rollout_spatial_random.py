@@ -28,18 +28,18 @@ from planner.rollout import rollout
 SEEDS = scene_seeds(3)
 # Findings on the first seeds (measured, not loosened; strict: a fix shows as XPASS).
 SATURATION = ("seed 0: a box rising at 5 cm/s into panda_link4 while a second one descends; "
-              "the floor's command passes the joints' efforts for 554 samples and the arm is "
-              "lost: 5.3 mm into a box, 0.99 rad past a joint limit (fused and plain alike). "
+              "the floor's command passes the joints' efforts for 560 samples and the arm is "
+              "lost: 9.3 mm into a box, 0.93 rad past a joint limit (fused and plain alike). "
               "The outcome turns on small changes of the law (a stronger speed clip: 0.32 mm "
               "clear and inside the limits with the fused engine, 0.48 mm into the box with the "
               "plain one), so the mark is not strict. Before the speed clip: 11.1 mm clear but "
               "0.26 rad past a limit; before anti-windup and the brake: 84 mm into a box")
 KNOWN = {0: SATURATION}
 CHAOTIC = {0}  # passes or fails by small changes (SATURATION): not strict, the finding named
-# Seed 1: the law gives way from 2.63 to 2.85 s (a box at the forearm); 0.37 s after it stopped
+# Seed 1: the law gives way from 2.63 to 2.89 s (a box at the forearm); 0.33 s after it stopped
 # giving way, with no channel active, the hand is still ~3 mm off its line (free run: 0.30 mm at
 # most): the return to the line after giving way is slower than the window.
-RECOVERY = ("seed 1: 3.11 mm at 3.22 s, 0.37 s after the law stopped giving way (no channel "
+RECOVERY = ("seed 1: 3.41 mm at 3.22 s, 0.33 s after the law stopped giving way (no channel "
             "active), against 0.30 mm without the boxes")
 # Seed 0: where a run of it ended collision-free (the stronger clip), its hand was 128 mm off.
 KNOWN_TRACKING = {0: SATURATION, 1: RECOVERY}
