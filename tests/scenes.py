@@ -184,39 +184,76 @@ def random_panda_scene(seed: int, *, j_min: float = 0.03, boxes: tuple[int, int]
         (problem dict, the obstacle-free :class:`planner.rollout.Trajectory`: the reference
         for tracking, the same arm, line and defaults without the boxes).
     """
+    return _random_arm_scene(seed, "panda", PANDA_Q0, _panda_line,
+                             lambda rng: int(rng.integers(3, 7)), (0, 1, 2), (7, 8, 9, 10),
+                             j_min, boxes)
+
+
+def random_arm_scene(seed: int, model: str, q0, *, j_min: float = 0.03,
+                     boxes: tuple[int, int] = (1, 2)):
+    """:func:`random_panda_scene`'s scene for another named arm (``model``, from ``q0``): a
+    15-30 cm line starting within 10 cm of the hand's start position (redrawn where it is out
+    of reach); the boxes cut into a body between the second moving body and the last two
+    (the middle of the chain), away from the bodies no joint or only the first joint moves
+    (5 cm) and from the last two (2 j_min). Same returns."""
+    from planner.robots import named_arm
+
+    arm = named_arm(model)
+    x0 = arm.end_effector(np.asarray(q0, float))
+    joints = arm.body_joints
+    moving = [b for b in range(len(joints)) if joints[b] >= 1]
+    middle = moving[1:-2]
+
+    def line(rng):
+        start = x0 + rng.uniform(-0.1, 0.1, 3)
+        d = rng.normal(size=3)
+        return start, start + rng.uniform(0.15, 0.3) * d / np.linalg.norm(d)
+
+    return _random_arm_scene(seed, model, list(q0), line,
+                             lambda rng: int(rng.choice(middle)),
+                             tuple(b for b in range(len(joints)) if joints[b] < 1),
+                             tuple(moving[-2:]), j_min, boxes)
+
+
+def _random_arm_scene(seed, model, q0, line, pick_body, base_bodies, hand_bodies, j_min,
+                      boxes):
+    from planner.errors import ProblemFileError
     from planner.geometry.polyhedra import polyhedron_distance, polyhedron_signed_distance
     from planner.problem import from_dict
     from planner.robots import named_arm
     from planner.rollout import rollout
 
     rng = np.random.default_rng(seed)
-    arm = named_arm("panda")
+    arm = named_arm(model)
     corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * 0.5
     for _ in range(20):
-        start, end = _panda_line(rng)
+        start, end = line(rng)
         duration = float(rng.uniform(2.0, 3.0))
-        base = {"name": f"panda-random-{seed}", "length_unit": "m",
-                "robot": {"model": "panda", "q0": PANDA_Q0},
+        base = {"name": f"{model}-random-{seed}", "length_unit": "m",
+                "robot": {"model": model, "q0": q0},
                 "trajectory": {"start": start.round(4).tolist(), "end": end.round(4).tolist(),
                                "duration": round(duration, 3), "profile": "quintic",
                                "approach": 1.0},
                 "avoidance": {"j_min": j_min},
                 "simulation": {"duration": round(1.0 + duration + 0.5, 3)}}
-        free = rollout(from_dict(base), engine="fused")
+        try:
+            free = rollout(from_dict(base), engine="fused")
+        except ProblemFileError:
+            continue  # a line out of reach: redraw
         if not free.ok or free.summary().rms_error > 1e-3 or free.summary().failed:
             continue  # a line the defaults cannot follow even without obstacles: redraw
         t = free.t
         on_line = np.flatnonzero((t >= 1.0) & (t <= 1.0 + duration))
         checks = np.linspace(0, t.size - 1, 40).astype(int)
         sets = {k: arm.link_vertices(free.q[k]) for k in checks}
-        q0_sets = arm.link_vertices(np.array(PANDA_Q0))
+        q0_sets = arm.link_vertices(np.array(q0))
         obstacles, placed = [], []
         wanted = int(rng.integers(boxes[0], boxes[1] + 1))
         for _ in range(200):
             if len(obstacles) == wanted:
                 break
             k = int(rng.choice(on_line))
-            body = int(rng.integers(3, 7))
+            body = pick_body(rng)
             verts = arm.link_vertices(free.q[k])[body]
             d = rng.normal(size=3)
             d /= np.linalg.norm(d)
@@ -237,7 +274,7 @@ def random_panda_scene(seed: int, *, j_min: float = 0.03, boxes: tuple[int, int]
 
             if min(polyhedron_distance(v, box) for v in q0_sets) < 1.5 * j_min:
                 continue
-            if any(gap(i, (0, 1, 2)) < 0.05 or gap(i, (7, 8, 9, 10)) < 2 * j_min
+            if any(gap(i, base_bodies) < 0.05 or gap(i, hand_bodies) < 2 * j_min
                    for i in checks):
                 continue
             if any(polyhedron_distance(box + velocity * t[i], other + v * t[i]) < 0.02
@@ -250,7 +287,7 @@ def random_panda_scene(seed: int, *, j_min: float = 0.03, boxes: tuple[int, int]
             obstacles.append(entry)
         if obstacles:
             return {**base, "obstacles": obstacles}, free
-    raise RuntimeError(f"random_panda_scene: no scene drawn for seed {seed}")
+    raise RuntimeError(f"random_arm_scene: no scene drawn for seed {seed} ({model})")
 
 
 def edited(data: dict, path: str, value=None, *, delete: bool = False) -> dict:

@@ -1,4 +1,4 @@
-"""planner.rollout on random Panda scenes nobody tuned the defaults for (issue 11, item 7).
+"""planner.rollout on random spatial scenes nobody tuned the defaults for (issue 11, item 7).
 
 tests/scenes.py's :func:`random_panda_scene` writes a scene as a new user would from the
 README (the defaults; j_min = 3 cm, as the README suggests): a random line in front of the
@@ -8,7 +8,8 @@ first seeds (not chosen: ``PLANNER_SCENE_SEED`` shifts them), with avoidance: co
 against the URDF's collision meshes (planner.verdict: coal, certified; never the controller's
 convex sets or its measure), self-collision-free, inside the joint limits, and, where the law
 did not give way, tracking within 1 mm of the same arm's run without the boxes; without
-avoidance: a collision (the boxes matter). Each Panda run costs 2-4 s of CPU here.
+avoidance: a collision (the boxes matter). Each Panda run costs 2-4 s of CPU here. Then the
+same avoidance checks on scenes of two other arms (xArm7, UR5: :func:`random_arm_scene`).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import pytest
 
 pytest.importorskip("pinocchio", reason='the 3D stack: pip install "planner[spatial]"')
 
-from scenes import random_panda_scene, scene_seeds
+from scenes import random_arm_scene, random_panda_scene, scene_seeds
 
 from planner.problem import from_dict
 from planner.rollout import rollout
@@ -105,3 +106,35 @@ def test_where_the_law_did_not_give_way_the_tracking_stays_within_1_mm_of_the_fr
     assert ours <= alone + TRACKING, (
         f"max error {ours * 1e3:.2f} mm away from giving way vs {alone * 1e3:.2f} mm "
         "without the boxes")
+
+
+# --------------------------------------------------------------------------- other arms
+
+# Other named arms from a pose of their own (tests/scenes.py random_arm_scene): the same
+# checks of avoidance; tracking is not judged (a 6-joint arm has less redundancy to give).
+OTHER_ARMS = {"xarm7": [0.0, -0.3, 0.0, 0.6, 0.0, 0.9, 0.0],
+              "ur5": [0.0, -1.2, 1.5, -1.9, -1.57, 0.0]}
+OTHER = [(m, s) for m in OTHER_ARMS for s in scene_seeds(2 if m == "xarm7" else 1)]
+
+
+@functools.cache
+def drawn_other(model: str, seed: int):
+    return random_arm_scene(seed, model, OTHER_ARMS[model])
+
+
+@pytest.mark.parametrize(("model", "seed"), OTHER)
+def test_without_avoidance_another_arm_sweeps_through_a_random_box(model, seed):
+    problem = from_dict(drawn_other(model, seed)[0])
+    s = rollout(problem.with_avoidance(False), engine="fused").summary()
+    assert s.collided and s.min_clearance < 0.0, f"{s.min_clearance * 1e3:.1f} mm"
+
+
+@pytest.mark.parametrize(("model", "seed"), OTHER)
+def test_with_avoidance_another_arms_random_scene_is_collision_free_inside_its_limits(model,
+                                                                                      seed):
+    traj = rollout(from_dict(drawn_other(model, seed)[0]), engine="fused")
+    s = traj.summary()
+    assert traj.ok and s.status == "completed"
+    assert not s.collided and s.min_clearance > 0.0, f"{s.min_clearance * 1e3:.1f} mm"
+    assert s.min_self_clearance > 0.0
+    assert not s.left_limits and s.min_joint_margin > 0.0
