@@ -1336,14 +1336,21 @@ class JointSpeedLimits:
     CLIP_GAIN: ClassVar[float] = 2.0
 
     def __init__(self, velocity: FloatArray, damping) -> None:
-        velocity = np.asarray(velocity, float)
-        if velocity.ndim != 1 or np.isnan(velocity).any() or not np.all(velocity > 0):
-            raise InputError(f"speed_limits: must be positive joint speeds (rad/s, inf where "
-                             f"none), got {velocity!r}")
+        velocity = self.checked(velocity)
         self.joints = [j for j in range(velocity.size) if np.isfinite(velocity[j])]
         self.threshold = self.FRACTION * velocity
         self.clip_from = self.CLIP_FROM * velocity
         self.damping = damping
+
+    @staticmethod
+    def checked(velocity) -> FloatArray:
+        """``velocity`` as positive joint speeds (rad/s, inf where none), or InputError
+        naming ``speed_limits``."""
+        velocity = np.asarray(velocity, float)
+        if velocity.ndim != 1 or np.isnan(velocity).any() or not np.all(velocity > 0):
+            raise InputError(f"speed_limits: must be positive joint speeds (rad/s, inf where "
+                             f"none), got {velocity!r}")
+        return velocity
 
     def initial_state(self) -> FloatArray:
         return np.zeros(0)
@@ -1671,7 +1678,7 @@ class ConfigurationController:
             if speeds.shape != (arm.n,):
                 raise InputError(f"speed_limits: must be {arm.n} joint speeds (rad/s, inf "
                                  f"where none), got {speed_limits!r}")
-            JointSpeedLimits(speeds, 0.0)  # checks the values
+            JointSpeedLimits.checked(speeds)
             self.speed_limits = speeds if np.isfinite(speeds).any() else None
         self.effort = np.full(arm.n, np.inf) if effort is None else np.asarray(effort, float)
         if self.effort.shape != (arm.n,) or np.isnan(self.effort).any() \
