@@ -1355,13 +1355,9 @@ class JointSpeedLimits:
     def initial_state(self) -> FloatArray:
         return np.zeros(0)
 
-    def term(self, s: LawSymbols, state: ca.SX) -> TaskTerm:
-        """The brake alone (nothing to clip)."""
-        return self.limit(s, state, ca.SX.zeros(s.q.shape[0], 1))
-
     def limit(self, s: LawSymbols, state: ca.SX, others) -> TaskTerm:
         """The brake, less the clipped part of ``others`` (n, 1): the torque of the tasks the
-        limit may clip, summed."""
+        limit may clip, summed. (A limit has this instead of a task's ``term``.)"""
         torque = ca.SX.zeros(s.q.shape[0], 1)
         for j in self.joints:
             speed, sign, b = ca.fabs(s.qd[j]), ca.sign(s.qd[j]), _entry(self.damping, j)
