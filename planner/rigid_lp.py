@@ -38,7 +38,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planner._casadi import Buffered, all_finite
-from planner.describing import _EXTENT_FLOOR, _INF, _POINT_TOL, _VERTEX_TOL, dual_bounds
+from planner.describing import (
+    _EXTENT_FLOOR,
+    _INF,
+    _POINT_TOL,
+    _VERTEX_TOL,
+    dual_bounds,
+    extents_sx,
+)
 
 __all__ = ["PairResolver", "RigidBatch", "encode", "pair_function", "rigid_vertex_function"]
 
@@ -215,38 +222,62 @@ def conditioning_function(batch: RigidBatch, n: int, obstacle_inputs: bool = Fal
     on all its padded sets, in problem units), SX. With ``obstacle_inputs`` the obstacles'
     vertices at t = 0 (p, K k) and velocities (p, K) are inputs too (an obstacle batch's
     scene numbers, :mod:`planner.parameters`), not the batch's constants."""
-    p = batch.p
+    return conditionings_function((batch,), n, obstacle_inputs)
+
+
+def conditionings_function(batches: Sequence[RigidBatch], n: int,
+                           obstacle_inputs: bool = False) -> ca.Function:
+    """:func:`conditioning_function` of several batches of one arm as one SX Function,
+    ``(frames, t[, obstacle vertices, velocities]) -> (centre_0, sigma_0, centre_1, ...)``:
+    each body's vertices are put in the world once for all of them (generated C does not
+    share work between Functions). The obstacle inputs serve every obstacle batch."""
+    p = batches[0].p
     frames, t = ca.SX.sym("frames", 3, 4 * n), ca.SX.sym("t")
-    kk, count = batch.k, len(batch.others)
+    obstacle_batches = [b for b in batches if not b.same and any(
+        o[0] == "obstacle" for o in b.others)]
+    kk = obstacle_batches[0].k if obstacle_batches else 0
+    count = len(obstacle_batches[0].others) if obstacle_batches else 0
     base = ca.SX.sym("obstacle_vertices", p, count * kk) if obstacle_inputs else None
     vel = ca.SX.sym("obstacle_velocities", p, count) if obstacle_inputs else None
+    placed: dict = {}
 
-    def obstacle(j, o):
+    def world(joint, local, scale):
+        key = (joint, np.asarray(local).tobytes(), np.shape(local), scale)
+        if key not in placed:
+            if joint < 0:
+                placed[key] = ca.DM(local.T) / scale
+            else:
+                rot, org = frames[:, 4 * joint : 4 * joint + 3], frames[:, 4 * joint + 3]
+                placed[key] = (rot @ ca.DM(local.T) + ca.repmat(org, 1, local.shape[0])) / scale
+        return placed[key]
+
+    def obstacle(j, o, k):
         if base is None:
             return ca.DM(o[1].T) + t * ca.repmat(ca.DM(o[2]), 1, o[1].shape[0])
-        return base[:, j * kk : (j + 1) * kk] + t * ca.repmat(vel[:, j], 1, kk)
+        return base[:, j * k : (j + 1) * k] + t * ca.repmat(vel[:, j], 1, k)
 
-    def world(joint, local):
-        if joint < 0:
-            return ca.DM(local.T) / batch.scale
-        rot, org = frames[:, 4 * joint : 4 * joint + 3], frames[:, 4 * joint + 3]
-        return (rot @ ca.DM(local.T) + ca.repmat(org, 1, local.shape[0])) / batch.scale
-
-    links = ca.horzcat(*[world(j, local) for j, local in batch.links])
-    if batch.same:
-        others = links
-    else:
-        others = ca.horzcat(*[obstacle(j, o) if o[0] == "obstacle" else world(o[1], o[2])
-                              for j, o in enumerate(batch.others)])
-    pts = ca.horzcat(links, others)
-    centre = ca.sum2(pts) / pts.shape[1] if batch.form == "l1" else ca.DM.zeros(p, 1)
-    sigma = ca.fmax(ca.mmax(ca.fabs(pts - ca.repmat(centre, 1, pts.shape[1]))),
-                    _EXTENT_FLOOR * ca.mmax(ca.fabs(pts)))
-    ins, names = [frames, t], ["frames", "t"]
+    outs, names = [], []
+    for i, batch in enumerate(batches):
+        links = ca.horzcat(*[world(j, local, batch.scale) for j, local in batch.links])
+        if batch.same:
+            others = links
+        else:
+            others = ca.horzcat(*[obstacle(j, o, batch.k) if o[0] == "obstacle"
+                                  else world(o[1], o[2], batch.scale)
+                                  for j, o in enumerate(batch.others)])
+        pts = ca.horzcat(links, others)
+        centre = ca.sum2(pts) / pts.shape[1] if batch.form == "l1" else ca.DM.zeros(p, 1)
+        # a self batch's points are its links twice: the same extremes
+        spread, size = extents_sx(links if batch.same else pts, centre)
+        sigma = ca.fmax(spread, _EXTENT_FLOOR * size)
+        outs += [centre, ca.if_else(sigma > 0, sigma, 1.0)]
+        names += ["centre", "sigma"] if len(batches) == 1 else [f"centre{i}", f"sigma{i}"]
+    ins, in_names = [frames, t], ["frames", "t"]
     if base is not None:
-        ins, names = [*ins, base, vel], [*names, "obstacle_vertices", "obstacle_velocities"]
-    return ca.Function("rigid_conditioning", ins, [centre, ca.if_else(sigma > 0, sigma, 1.0)],
-                       names, ["centre", "sigma"], {"cse": True})
+        ins, in_names = [*ins, base, vel], [*in_names, "obstacle_vertices",
+                                            "obstacle_velocities"]
+    name = "rigid_conditioning" if len(batches) == 1 else "rigid_conditionings"
+    return ca.Function(name, ins, outs, in_names, names, {"cse": True})
 
 
 def rigid_vertex_function(batch: RigidBatch, frames: ca.Function, n: int) -> ca.Function:
@@ -270,15 +301,18 @@ def rigid_vertex_function(batch: RigidBatch, frames: ca.Function, n: int) -> ca.
 
 
 def _rigid_outputs(batch: RigidBatch, f, t, code, conditioning: bool = False,
-                   obstacles=None) -> list:
+                   obstacles=None, conditioned=None) -> list:
     """The batch's outputs from the joint frames ``f`` (3, 4n), time t and the slots (any
     CasADi type: MX inside the fused step); with ``conditioning``, also its centre and
     sigma (what :class:`PairResolver` needs). ``obstacles``: (vertices (p, K k), velocities
     (p, K)) in the problem's unit as expressions (the scene's inputs) instead of the batch's
-    numbers (an obstacle batch only)."""
+    numbers (an obstacle batch only). ``conditioned``: the batch's (centre, sigma), computed
+    by the caller (:func:`conditionings_function`), instead of its own."""
     p, nz = batch.p, batch.p + 2
     fn = pair_function(batch.s, batch.k, p, batch.form, batch.scale)
-    if obstacles is None:
+    if conditioned is not None:
+        centre, sigma = conditioned
+    elif obstacles is None:
         centre, sigma = conditioning_function(batch, f.shape[1] // 4)(f, t)
     else:
         centre, sigma = conditioning_function(batch, f.shape[1] // 4, True)(f, t, *obstacles)

@@ -410,7 +410,7 @@ class FusedStep:
         composed, accumulated over ``block`` samples. Not compiled, both are expanded to SX
         (fewer instructions: the law's unread outputs dropped, no MX calls)."""
         from planner.plant import plant_step
-        from planner.rigid_lp import _rigid_outputs
+        from planner.rigid_lp import _rigid_outputs, conditionings_function
 
         n, p, scale = arm.n, self.p, controller.scale
         x, t, dt = ca.MX.sym("x", 2 * n), ca.MX.sym("t"), ca.MX.sym("dt")
@@ -428,9 +428,14 @@ class FusedStep:
             nk, kmax = clr.base.shape[0], clr.base.shape[1]
             obstacles = (ca.reshape(scene[nl : nl + p * nk * kmax], p, nk * kmax),
                          ca.reshape(scene[nl + p * nk * kmax :], p, nk))
+        # The batches' conditionings in one Function: they put the same bodies in the world.
+        cond = conditionings_function(self.batches, n, obstacles is not None)
+        conditioned = cond(frames, t, *(obstacles or ()))
         parts = [_rigid_outputs(b, frames, t, c, conditioning=True,
-                                obstacles=obstacles if g.kind == "obstacles" else None)
-                 for g, b, c in zip(self.groups, self.batches, codes, strict=True)]
+                                obstacles=obstacles if g.kind == "obstacles" else None,
+                                conditioned=conditioned[2 * i : 2 * i + 2])
+                 for i, (g, b, c) in enumerate(zip(self.groups, self.batches, codes,
+                                                   strict=True))]
         lp_outs = [ca.vertcat(*[o[0] for o in parts]), ca.vertcat(*[o[1] for o in parts]),
                    *(ca.horzcat(*[o[k] for o in parts]) for k in (2, 3, 4)),
                    ca.vertcat(*[o[5] for o in parts])]

@@ -1162,3 +1162,23 @@ def test_a_compiled_stack_equals_the_vm_and_loads_from_the_cache_in_a_new_proces
     again = describing.describing_stack(links, boxes, compiled=True)
     np.testing.assert_array_equal(again.values, got.values)
     describing._cold_map.cache_clear()
+
+
+def test_the_conditionings_extents_are_the_absolute_value_forms_bit_for_bit() -> None:
+    """extents_sx (each coordinate's largest and smallest value) gives max |pts - c| and
+    max |pts| to the bit, at every magnitude, with ties, with c the centroid or 0."""
+    import casadi as ca
+
+    from planner.describing import extents_sx
+
+    pts, centre = ca.SX.sym("pts", 3, 24), ca.SX.sym("centre", 3)
+    absolute = ca.Function("absolute", [pts, centre], [
+        ca.mmax(ca.fabs(pts - ca.repmat(centre, 1, 24))), ca.mmax(ca.fabs(pts))])
+    extremes = ca.Function("extremes", [pts, centre], list(extents_sx(pts, centre)))
+    rng = np.random.default_rng(3)
+    for k in range(3000):
+        p = rng.normal(size=(3, 24)) * 10.0 ** rng.integers(-9, 5)
+        if k % 3 == 0:
+            p = np.round(p, 1)  # ties, and all-equal coordinates
+        c = p.mean(axis=1) if k % 2 else np.zeros(3)
+        assert [float(v) for v in absolute(p, c)] == [float(v) for v in extremes(p, c)]

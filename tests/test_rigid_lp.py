@@ -131,3 +131,24 @@ def test_pairs_re_solved_alone_give_the_batch_functions_answers_bitwise(form, ki
             resolver(res[8], tv, slots, res[6], res[7], range(len(batch.pairs)), alone, 0)
             for a, b in zip(alone, res[:6], strict=True):
                 assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("form", ["l1", "paper"])
+def test_the_shared_conditioning_of_both_batches_is_each_batchs_own_bitwise(form):
+    """The fused step conditions its batches in one Function (each body put in the world
+    once); its centres and scales are those of each batch's own conditioning, to the bit."""
+    from planner.rigid_lp import conditioning_function, conditionings_function
+
+    arm, _, obstacles, own = batches(form)
+    shared = conditionings_function((obstacles, own), arm.n)
+    alone = [conditioning_function(b, arm.n) for b in (obstacles, own)]
+    frames = arm.joint_frames()
+    rng = np.random.default_rng(7)
+    lower, upper = arm.limits.lower, arm.limits.upper
+    for _ in range(20):
+        q, t = rng.uniform(lower, upper), float(rng.uniform(0.0, 2.0))
+        f = frames(q)
+        together = [np.asarray(v) for v in shared(f, t)]
+        apart = [np.asarray(v) for fn in alone for v in fn(f, t)]
+        for a, b in zip(together, apart, strict=True):
+            assert np.array_equal(a, b)
