@@ -252,7 +252,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if plot_path is not None:
         from planner.plotting import figure_format
 
-        figure_format(plot_path)
+        figure_format(plot_path, "--plot")
     problem = _with_overrides(load(args.problem), args)
 
     from planner.rollout import rollout, write_csv
@@ -304,6 +304,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
                     "distance": ("D", f" {unit}")}[av.metric]
         state = f"on ({av.metric}, {name}_min = {_g(av.j_min)}{of})" if av.enabled else "off"
         print(f"problem   {problem.name}   avoidance {state}")
+        if traj.status != "completed":
+            print(f"status    {traj.status.upper()}: {traj.message}; what follows covers "
+                  f"the {s.simulated:.3f} s simulated of {problem.simulation.duration:g} s")
         if math.isfinite(s.min_j):
             print(f"min {name:<5} {_g(s.min_j)}{of} (the controller's clearance measure)")
         if problem.obstacles:
@@ -325,14 +328,21 @@ def _cmd_run(args: argparse.Namespace) -> int:
                       f"limit ({s.fastest_joint})")
         contact = f"yes: {_contacts_text(s.contacts, bodies=bodies)}" if s.collided else "no"
         print(f"collided  {contact}")
-        print(f"tracking  RMS {_g(s.rms_error)} {unit}, max {_g(s.max_error)} {unit} "
-              f"(after {s.settle:g} s)")
+        if s.simulated > s.settle:
+            print(f"tracking  RMS {_g(s.rms_error)} {unit}, max {_g(s.max_error)} {unit} "
+                  f"(after {s.settle:g} s)")
+        else:
+            print(f"tracking  not judged: the run ended at t = {s.simulated:.3f} s, within the "
+                  f"approach ({s.settle:g} s)")
         if problem.avoidance.enabled and not args.no_avoidance and problem.obstacles:
             floor = f", floor {s.floor:.2f}" if s.floor else " (the paper's law: no floor)"
             if s.floor and s.start_ratio < s.floor:
                 floor += f" (started inside it, at {s.start_ratio:.3g}: held from there)"
             gave = (f"for {s.gave_way:.3f} s from t = {s.gave_way_from:.3f} s"
                     if s.gave_way_from is not None else "never")
+            if traj.yielding.size and traj.yielding[-1] > 0:
+                gave += (f", and was still giving way at the end ({_g(traj.error[-1])} "
+                         f"{unit} from where it should be)")
             print(f"law       {problem.avoidance.law}: min {name}/{name}_min {s.min_ratio:.3g}"
                   f"{floor}; the end effector gave way {gave}")
         origin = _FUNCTIONS.get((s.functions, s.engine in ("compiled", "horizon")), "")
@@ -535,8 +545,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:
         _quiet_stdout()
         return EXIT_PIPE
-    except KeyboardInterrupt:
-        print("planner: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        print(f"planner: interrupted{f' {exc}' if str(exc) else ''}", file=sys.stderr)
         return EXIT_INTERRUPTED
     except InputError as exc:
         if args.debug:

@@ -13,6 +13,7 @@ value depends on the unit (see :mod:`planner.describing`).
 
 from __future__ import annotations
 
+import difflib
 import functools
 import math
 import re
@@ -334,6 +335,22 @@ def parse_angle(value: Any, where: str, file: str) -> float:
     return out
 
 
+def missing_key(name: str, table: Mapping, seen: set) -> str:
+    """What a reader says of a required ``name`` the table lacks: naming the table's keys no
+    reader asked for, where one may be it misspelt (``qo`` for ``q0``)."""
+    unread = sorted(str(k) for k in set(table) - seen - {name})
+    if not unread:
+        return "missing (required)"
+    return (f"missing (required); the table has {', '.join(repr(k) for k in unread)}, "
+            "which nothing reads: misspelt?")
+
+
+def unknown_key(name: str, seen: set) -> str:
+    """What a reader says of a key nothing reads, with the nearest one it knows."""
+    near = difflib.get_close_matches(name, sorted(seen), n=1, cutoff=0.5)
+    return f"unknown key (did you mean {near[0]!r}?)" if near else "unknown key (misspelt?)"
+
+
 class _Reader:
     """Typed access to one table of the file that remembers which keys were read."""
 
@@ -353,7 +370,7 @@ class _Reader:
         self.seen.add(name)
         if name not in self.table:
             if required or default is ...:
-                raise self.fail(name, "missing (required)")
+                raise self.fail(name, missing_key(name, self.table, self.seen))
             return default
         return self.table[name]
 
@@ -405,7 +422,7 @@ class _Reader:
     def done(self) -> None:
         unknown = sorted(set(self.table) - self.seen)
         if unknown:
-            raise self.fail(unknown[0], "unknown key (misspelt?)")
+            raise self.fail(unknown[0], unknown_key(unknown[0], self.seen))
 
 
 def _point(reader: _Reader, name: str, value: Any = ..., dim: int = 2) -> tuple[float, ...]:
@@ -728,6 +745,12 @@ def _check_scene(problem: Problem) -> None:
         arm = build_arm(problem)
     except InputError as exc:  # e.g. "inertias: link 4 has no inertia about its joint ..."
         key, _, what = str(exc).partition(": ")
+        if isinstance(rb, SpatialRobotSpec) and rb.urdf is not None and (
+                key.endswith((".urdf", ".srdf")) or "/" in key):
+            # the description file's own message (it names the file, link and element)
+            key = "package_dirs" if "not found (looked in" in what else (
+                "srdf" if key.endswith(".srdf") else "urdf")
+            what = str(exc)
         raise ProblemFileError(src, f"robot.{key}", what) from None
     except ImportError as exc:  # a named robot without example-robot-data
         raise ProblemFileError(src, "robot.model", str(exc)) from None
@@ -795,8 +818,15 @@ def _check_spatial_scene(problem: Problem, arm: SpatialArm) -> None:
         for a, b in arm.self_collision_pairs:
             if polyhedra_intersect(bodies[a], bodies[b]):
                 raise ProblemFileError(src, "robot.q0", f"bodies {arm.bodies[a]} and "
-                                       f"{arm.bodies[b]} overlap at q0 (their convex sets), "
-                                       "and avoidance.self_collision is on")
+                                       f"{arm.bodies[b]} overlap at q0 (their convex sets, "
+                                       "which contain the meshes and can meet where the "
+                                       "meshes do not), and avoidance.self_collision is on: "
+                                       "an SRDF (robot.srdf) that disables the pairs that "
+                                       "never collide leaves them out, or start elsewhere")
+    if not arm.reach > 0:
+        raise ProblemFileError(src, "robot.tip", f"no joint moves {arm.tip!r}: the end "
+                               "effector must be a link that a moving joint carries (the "
+                               "URDF's last link of the chain, or one between)")
     _check_start_gap(problem, arm, arm.reach / arm.n / problem.scale)
     shoulder = arm.joint_positions(q0)[0]
     for key in ("start", "end"):

@@ -644,7 +644,12 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                 progress(k, total + 1)
     except KeyboardInterrupt:
         status, message = "interrupted", f"interrupted at t = {rec.count * dt:.4f} s"
-    return rec.trajectory(problem, status, message, start_wall)
+    try:
+        return rec.trajectory(problem, status, message, start_wall)
+    except KeyboardInterrupt:  # the rows have no clearance without the check: none kept
+        raise KeyboardInterrupt(f"during the clearance check of {rec.count} simulated samples "
+                                f"(t = 0 to {max(rec.count - 1, 0) * dt:.4f} s): nothing is "
+                                "kept, since that check makes the clearance column") from None
 
 
 def _record_block(rec, outs, x, count, k, dt, s, bodies, controller):

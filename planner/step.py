@@ -703,7 +703,8 @@ class FusedController:
     controller's adaptation states (``state``) and the LP bases itself.
 
     Args:
-        arm: the :class:`planner.robots.PlanarArm` whose kinematics the controller uses.
+        arm: the :class:`planner.robots.PlanarArm` or :class:`~planner.robots.SpatialArm`
+            whose kinematics the controller uses.
         controller: the :class:`ConfigurationController` whose law and initial states are used
             (its own ``step`` stays usable; the two keep separate states).
         compiled: code-generate the Function to C (needs a C compiler).

@@ -37,7 +37,7 @@ def test_j_json_and_l1_form(capsys):
     (["run", "paper-fig4", "--csv", "/no/such/folder/out.csv"], "does not exist"),
     (["run", "paper-fig4", "--metric", "l1"], "--j-min: --metric l1 changes what j_min means"),
     (["run", "paper-fig4", "--j-min", "3"], "--j-min: must be > 0 (and < 2"),
-    (["run", "paper-fig4", "--plot", "out.pdfx"], "plot: unsupported image format 'pdfx'"),
+    (["run", "paper-fig4", "--plot", "out.pdfx"], "--plot: unsupported image format 'pdfx'"),
     (["j", "--link", "", "--obstacle", TRI], "--link: no points given"),
     (["j", "--link", RECT, "--obstacle", "nan,1 2,3"], "--obstacle: non-finite coordinate"),
     (["j", "--link", RECT, "--obstacle", "1,2,3"], "--obstacle: points have 3 coordinates"),
@@ -278,3 +278,22 @@ def test_bench_help_names_every_bench_item_in_its_order(capsys):
     assert list(BENCH_ITEMS) == list(bench.ITEMS)
     assert main(["bench", "--help"]) == 0
     assert ", ".join(bench.ITEMS) in " ".join(capsys.readouterr().out.split())
+
+
+def test_a_run_that_ends_giving_way_says_so_with_the_hands_error(monkeypatch, capsys):
+    import dataclasses
+
+    import planner.rollout as rollout_module
+
+    real = rollout_module.rollout
+
+    def ends_yielding(problem, **kwargs):
+        traj = real(problem, **kwargs)
+        yielding = traj.yielding.copy()
+        yielding[-5:] = 0.5
+        return dataclasses.replace(traj, yielding=yielding)
+
+    monkeypatch.setattr(rollout_module, "rollout", ends_yielding)
+    assert main(["run", "paper-fig4"]) == 0
+    law = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("law"))
+    assert "and was still giving way at the end (" in law and "mm from where it should be)" in law

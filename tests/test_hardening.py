@@ -161,6 +161,41 @@ def test_interrupted_run_keeps_the_good_file_and_names_the_partial_one(monkeypat
     assert "interrupted" in capsys.readouterr().err
 
 
+def test_an_interrupted_runs_summary_says_so_and_judges_no_tracking_it_never_reached(
+        monkeypatch, capsys):
+    import planner.step as step
+
+    calls = {"n": 0}
+    real = step.FusedStep.__call__
+
+    def interrupt(self, *args):
+        calls["n"] += 1
+        if calls["n"] == 100:  # t = 0.099 s, inside fig4's approach
+            raise KeyboardInterrupt
+        return real(self, *args)
+
+    monkeypatch.setattr(step.FusedStep, "__call__", interrupt)
+    assert main(["run", "paper-fig4"]) == 130
+    out = capsys.readouterr().out
+    assert "status    INTERRUPTED: interrupted at t = 0.0990 s" in out
+    assert "tracking  not judged: the run ended at t = 0.098 s, within the approach" in out
+
+
+def test_an_interrupt_during_the_clearance_check_writes_nothing_and_says_why(
+        monkeypatch, tmp_path, capsys):
+    import planner.rollout as rollout_module
+
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rollout_module, "pair_clearance", interrupt)
+    assert main(["run", "paper-fig4", "--csv", str(tmp_path / "out.csv")]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted during the clearance check of 1701 simulated samples" in err
+    assert "nothing is kept" in err
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_diverged_run_exits_1_and_writes_a_partial_file(tmp_path, capsys):
     p = tmp_path / "wild.toml"
     text = open(load("paper-fig4").source).read() + "\n[control]\nfrequency = 4000.0\n"

@@ -111,6 +111,20 @@ def test_missing_required_key_is_named(path, key):
         from_dict(variant(path, None, delete=True), source="f.toml")
 
 
+def test_a_misspelt_required_key_is_named_beside_the_missing_one():
+    data = variant("robot.q0", None, delete=True)
+    data["robot"]["qo"] = [0.0] * 4
+    with pytest.raises(ProblemFileError, match=r"^f.toml: robot.q0: missing \(required\); the "
+                       r"table has 'qo', which nothing reads: misspelt\?"):
+        from_dict(data, source="f.toml")
+
+
+def test_an_unknown_key_is_told_the_nearest_known_one():
+    with pytest.raises(ProblemFileError, match=r"robot.gravty: unknown key \(did you mean "
+                       r"'gravity'\?\)"):
+        from_dict(variant("robot.gravty", 9.81), source="f.toml")
+
+
 def test_bad_toml_syntax_and_missing_files_are_input_errors(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("name = \n")

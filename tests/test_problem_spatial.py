@@ -125,6 +125,27 @@ def test_a_urdf_file_loads_relative_to_the_problem_file(tmp_path):
     fails(variant("robot", {"urdf": "missing.urdf", "q0": Q0}), "robot.urdf", "no such file")
 
 
+def test_a_urdf_arms_meshes_not_found_and_a_tip_no_joint_moves_name_their_keys(tmp_path):
+    share = example_robot_data()
+    urdf = share / "example-robot-data" / "robots" / "panda_description" / "urdf" / "panda.urdf"
+    (tmp_path / "arm.urdf").write_text(urdf.read_text())
+    (tmp_path / "scene.toml").write_text("")
+    robot = {"urdf": "arm.urdf", "tip": "panda_hand", "q0": Q0,
+             "fixed_joints": {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0}}
+
+    def fails_at(extra: dict, key: str, words: str) -> None:
+        with pytest.raises(ProblemFileError) as err:
+            from_dict(variant("robot", {**robot, **extra}), source=str(tmp_path / "scene.toml"))
+        assert err.value.key == key, err.value
+        assert words in err.value.what, err.value
+
+    # without the folders that hold package://example-robot-data, no mesh is found
+    fails_at({}, "robot.package_dirs", "not found (looked in no folder")
+    fails_at({"package_dirs": ["nowhere"]}, "robot.package_dirs", "nowhere")
+    fails_at({"package_dirs": [str(share)], "tip": "panda_link0"}, "robot.tip",
+             "no joint moves 'panda_link0'")
+
+
 def test_the_readmes_spatial_example_loads_with_what_it_says(tmp_path):
     from pathlib import Path
 

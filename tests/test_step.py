@@ -422,3 +422,17 @@ def test_an_obstacle_by_the_base_is_one_trajectory_in_both_engines(law):
         contact = np.flatnonzero(plain.clearance <= 0)[0]
         assert plain.collided and diff[: contact + 300].max() <= 1e-9
         assert diff.max() < 0.05  # rad: was 0.32 (issue 13) to 1.3 here, before the fixes
+
+
+def test_the_readmes_robot_loop_snippet_runs_as_written():
+    """The README's FusedController example, executed as it stands (it once lacked an
+    import): a torque per joint, finite."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = text.split("On a robot, the controller runs without the simulated plant")[1]
+    code = block.split("```python", 1)[1].split("```", 1)[0]
+    scope: dict = {}
+    exec(compile(code, "README.md", "exec"), scope)
+    tau = np.asarray(scope["tau"])
+    assert tau.shape == (4,) and np.all(np.isfinite(tau))

@@ -7,6 +7,7 @@ import os
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use(os.environ.get("MPLBACKEND", "Agg"))  # no display on CI or servers
 
@@ -44,15 +45,25 @@ def snapshot_colorbar(fig: Figure, axes, norm: Normalize | Trajectory):
                         pad=0.02)
 
 
-def figure_format(path: str | Path) -> str:
+def figure_format(path: str | Path, where: str = "plot") -> str:
     """The image format a path's suffix names (no suffix: png), or an :class:`InputError`
-    naming the supported ones (checked before a run, so that a typo loses no work)."""
+    naming the supported ones and ``where`` the path came from (checked before a run, so
+    that a typo loses no work)."""
     fmt = Path(path).suffix.lstrip(".").lower() or "png"
     supported = FigureCanvasBase.get_supported_filetypes()
     if fmt not in supported:
-        raise InputError(f"plot: unsupported image format {fmt!r} in {str(path)!r}; use one of "
-                         f"{', '.join(sorted(supported))}")
+        raise InputError(f"{where}: unsupported image format {fmt!r} in {str(path)!r}; use "
+                         f"one of {', '.join(sorted(supported))}")
     return fmt
+
+
+def log_scale(ax, values) -> None:
+    """A log y axis where ``values`` give it something to show (two or more positive finite
+    values): a run stopped after a sample or two is drawn on a linear one, without
+    matplotlib's warning."""
+    v = np.asarray(values, dtype=float)
+    if np.count_nonzero(np.isfinite(v) & (v > 0)) >= 2:
+        ax.set_yscale("log")
 
 
 def save_figure(fig: Figure, path: str | Path, **kwargs) -> Path:

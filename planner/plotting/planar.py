@@ -18,6 +18,7 @@ from matplotlib.patches import Polygon
 from planner.plotting.common import (
     _has_label,
     _length_label,
+    log_scale,
     scene_title,
     snapshot_colorbar,
     time_series_column,
@@ -144,7 +145,7 @@ def plot_timeseries(traj: Trajectory, axes: Sequence[Axes] | None = None,
     err[err < 1e-5 * (err.max() if err.size else 0.0)] = np.nan
     axes[2].plot(traj.t, err, color=colour, ls=linestyle)
     axes[2].set_ylabel(f"|X_d - X| [{unit}]")
-    axes[2].set_yscale("log")
+    log_scale(axes[2], err)
     joints = plt.get_cmap("tab10")
     for i in range(traj.n):
         tau_label = f"tau{i + 1}" if not _has_label(axes[3], f"tau{i + 1}") else None

@@ -23,6 +23,7 @@ from planner.geometry import convex_hull
 from planner.plotting.common import (
     _has_label,
     _length_label,
+    log_scale,
     scene_title,
     snapshot_colorbar,
     time_series_column,
@@ -160,7 +161,7 @@ def plot_timeseries(traj: Trajectory, axes: Sequence[Axes] | None = None,
     err[err < 1e-5 * (err.max() if err.size else 0.0)] = np.nan
     axes[3].plot(traj.t, err, color=colour, ls=linestyle)
     axes[3].set_ylabel(f"|X_d - X| [{unit}]")
-    axes[3].set_yscale("log")
+    log_scale(axes[3], err)
     effort = build_arm(problem).limits.effort
     joints = plt.get_cmap("tab10")
     for i in range(traj.n):

@@ -360,7 +360,8 @@ def _resolve(name: str, file: Path, dirs: list[Path], ctx: str) -> str:
         if candidate.is_file():
             return str(candidate)
     raise InputError(f"{ctx}: mesh {name!r} not found (looked in "
-                     f"{[str(t) for t in tried] or 'no folder: pass package_dirs'})")
+                     f"{[str(t) for t in tried] or 'no folder'}; package_dirs: the folders "
+                     "that hold its package's folder)")
 
 
 def _joint(element: ET.Element, ctx: str, links: dict[str, Link]) -> Joint:

@@ -68,7 +68,14 @@ from pathlib import Path
 from typing import Any
 
 from planner.errors import InputError, ProblemFileError
-from planner.problem import METRICS, ControlSpec, from_dict, parse_angle
+from planner.problem import (
+    METRICS,
+    ControlSpec,
+    from_dict,
+    missing_key,
+    parse_angle,
+    unknown_key,
+)
 from planner.problem import resolve as resolve_problem
 
 if sys.version_info >= (3, 11):
@@ -227,7 +234,7 @@ class _Table:
         self.seen.add(name)
         if name not in self.value:
             if default is ...:
-                raise self.fail(name, "missing (required)")
+                raise self.fail(name, missing_key(name, self.value, self.seen))
             return default
         return self.value[name]
 
@@ -237,7 +244,7 @@ class _Table:
     def done(self) -> None:
         unknown = sorted(set(self.value) - self.seen)
         if unknown:
-            raise self.fail(unknown[0], "unknown key (misspelt?)")
+            raise self.fail(unknown[0], unknown_key(unknown[0], self.seen))
 
     def whole(self, name: str, default: Any = ..., *, low: int = 0) -> int:
         v = self.get(name, default)
