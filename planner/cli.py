@@ -195,6 +195,31 @@ def _cmd_problems(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_robots(args: argparse.Namespace) -> int:
+    from planner.robots.catalog import ROBOTS, example_robot_data, robot_files
+
+    try:
+        share = example_robot_data()
+    except ImportError as exc:
+        share = None
+        note = str(exc)
+    for name, robot in ROBOTS.items():
+        print(f"{name:8s} {robot.about}; tip {robot.tip}")
+        if share is not None:
+            urdf, srdf = robot_files(name)
+            print(f"{'':8s} urdf {urdf}")
+            if srdf is not None:
+                print(f"{'':8s} srdf {srdf}")
+        if robot.fixed_joints:  # what a copy of the URDF needs in its [robot] table
+            fixed = ", ".join(f"{j} = {v:.1f}" for j, v in robot.fixed_joints.items())
+            print(f"{'':8s} fixed_joints = {{ {fixed} }}")
+    if share is None:
+        print(f"(files not listed: {note})")
+    else:
+        print(f"package_dirs for these URDFs, copied or edited: [\"{share}\"]")
+    return EXIT_OK
+
+
 def _progress(enabled: bool):
     if not enabled:
         return None, None
@@ -481,6 +506,12 @@ def build_parser() -> argparse.ArgumentParser:
                  "List the bundled problems (the files in problems/, installed with the "
                  "package):\nany of these names works where `planner run` takes a problem.")
     probs.set_defaults(func=_cmd_problems)
+
+    robots = _sub(sub, "robots", "list the named robots and where their files are",
+                  "List the named robots ([robot] model = NAME) with their URDF and SRDF as "
+                  "installed\n(example-robot-data), and the package_dirs a copy of one needs "
+                  "(urdf = \"my_arm.urdf\").")
+    robots.set_defaults(func=_cmd_robots)
 
     bench = _sub(sub, "bench", "benchmarks: medians and ratios, as a table",
                  "Time J, the robot model, the control step and whole rollouts: medians "

@@ -148,7 +148,7 @@ def test_version_is_the_packages(capsys):
     assert capsys.readouterr().out.strip() == f"planner {planner.__version__}"
 
 
-@pytest.mark.parametrize("command", ["j", "run", "problems", "bench", "figures"])
+@pytest.mark.parametrize("command", ["j", "run", "problems", "robots", "bench", "figures"])
 def test_every_subcommand_help_page_has_a_description(command, capsys):
     parser = __import__("planner.cli", fromlist=["build_parser"]).build_parser()
     sub = next(a for a in parser._actions if a.dest == "command").choices[command]
@@ -297,3 +297,31 @@ def test_a_run_that_ends_giving_way_says_so_with_the_hands_error(monkeypatch, ca
     assert main(["run", "paper-fig4"]) == 0
     law = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("law"))
     assert "and was still giving way at the end (" in law and "mm from where it should be)" in law
+
+
+def test_robots_lists_each_named_robot_with_its_installed_files(capsys):
+    from pathlib import Path
+
+    from planner.robots.catalog import ROBOTS, example_robot_data
+
+    assert main(["robots"]) == 0
+    out = capsys.readouterr().out
+    for name in ROBOTS:
+        assert any(line.startswith(name) for line in out.splitlines())
+    files = [Path(line.split(maxsplit=1)[1]) for line in out.splitlines()
+             if line.split()[:1] in (["urdf"], ["srdf"])]
+    assert len(files) == 2 * len(ROBOTS) and all(f.is_file() for f in files)
+    assert "fixed_joints = { panda_finger_joint1 = 0.0, panda_finger_joint2 = 0.0 }" in out
+    assert f'package_dirs for these URDFs, copied or edited: ["{example_robot_data()}"]' in out
+
+
+def test_robots_without_example_robot_data_lists_the_names_and_says_why(monkeypatch, capsys):
+    import planner.robots.catalog as catalog
+
+    def missing():
+        raise ImportError("the named robots need example-robot-data: pip install ...")
+
+    monkeypatch.setattr(catalog, "example_robot_data", missing)
+    assert main(["robots"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("panda") and "(files not listed: the named robots need" in out

@@ -25,7 +25,7 @@ from pathlib import Path
 from planner.errors import InputError
 from planner.robots.urdf import DEFAULT_HULL_VERTICES, SpatialArm
 
-__all__ = ["ROBOTS", "NamedRobot", "example_robot_data", "named_arm"]
+__all__ = ["ROBOTS", "NamedRobot", "example_robot_data", "named_arm", "robot_files"]
 
 _INSTALL = 'pip install "planner[spatial]"'
 
@@ -78,6 +78,19 @@ def example_robot_data() -> Path:
         raise ImportError(f"example-robot-data is installed but its robots folder is not at "
                           f"{folder}: reinstall it ({_INSTALL})")
     return folder
+
+
+def robot_files(name: str) -> tuple[Path, Path | None]:
+    """(URDF, SRDF) of the named robot ``name``, as installed: the files to copy or edit for a
+    problem of one's own (``urdf = ...``, with ``package_dirs`` = :func:`example_robot_data`).
+
+    Raises:
+        InputError: an unknown name. ImportError: example-robot-data is not installed.
+    """
+    if name not in ROBOTS:
+        raise InputError(f"model: unknown robot {name!r} (known: {sorted(ROBOTS)})")
+    robot, robots = ROBOTS[name], example_robot_data() / "example-robot-data" / "robots"
+    return robots / robot.urdf, None if robot.srdf is None else robots / robot.srdf
 
 
 @functools.lru_cache(maxsize=16)
