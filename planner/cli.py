@@ -316,8 +316,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
         reach = float(sum(problem.robot.lengths))
     s = dataclasses.replace(s, min_j=_snap(s.min_j, av.j_min),
                             min_clearance=_snap(s.min_clearance, reach))
+    step, joint, when = traj.largest_torque_step()
+    names = getattr(arm, "joint_names", None) if problem.spatial else None
+    joint_name = names[joint] if names else f"joint {joint + 1}"
+    effort = float(arm.limits.effort[joint]) if problem.spatial else math.inf
     if args.json:
         summary = dataclasses.asdict(s)
+        summary["largest_torque_step"] = {"n_m": step, "joint": joint_name, "t": when}
         summary["contacts"] = [dataclasses.asdict(c) for c in s.contacts]
         print(json.dumps(_json_numbers({
             "problem": problem.name, "length_unit": unit,
@@ -351,6 +356,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
             if s.fastest_joint:
                 print(f"speed     max |dq| {_g(s.max_speed_ratio, 3)} of its URDF velocity "
                       f"limit ({s.fastest_joint})")
+        if step > 0:
+            share = (f", {_g(step / effort, 2)}x its {_g(effort)} N m effort"
+                     if math.isfinite(effort) and effort > 0 else "")
+            print(f"torques   largest change in one sample {_g(step, 3)} N m ({joint_name}"
+                  f"{share}) at t = {when:.3f} s")
         contact = f"yes: {_contacts_text(s.contacts, bodies=bodies)}" if s.collided else "no"
         print(f"collided  {contact}")
         if s.simulated > s.settle:

@@ -331,6 +331,18 @@ class Trajectory:
         """End-effector tracking error |X_d - X| per sample, in length_unit."""
         return np.linalg.norm(self.x_d - self.x, axis=1)
 
+    def largest_torque_step(self) -> tuple[float, int, float]:
+        """(N m, joint index from 0, s): the largest change of one joint's commanded torque
+        from one sample to the next, and when it arrived. A smooth law changes its torques
+        little a sample at 1 kHz; a jump of a sizeable part of a joint's effort is chatter (a
+        critical point or a direction switching) that a real arm's drives would pass on.
+        (0, 0, 0) for fewer than two samples."""
+        if self.tau.shape[0] < 2:
+            return 0.0, 0, 0.0
+        steps = np.abs(np.diff(self.tau, axis=0))
+        k, j = np.unravel_index(int(np.argmax(steps)), steps.shape)
+        return float(steps[k, j]), int(j), float(self.t[k + 1])
+
     @property
     def collided(self) -> bool:
         """True when some link touched an obstacle (geometric clearance <= 0), or, spatial,

@@ -325,3 +325,17 @@ def test_robots_without_example_robot_data_lists_the_names_and_says_why(monkeypa
     assert main(["robots"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("panda") and "(files not listed: the named robots need" in out
+
+
+def test_the_summary_reports_the_largest_torque_step(capsys):
+    from planner.problem import load
+    from planner.rollout import rollout
+
+    step, joint, when = rollout(load("paper-fig4")).largest_torque_step()
+    assert main(["run", "paper-fig4"]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("torques"))
+    assert f"(joint {joint + 1}) at t = {when:.3f} s" in line
+    assert main(["run", "paper-fig4", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["largest_torque_step"]["joint"] == f"joint {joint + 1}"
+    assert out["largest_torque_step"]["n_m"] == pytest.approx(step, rel=1e-5)

@@ -455,3 +455,18 @@ def test_random_scenes_track_as_without_obstacles_where_the_law_does_not_give_wa
     if free > alone + 1.0 and (seed, metric) in SLOW_STOPS:
         pytest.xfail(f"{SLOW_STOPS[seed, metric]}: {free:.2f} mm against {alone:.2f} mm alone")
     assert free <= alone + 1.0, (seed, free, alone)
+
+
+def test_the_largest_torque_step_finds_a_planted_jump_and_when_it_arrived():
+    import dataclasses
+
+    traj = rollout(load("paper-fig4"))
+    smooth, _, _ = traj.largest_torque_step()
+    assert 0 < smooth < 1.0  # N m: the paper's scene changes its torques gently
+    tau = traj.tau.copy()
+    tau[700:, 2] += 5.0  # a 5 N m step on joint 3 arriving at sample 700
+    step, joint, when = dataclasses.replace(traj, tau=tau).largest_torque_step()
+    assert joint == 2 and when == traj.t[700]
+    assert step == pytest.approx(5.0 + (traj.tau[700, 2] - traj.tau[699, 2]), abs=1e-12)
+    one = dataclasses.replace(traj, t=traj.t[:1], tau=traj.tau[:1])
+    assert one.largest_torque_step() == (0.0, 0, 0.0)
