@@ -747,10 +747,8 @@ def _check_scene(problem: Problem) -> None:
         key, _, what = str(exc).partition(": ")
         if isinstance(rb, SpatialRobotSpec) and rb.urdf is not None and (
                 key.endswith((".urdf", ".srdf")) or "/" in key):
-            # the description file's own message (it names the file, link and element)
-            key = "package_dirs" if "not found (looked in" in what else (
-                "srdf" if key.endswith(".srdf") else "urdf")
-            what = str(exc)
+            # the description file's own message, which opens with its path: that file
+            key, what = ("srdf" if key.endswith(".srdf") else "urdf"), str(exc)
         raise ProblemFileError(src, f"robot.{key}", what) from None
     except ImportError as exc:  # a named robot without example-robot-data
         raise ProblemFileError(src, "robot.model", str(exc)) from None

@@ -104,18 +104,15 @@ def named_arm(name: str, *, tip: str | None = None, gravity: float = 9.81,
         InputError: an unknown name (the message lists the known ones) or a bad argument.
         ImportError: example-robot-data is not installed.
     """
-    if name not in ROBOTS:
-        raise InputError(f"model: unknown robot {name!r} (known: {sorted(ROBOTS)})")
+    urdf, srdf = robot_files(name)  # checks the name
     robot = ROBOTS[name]
-    share = example_robot_data()
-    robots = share / "example-robot-data" / "robots"
     return SpatialArm(
-        robots / robot.urdf,
+        urdf,
         tip=robot.tip if tip is None else tip,
-        srdf=None if robot.srdf is None else robots / robot.srdf,
+        srdf=srdf,
         fixed_joints=robot.fixed_joints,
         gravity=gravity,
         hull_vertices=hull_vertices,
         rk4_substeps=rk4_substeps,
-        package_dirs=[share],
+        package_dirs=[example_robot_data()],
     )

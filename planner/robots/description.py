@@ -359,9 +359,12 @@ def _resolve(name: str, file: Path, dirs: list[Path], ctx: str) -> str:
     for candidate in tried:
         if candidate.is_file():
             return str(candidate)
-    raise InputError(f"{ctx}: mesh {name!r} not found (looked in "
-                     f"{[str(t) for t in tried] or 'no folder'}; package_dirs: the folders "
-                     "that hold its package's folder)")
+    # a package:// mesh is found through package_dirs: the argument to name (the file's
+    # own path and element follow); any other, through the description file itself
+    where = "package_dirs: " if name.startswith("package://") else ""
+    raise InputError(f"{where}{ctx}: mesh {name!r} not found (looked in "
+                     f"{[str(t) for t in tried] or 'no folder'}"
+                     f"{'; package_dirs: the folders holding its package' if where else ''})")
 
 
 def _joint(element: ET.Element, ctx: str, links: dict[str, Link]) -> Joint:
