@@ -845,6 +845,12 @@ class AvoidancePolicy:
         optimal w, J = 0), so the direction it returns is not used; the pair's last is."""
         return 1e-9 * self.j_min
 
+    @property
+    def lead(self) -> float:
+        """tau / 10 (s): how far ahead the depth part of a pair's yield weight reads the
+        measure (:meth:`pair_yield`); the floor's time constant below the wall."""
+        return 0.1 * self.floor_time
+
     def yield_weight(self, value):
         """sigma from the depth: 0 down to the middle of the margin, 1 at the wall (C1)."""
         return _unit_step(((self.j_min - value) / (self.j_min - self.wall) - 0.5) / 0.5)
@@ -866,13 +872,20 @@ class AvoidancePolicy:
         that uses it): it rises at once and decays with time constant ``HOLD`` s, because a
         weight that followed the speed from sample to sample switched the projection on and
         off at 1 kHz, a limit cycle that grew to 10^4 N m on a light last link (measured).
+
+        The depth part reads the measure ``lead`` s ahead, v + lead |dv/dx| s: the relief
+        (:meth:`relieve`) takes sigma_p of the tracking's push out, so a weight of the depth
+        alone makes it a spring in v as stiff as the push is large (~110 N m per mm of J on a
+        UR5 pushing 250 N m; it rang at 36 Hz, std 37 N m, measured), and reading ahead adds
+        the damper, lead times that stiffness (std 5.9 N m).
         """
         allowed = self.allowed_speed(value, slope)
         reference = (self.j_min - self.wall) / (ca.fmax(slope, 1e-12) * self.floor_time)
         rate = _unit_step((-speed - allowed) / reference)
         decayed = held * ca.exp(-dt / self.HOLD)
         held = ca.fmax(rate, ca.if_else(decayed > 0.01, decayed, 0.0))  # ends, not fades
-        return ca.fmax(self.yield_weight(value), held), held
+        depth = self.yield_weight(value + self.lead * ca.fmax(slope, 0.0) * speed)
+        return ca.fmax(depth, held), held
 
     def relieve(self, s: LawSymbols, torque, pairs: Sequence[PairSpec], held):
         """(``torque`` less, for each pair p giving way, sigma_p times its push inwards;

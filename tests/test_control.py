@@ -376,6 +376,21 @@ def test_allowed_approach_speed_falls_to_zero_at_the_wall_and_asks_for_a_retreat
     assert float(sigma) == 0.0
 
 
+
+def test_the_depth_yield_weight_reads_the_measure_lead_ahead():
+    # A damper on the relief (AvoidancePolicy.pair_yield): a point retreating at s m/s is
+    # weighted as the measure lead |dv/dx| s higher, one approaching (slower than the floor
+    # allows, so the speed part stays 0) as that much lower.
+    pol = AvoidancePolicy("nullspace", 30.0, 0.2, 1e-3, floor_time=0.05)
+    assert pol.lead == pytest.approx(0.005)
+    slope, v = 1000.0, pol.wall + 1.0  # mm per m; inside the weight's ramp
+    for speed in (0.015, -0.015):
+        assert -speed < float(pol.allowed_speed(v, slope))
+        sigma, held = pol.pair_yield(v, slope, speed, 0.0, 1e-3)
+        ahead = float(pol.yield_weight(v + pol.lead * slope * speed))
+        assert float(held) == 0.0 and float(sigma) == pytest.approx(ahead, abs=1e-15)
+        assert 0.0 < ahead < 1.0 and ahead != pytest.approx(float(pol.yield_weight(v)))
+
 def test_the_law_and_its_margin_are_checked():
     with pytest.raises(InputError, match="law"):
         AvoidancePolicy("transpose", 0.05, 0.2, 1e-3)

@@ -255,3 +255,37 @@ def test_a_light_joint_does_not_oscillate_at_the_control_rate_without_obstacles(
     assert np.all(high < 0.1), f"torque power above 250 Hz: {np.round(high, 3)}"
     assert np.all(flips < 0.1), f"slope sign changes a sample: {np.round(flips, 3)}"
     assert np.max(np.abs(traj.dq)) < 3.0  # rad/s: a 10 cm line, no joint spinning
+
+
+# A user's UR5 scene (example-robot-data's URDF and SRDF): the hand slides along -y past a lid
+# and a post and gives way from ~1.35 s to the end, held up to 70 mm off its line.
+UR5_GIVING_WAY = {
+    "name": "ur5-lid-post", "length_unit": "m",
+    "robot": {"model": "ur5", "tip": "tool0", "q0": [0.0, -1.2, 1.5, -1.9, -1.57, 0.0]},
+    "trajectory": {"start": [0.60, 0.10, 0.30], "end": [0.45, -0.30, 0.30], "duration": 2.0,
+                   "profile": "quintic", "approach": 0.5},
+    "obstacles": [{"name": "lid", "centre": [0.22, -0.17, 0.53], "size": [0.10, 0.10, 0.08]},
+                  {"name": "post", "centre": [0.30, -0.42, 0.30], "size": [0.06, 0.06, 0.60]}],
+    "avoidance": {"j_min": 0.03},
+    "simulation": {"duration": 3.0},
+}
+
+
+def test_the_torques_do_not_ring_while_the_hand_gives_way():
+    # The relief takes the yield weight sigma_p of the tracking's push (~250 N m here) out;
+    # with sigma_p read from the depth alone that is a spring of ~110 N m per mm of J, and the
+    # arm rang at ~36 Hz: the median change of the command in one sample was 1.9 and 2.0 N m
+    # on the shoulder lift and elbow (1.3 % of their 150 N m effort). Reading the depth lead
+    # = tau / 10 ahead damps it: 0.05 and 0.02 N m. A torque held against an obstacle while the
+    # hand creeps changes little between samples; the l1 direction's basis changes (1-3 a
+    # pair, steps by construction) do not move a median.
+    traj = rollout(from_dict(UR5_GIVING_WAY), engine="fused")
+    s = traj.summary()
+    assert traj.ok and not s.collided and not s.left_limits
+    assert s.gave_way > 1.0, "the scene no longer gives way: it tests nothing"
+    giving = traj.yielding > 0.0
+    window = giving[1:] & giving[:-1]
+    change = np.abs(np.diff(traj.tau, axis=0))[window]
+    effort = np.array([150.0, 150.0, 150.0, 28.0, 28.0, 28.0])  # the UR5 URDF's
+    share = np.median(change, axis=0) / effort
+    assert np.all(share < 0.005), f"median change a sample / effort {np.round(share, 5)}"

@@ -30,7 +30,8 @@ SEEDS = scene_seeds(3)
 # Findings on the first seeds (measured, not loosened; strict: a fix shows as XPASS).
 SATURATION = ("seed 0: a box rising at 5 cm/s into panda_link4 while a second one descends; "
               "the floor's command passes the joints' efforts for 560 samples and the arm is "
-              "lost: 9.3 mm into a box, 0.93 rad past a joint limit (fused and plain alike). "
+              "lost: 37.5 mm into a box, 0.61 rad past a joint limit (fused; before the yield "
+              "weight's lead 9.3 mm and 0.93 rad, fused and plain alike). "
               "The outcome turns on small changes of the law (a stronger speed clip: 0.32 mm "
               "clear and inside the limits with the fused engine, 0.48 mm into the box with the "
               "plain one), so the mark is not strict. Before the speed clip: 11.1 mm clear but "
