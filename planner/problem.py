@@ -796,8 +796,14 @@ def _check_spatial_scene(problem: Problem, arm: SpatialArm) -> None:
 
     src, rb, unit = problem.source, problem.robot, problem.length_unit
     if rb.n != arm.n:
+        tip_joint = arm.chain.links[arm.tip][0]
+        after = arm.joint_names[tip_joint + 1 :]  # a gripper's joint, say: moves no tip
+        hint = "" if not after else (
+            f"; {', '.join(after)} {'does' if len(after) == 1 else 'do'} not move the tip "
+            f"{arm.tip!r}: to leave {'it' if len(after) == 1 else 'them'} out, set "
+            f"robot.fixed_joints = {{ {', '.join(f'{a} = 0.0' for a in after)} }}")
         raise ProblemFileError(src, "robot.q0", f"expected {arm.n} angles (joints "
-                               f"{', '.join(arm.joint_names)}), got {rb.n}")
+                               f"{', '.join(arm.joint_names)}), got {rb.n}{hint}")
     q0 = np.asarray(rb.q0)
     low, high = arm.limits.lower, arm.limits.upper
     for i, name in enumerate(arm.joint_names):

@@ -125,7 +125,8 @@ def test_a_urdf_file_loads_relative_to_the_problem_file(tmp_path):
     fails(variant("robot", {"urdf": "missing.urdf", "q0": Q0}), "robot.urdf", "no such file")
 
 
-def test_a_urdf_arms_meshes_not_found_and_a_tip_no_joint_moves_name_their_keys(tmp_path):
+def test_a_urdf_arms_meshes_not_found_a_tip_no_joint_moves_and_joints_beyond_it_name_their_keys(
+        tmp_path):
     share = example_robot_data()
     urdf = share / "example-robot-data" / "robots" / "panda_description" / "urdf" / "panda.urdf"
     (tmp_path / "arm.urdf").write_text(urdf.read_text())
@@ -144,6 +145,13 @@ def test_a_urdf_arms_meshes_not_found_and_a_tip_no_joint_moves_name_their_keys(t
     fails_at({"package_dirs": ["nowhere"]}, "robot.package_dirs", "nowhere")
     fails_at({"package_dirs": [str(share)], "tip": "panda_link0"}, "robot.tip",
              "no joint moves 'panda_link0'")
+    # a joint beyond the tip (a gripper's, say) is still a joint of q: the error says which
+    # and how to fix it
+    fails_at({"package_dirs": [str(share)], "tip": "panda_link6", "q0": Q0[:6]}, "robot.q0",
+             "expected 7 angles")
+    fails_at({"package_dirs": [str(share)], "tip": "panda_link6", "q0": Q0[:6]}, "robot.q0",
+             "panda_joint7 does not move the tip 'panda_link6': to leave it out, set "
+             "robot.fixed_joints = { panda_joint7 = 0.0 }")
 
 
 def test_the_readmes_spatial_example_loads_with_what_it_says(tmp_path):
