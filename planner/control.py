@@ -877,7 +877,7 @@ class AvoidancePolicy:
         (:meth:`relieve`) takes sigma_p of the tracking's push out, so a weight of the depth
         alone makes it a spring in v as stiff as the push is large (~110 N m per mm of J on a
         UR5 pushing 250 N m; it rang at 36 Hz, std 37 N m, measured), and reading ahead adds
-        the damper, lead times that stiffness (std 5.9 N m).
+        the damper, lead times that stiffness (std 6.5 N m).
         """
         allowed = self.allowed_speed(value, slope)
         reference = (self.j_min - self.wall) / (ca.fmax(slope, 1e-12) * self.floor_time)
