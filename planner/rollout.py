@@ -155,7 +155,8 @@ def build_controller(problem: Problem, arm: PlanarArm, *, avoid: bool | None = N
     (:func:`planner.control.control_law`) and, with the joint-limit channels, its velocity
     limits (:class:`planner.control.JointSpeedLimits`). Its self pairs are those its joints
     can hold at ``avoidance.j_min`` (:func:`planner.self_pairs.problem_self_pairs`: a pair
-    whose J stays below j_min in every sampled pose is left to the mesh check).
+    whose J stays below j_min in every sampled pose, or is below it at q0, is left to the
+    mesh check).
     """
     s = problem.scale
     tr = problem.trajectory

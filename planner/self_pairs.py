@@ -22,11 +22,15 @@ is built from the problem, and :func:`planner.rollout.shape_key` names the resul
 A sample's largest J is a lower bound of the true largest: a pair that reaches J_min only in
 poses the sample missed would be left out. The left-out pairs are still checked for contact
 by the mesh check, which keeps every pair.
+
+A problem's controller (:func:`problem_self_pairs`) also leaves out the pairs below J_min at
+its start pose ``robot.q0``: the pose holds them inside their margin, and their channels
+would push them out from the first sample (see there for what that did to a UR10's wrist).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -53,13 +57,27 @@ class SelfPairSelection:
     largest: tuple[float, ...]
     j_min: float
     metric: str
+    started: tuple[tuple[int, int], ...] = ()
+    start_values: tuple[float, ...] = ()
 
     def describe(self, bodies) -> list[str]:
-        """One line per removed pair, naming its bodies (``bodies``: the arm's body names)."""
-        return [f"left out of the avoidance: {bodies[a]} / {bodies[b]} ({self.metric} J at "
-                f"most {v:.4g} < j_min = {self.j_min:g} over {SELF_PAIR_STATES} sampled poses: "
-                "no motion holds it at j_min; the mesh check still checks it)"
-                for (a, b), v in zip(self.removed, self.largest, strict=True)]
+        """One line per pair left out, naming its bodies (``bodies``: the arm's body names)
+        and why."""
+        lines = [f"left out of the avoidance: {bodies[a]} / {bodies[b]} ({self.metric} J at "
+                 f"most {v:.4g} < j_min = {self.j_min:g} over {SELF_PAIR_STATES} sampled "
+                 "poses: no motion holds it at j_min; the mesh check still checks it)"
+                 for (a, b), v in zip(self.removed, self.largest, strict=True)]
+        lines += [f"left out of the avoidance: {bodies[a]} / {bodies[b]} ({self.metric} J "
+                  f"{v:.4g} < j_min = {self.j_min:g} at robot.q0: the start pose holds it "
+                  "inside its margin; list it in robot.srdf to say so, or lower j_min; the "
+                  "mesh check still checks it)"
+                  for (a, b), v in zip(self.started, self.start_values, strict=True)]
+        return lines
+
+    @property
+    def left_out(self) -> tuple[tuple[int, int], ...]:
+        """Every pair the avoidance does not act on (``removed``, then ``started``)."""
+        return self.removed + self.started
 
 
 def avoided_self_pairs(arm, metric: str, j_min: float, scale: float,
@@ -75,8 +93,6 @@ def avoided_self_pairs(arm, metric: str, j_min: float, scale: float,
     bound of the L1 one (a pair it lifts to ``j_min`` is kept without the LP). Cached on the
     arm per (metric, j_min, scale, states): a constant of the arm and the scene's threshold.
     """
-    from planner.control import ClearanceEvaluator
-
     if (isinstance(states, bool) or not isinstance(states, (int, np.integer))
             or states < 1):
         raise InputError(f"states: must be a positive integer, got {states!r}")
@@ -95,6 +111,24 @@ def avoided_self_pairs(arm, metric: str, j_min: float, scale: float,
     lower = np.where(np.isfinite(limits.lower), limits.lower, -np.pi)
     upper = np.where(np.isfinite(limits.upper), limits.upper, np.pi)
     poses = np.random.default_rng(0).uniform(lower, upper, (int(states), arm.n))
+    largest, open_ = _largest(arm, pairs, poses, metric, j_min, scale)
+    low = set(open_)
+    out = SelfPairSelection(
+        kept=tuple(p for i, p in enumerate(pairs) if i not in low),
+        removed=tuple(pairs[i] for i in open_),
+        largest=tuple(float(largest[i]) for i in open_),
+        j_min=float(j_min), metric=metric)
+    cache[key] = out
+    return out
+
+
+def _largest(arm, pairs, poses, metric: str, j_min: float, scale: float):
+    """(largest J of each pair over ``poses``, indices of the pairs below ``j_min`` in all of
+    them). A pair is measured until it reaches ``j_min`` in one pose (its value is then only
+    known to be at least that; -inf where the Euclidean screen decided it), a pair below it
+    in every pose on every pose."""
+    from planner.control import ClearanceEvaluator
+
     largest = np.full(len(pairs), -np.inf)
     open_ = list(range(len(pairs)))  # pairs not yet seen at j_min
     if metric == "l1" and pairs:
@@ -124,22 +158,36 @@ def avoided_self_pairs(arm, metric: str, j_min: float, scale: float,
                                               0.0).own.values[:, 0])
         alive = [i for i in alive if values[i] < j_min]
     largest[open_] = values
-    open_ = [open_[i] for i in alive]
-    low = set(open_)
-    out = SelfPairSelection(
-        kept=tuple(p for i, p in enumerate(pairs) if i not in low),
-        removed=tuple(pairs[i] for i in open_),
-        largest=tuple(float(largest[i]) for i in open_),
-        j_min=float(j_min), metric=metric)
-    cache[key] = out
-    return out
+    return largest, [open_[i] for i in alive]
 
 
 def problem_self_pairs(problem, arm) -> SelfPairSelection | None:
     """The selection for a problem's controller (``arm``: the problem's, :func:`build_arm`):
-    its metric, ``avoidance.j_min`` and unit; None where the controller has no self pairs (a
-    planar arm, or ``avoidance.self_collision`` off)."""
+    its metric, ``avoidance.j_min`` and unit (:func:`avoided_self_pairs`), less the pairs
+    whose J is below j_min at ``robot.q0`` (``started``); None where the controller has no
+    self pairs (a planar arm, or ``avoidance.self_collision`` off).
+
+    Why the start pose: a pair inside its margin at rest is one the arm's own pose holds
+    there (two wrist links two joints apart; MoveIt's setup assistant disables the pairs in
+    contact at the default pose for the same reason). Its channel and floor would act from
+    the first sample, pushing it out through the null space; on a light wrist that push is
+    violent (example-robot-data's UR10 without an SRDF, at the UR5's q0: wrist_1_link /
+    wrist_3_link at l1 J 24.1 mm < 30 mm, 10 N m on wrist_3_joint, I = 5e-4 kg m^2, from
+    the first sample; it turned at 38x its velocity limit, 1456 samples saturated). Left
+    out, the mesh check still checks it.
+    """
     av = problem.avoidance
     if not (problem.spatial and av.self_collision):
         return None
-    return avoided_self_pairs(arm, av.metric, av.j_min, problem.scale)
+    chosen = avoided_self_pairs(arm, av.metric, av.j_min, problem.scale)
+    q0 = np.asarray(problem.robot.q0, dtype=float)
+    cache = arm.__dict__.setdefault("_started_self_pairs", {})
+    key = (chosen, q0.tobytes())
+    if key not in cache:
+        values, below = _largest(arm, chosen.kept, [q0], av.metric, av.j_min, problem.scale)
+        low = set(below)
+        cache[key] = replace(
+            chosen, kept=tuple(p for i, p in enumerate(chosen.kept) if i not in low),
+            started=tuple(chosen.kept[i] for i in below),
+            start_values=tuple(float(values[i]) for i in below))
+    return cache[key]

@@ -107,3 +107,54 @@ def test_the_l1_rule_with_its_euclidean_screen_decides_as_the_lp_alone():
                         if v < j_min)
         assert sel.removed == removed, (name, j_min)
         assert np.allclose(sel.largest, [v for v in j if v < j_min], atol=1e-9)
+
+
+def _ur10_problem(j_min: float = 0.03, duration: float = 1.0):
+    # example-robot-data's UR10 as a user brings it: its URDF, no SRDF, the UR5's pose.
+    from planner.robots.catalog import example_robot_data
+
+    share = example_robot_data()
+    urdf = share / "example-robot-data" / "robots" / "ur_description" / "urdf" / "ur10_robot.urdf"
+    return from_dict({
+        "name": "ur10-free", "length_unit": "m",
+        "robot": {"urdf": str(urdf), "package_dirs": [str(share)], "tip": "tool0",
+                  "q0": [0.0, -1.2, 1.5, -1.9, -1.57, 0.0]},
+        "trajectory": {"start": [0.85, 0.15, 0.44], "end": [0.85, 0.05, 0.44],
+                       "duration": duration, "approach": 0.5},
+        "avoidance": {"j_min": j_min}, "simulation": {"duration": duration}})
+
+
+def test_self_pairs_inside_their_margin_at_q0_are_left_out_and_named():
+    from planner.control import ClearanceEvaluator
+    from planner.rollout import build_arm
+    from planner.self_pairs import problem_self_pairs
+
+    problem = _ur10_problem()
+    arm = build_arm(problem)
+    sel = problem_self_pairs(problem, arm)
+    names = {frozenset((arm.bodies[a], arm.bodies[b])) for a, b in sel.started}
+    assert frozenset(("wrist_1_link", "wrist_3_link")) in names
+    assert not set(sel.started) & set(sel.kept) and not set(sel.started) & set(sel.removed)
+    # every pair measured at q0 by one evaluator over all of them (no Euclidean screen)
+    every = sel.kept + sel.started
+    lp = ClearanceEvaluator((), "l1", 1.0, len(arm.body_joints), arm.vertices_per_link,
+                            bodies=(), self_pairs=every)
+    j = lp(np.asarray(arm.link_vertices(problem.robot.q0)), 0.0).own.values[:, 0]
+    assert np.all(j[: len(sel.kept)] >= 0.03) and np.all(j[len(sel.kept):] < 0.03)
+    assert np.allclose(sel.start_values, j[len(sel.kept):], atol=1e-12)
+    lines = sel.describe(arm.bodies)
+    assert any("wrist_1_link / wrist_3_link" in line and "at robot.q0" in line
+               and "robot.srdf" in line for line in lines)
+    assert build_controller(problem, arm).self_pairs == sel.kept
+
+
+def test_a_pair_inside_its_margin_at_q0_does_not_throw_the_light_wrist_about():
+    # With the pair in the law its channel pushed 10 N m through the null space onto
+    # wrist_3_joint (least inertia 5e-4 kg m^2) from the first sample: 38x its velocity
+    # limit, 1456 of 3500 samples saturated, giving way for the whole run.
+    from planner.rollout import rollout
+
+    traj = rollout(_ur10_problem(), engine="fused")
+    s = traj.summary()
+    assert traj.ok and not s.collided and not s.left_limits
+    assert s.saturated == 0 and s.max_speed_ratio < 1.0, (s.saturated, s.max_speed_ratio)
