@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -32,6 +33,29 @@ def test_a_row_has_every_column_and_the_rollouts_verdict(spec):
     assert row["start_ratio"] == s.start_ratio and row["min_j"] == s.min_j
     assert row["active_max"] == int(traj.active.max())
     assert row["status"] == "completed" and row["error"] == ""
+    assert row["gave_way"] == s.gave_way and row["min_ratio"] == s.min_ratio
+    # a planar arm has no joint limits, own meshes or efforts: the spatial columns say so
+    assert row["left_limits"] is False and row["saturated"] == 0
+    assert row["min_joint_margin"] == math.inf and row["max_speed_ratio"] == 0.0
+
+
+def test_a_diverged_run_is_a_row_whose_tracking_is_not_judged(spec, monkeypatch):
+    # planner run prints "tracking not judged" for a diverged run; its row has no errors
+    import planner.rollout
+    from planner.sweep.scenes import run_problem
+
+    real = planner.rollout.rollout
+    traj = real(run_problem(spec, 0)[2])
+
+    def diverged(problem, **kw):
+        return dataclasses.replace(traj, status="diverged",
+                                   message="state not finite at t = 0.008 s")
+
+    monkeypatch.setattr(planner.rollout, "rollout", diverged)
+    row = run_one(spec, 0)
+    assert row["status"] == "diverged" and row["error_type"] == "SimulationError"
+    assert math.isnan(row["rms_error"]) and math.isnan(row["max_error"])
+    assert row["min_clearance"] == traj.summary().min_clearance  # what it measured stays
 
 
 def test_scenes_of_one_shape_build_their_functions_once_per_process(spec):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from planner.errors import InputError, ProblemFileError
@@ -13,6 +15,7 @@ from planner.sweep.spec import (
     load_sweep,
     sweep_from_dict,
 )
+from planner.problem import resolve as resolve_bundled
 from tests.sweeps import write_tiny
 
 
@@ -76,6 +79,31 @@ def test_a_relative_base_is_found_beside_the_sweep_file(tmp_path):
     path = tmp_path / "sub" / "s.toml"
     path.write_text('name = "s"\nbase = "scene.toml"\n')
     assert load_sweep(path).base()["robot"]["lengths"] == [100.0] * 4
+
+
+def test_a_base_problems_own_files_are_relative_to_it_not_to_the_sweep_file(tmp_path,
+                                                                             monkeypatch):
+    pytest.importorskip("pinocchio", reason='the 3D stack: pip install "planner[spatial]"')
+    from planner.problem import from_dict
+    from planner.robots.catalog import robot_files
+
+    urdf, _ = robot_files("panda")
+    (tmp_path / "problems" / "arm").mkdir(parents=True)
+    (tmp_path / "problems" / "arm" / "panda.urdf").write_text(urdf.read_text())
+    shelf = (resolve_bundled("panda-shelf").read_text()
+             .replace('model = "panda"', 'urdf = "arm/panda.urdf"\n'
+                      'package_dirs = ["share"]\n'
+                      'fixed_joints = { panda_finger_joint1 = 0.0, panda_finger_joint2 = 0.0 }'))
+    (tmp_path / "problems" / "share").symlink_to(urdf.parents[4], target_is_directory=True)
+    (tmp_path / "problems" / "mine.toml").write_text(shelf)
+    sweep = tmp_path / "study.toml"
+    sweep.write_text('name = "s"\nbase = "problems/mine.toml"\n'
+                     '[set]\n"simulation.duration" = 0.05\n')
+    robot = load_sweep(sweep).base()["robot"]
+    assert robot["urdf"] == str((tmp_path / "problems" / "arm" / "panda.urdf").resolve())
+    assert robot["package_dirs"] == [str((tmp_path / "problems" / "share").resolve())]
+    monkeypatch.chdir(tmp_path.parent)  # a scene's problem loads from anywhere
+    assert from_dict(load_sweep(sweep).base()).robot.urdf == robot["urdf"]
 
 
 @pytest.mark.parametrize(("change", "key", "what"), [
@@ -175,3 +203,7 @@ def test_a_spatial_scene_run_is_a_row_with_the_mesh_verdict():
     assert row["status"] == "completed" and row["error"] in (None, "")
     assert row["collided"] is False and row["min_clearance"] > 0.05  # metres, at the start pose
     assert row["j_min"] == 0.05
+    # the spatial verdicts a Panda study needs, as planner run reports them
+    assert row["left_limits"] is False and row["min_joint_margin"] > 0.0
+    assert row["saturated"] == 0 and 0.0 < row["max_speed_ratio"] < 1.0
+    assert 0.0 < row["min_self_clearance"] < math.inf

@@ -70,19 +70,49 @@ def test_a_failed_write_leaves_no_file(tmp_path, spec, rows, monkeypatch):
     assert store.done_runs() == set()
 
 
-def test_another_sweeps_folder_is_refused(tmp_path, spec):
-    ResultStore(tmp_path / "out", spec)
+def test_another_sweeps_folder_is_refused_once_it_holds_rows(tmp_path, spec, rows):
+    ResultStore(tmp_path / "out", spec).write(rows[:1])
     other = load_sweep(write_tiny(tmp_path, seed=99, name="other.toml"))
     with pytest.raises(InputError, match="holds the results of another sweep"):
         ResultStore(tmp_path / "out", other)
 
 
-def test_more_scenes_of_the_same_sweep_keep_the_folder(tmp_path, spec):
+def test_a_folder_with_no_rows_yet_is_taken_by_the_next_sweep(tmp_path, spec):
+    # a first attempt that failed before its first chunk (no scene could be drawn, no
+    # scheduler, Ctrl-C) must not block the folder for the corrected sweep file
     ResultStore(tmp_path / "out", spec)
+    other = load_sweep(write_tiny(tmp_path, seed=99, name="other.toml"))
+    ResultStore(tmp_path / "out", other)
+    assert json.loads((tmp_path / "out" / MANIFEST).read_text())["digest"] == other.digest
+
+
+def test_more_scenes_of_the_same_sweep_keep_the_folder_and_who_started_it(tmp_path, spec,
+                                                                        rows, monkeypatch):
+    import planner.sweep.store as store_module
+
+    ResultStore(tmp_path / "out", spec).write(rows[:1])
+    first = json.loads((tmp_path / "out" / MANIFEST).read_text())
     more = load_sweep(write_tiny(tmp_path, scenes=5, name="more.toml"))
     assert more.digest == spec.digest
+    real = store_module.provenance
+    monkeypatch.setattr(store_module, "provenance", lambda: {**real(), "commit": "later"})
     ResultStore(tmp_path / "out", more)
-    assert json.loads((tmp_path / "out" / MANIFEST).read_text())["scenes"] == 5
+    data = json.loads((tmp_path / "out" / MANIFEST).read_text())
+    assert data["scenes"] == 5 and data["machine"] == first["machine"]
+    assert data["created"] == first["created"]
+    assert [(x["scenes"], x["machine"]["commit"]) for x in data["sessions"]] == [(5, "later")]
+    ResultStore(tmp_path / "out", more)  # the same session again adds nothing
+    assert len(json.loads((tmp_path / "out" / MANIFEST).read_text())["sessions"]) == 1
+
+
+def test_a_folder_written_with_other_columns_is_refused_naming_them(tmp_path, spec, rows):
+    ResultStore(tmp_path / "out", spec).write(rows[:1])
+    path = tmp_path / "out" / MANIFEST
+    data = json.loads(path.read_text())
+    data["columns"] = [c for c in data["columns"] if c[0] != "gave_way"]
+    path.write_text(json.dumps(data))
+    with pytest.raises(InputError, match="other columns .this one adds gave_way"):
+        ResultStore(tmp_path / "out", spec)
 
 
 @pytest.mark.parametrize("make", ["file", "full", "no-parent"])

@@ -49,6 +49,13 @@ FIXED_COLUMNS: tuple[tuple[str, str], ...] = (
     ("active_max", "int64"),     # avoidance channels active at once, the most
     ("active_mean", "double"),   # ... on average over the samples
     ("active_fraction", "double"),  # share of samples with a channel active
+    ("gave_way", "double"),      # s the law let the end effector give way (nullspace law)
+    ("min_ratio", "double"),     # least J / J_min (the law's floor: 1 - margin)
+    ("left_limits", "bool"),     # spatial: a joint left its URDF range (a failure)
+    ("min_joint_margin", "double"),  # rad to the nearest joint limit (spatial; inf planar)
+    ("min_self_clearance", "double"),  # length_unit, the arm's own meshes (spatial; inf planar)
+    ("saturated", "int64"),      # samples with a torque at its URDF effort (spatial; 0 planar)
+    ("max_speed_ratio", "double"),  # largest |dq_j| / velocity limit (spatial; 0 planar)
     ("simulated", "double"),     # s
     ("wall", "double"),          # s, the whole run (drawing, validating, rollout)
     ("setup", "double"),         # s of the rollout before its first sample (building Functions)
@@ -101,7 +108,9 @@ def run_one(spec: SweepSpec, run: int) -> dict[str, Any]:
                collided=None, first_contact=math.nan, min_clearance=math.nan, min_j=math.nan,
                start_ratio=math.nan,
                rms_error=math.nan, max_error=math.nan, active_max=None, active_mean=math.nan,
-               active_fraction=math.nan, simulated=math.nan, setup=math.nan,
+               active_fraction=math.nan, gave_way=math.nan, min_ratio=math.nan,
+               left_limits=None, min_joint_margin=math.nan, min_self_clearance=math.nan,
+               saturated=None, max_speed_ratio=math.nan, simulated=math.nan, setup=math.nan,
                engine=spec.engine, functions="", error_type="", error="", worker=_worker(),
                problem="")
     try:
@@ -125,9 +134,14 @@ def run_one(spec: SweepSpec, run: int) -> dict[str, Any]:
             max_error=s.max_error, active_max=int(active.max()) if active.size else 0,
             active_mean=float(active.mean()) if active.size else 0.0,
             active_fraction=float(np.mean(active > 0)) if active.size else 0.0,
+            gave_way=s.gave_way, min_ratio=s.min_ratio, left_limits=s.left_limits,
+            min_joint_margin=s.min_joint_margin, min_self_clearance=s.min_self_clearance,
+            saturated=s.saturated, max_speed_ratio=s.max_speed_ratio,
             simulated=s.simulated, setup=s.setup, engine=s.engine, functions=s.functions)
         if not traj.ok:
-            row.update(error_type="SimulationError", error=traj.message)
+            # a diverged run's tracking is not judged (planner run says so): no error numbers
+            row.update(error_type="SimulationError", error=traj.message, rms_error=math.nan,
+                       max_error=math.nan)
     except KeyboardInterrupt as exc:
         raise RunInterrupted("interrupted") from exc
     except RunInterrupted:
@@ -136,7 +150,8 @@ def run_one(spec: SweepSpec, run: int) -> dict[str, Any]:
         row.update(status="failed", error_type=type(exc).__name__, error=str(exc))
     except Exception as exc:  # a bug or a library failure: the sweep goes on, the row says it
         row.update(status="failed", error_type=type(exc).__name__, error=str(exc) or repr(exc))
-    for key in ("min_clearance", "min_j", "start_ratio"):  # Parquet keeps inf; CSV mostly too
+    for key in ("min_clearance", "min_j", "start_ratio", "min_ratio", "min_joint_margin",
+                "min_self_clearance"):  # Parquet keeps inf; CSV mostly too
         if row[key] is not None and not math.isfinite(row[key]) and row[key] > 0:
             row[key] = math.inf
     row["wall"] = time.perf_counter() - start

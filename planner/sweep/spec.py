@@ -567,6 +567,17 @@ def _read_base(top: _Table, name: str, folder: str | Path | None) -> dict[str, A
         raise top.fail("base", str(exc)) from None
     data.pop("name", None)
     data.pop("description", None)
+    # The base's own files are relative to the base file (as `planner run` reads them), not
+    # to the sweep file that names it; absolute, the scenes' rows load from anywhere.
+    robot = data.get("robot")
+    if isinstance(robot, dict):
+        here = path.resolve().parent
+        for key in ("urdf", "srdf"):
+            if isinstance(robot.get(key), str):
+                robot[key] = str((here / robot[key]).resolve())
+        if isinstance(robot.get("package_dirs"), list):
+            robot["package_dirs"] = [str((here / d).resolve()) if isinstance(d, str) else d
+                                     for d in robot["package_dirs"]]
     return data
 
 

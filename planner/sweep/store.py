@@ -111,17 +111,46 @@ class ResultStore:
         manifest = self.folder / MANIFEST
         if manifest.is_file():
             old = json.loads(manifest.read_text(encoding="utf-8"))
+            chunks = sorted(self.folder.glob(_GLOB))
+            if not chunks:  # nothing to lose: a first attempt that wrote no row
+                self._write_manifest()
+                return
             if old.get("digest") != spec.digest:
                 raise InputError(
                     f"--out: {str(self.folder)!r} holds the results of another sweep "
                     f"({old.get('name')!r}, digest {str(old.get('digest'))[:12]}; this one is "
                     f"{spec.digest[:12]}): choose another folder")
-            if old.get("scenes") == spec.scenes:
-                return
+            if [list(c) for c in old.get("columns", [])] != [list(c) for c in self.columns]:
+                have = {c[0] for c in old.get("columns", [])}
+                new = [c for c, _ in self.columns if c not in have]
+                raise InputError(
+                    f"--out: {str(self.folder)!r} was written by a planner whose rows have "
+                    f"other columns (this one adds {', '.join(new) or 'none'}): resume it "
+                    f"with that version ({old.get('machine', {}).get('commit', 'unknown')}), "
+                    "or run into another folder")
+            self._extend_manifest(old)
+            return
         elif any(self.folder.iterdir()):
             raise InputError(f"--out: {str(self.folder)!r} is not empty and has no {MANIFEST}: "
                              "choose an empty or new folder")
         self._write_manifest()
+
+    def _extend_manifest(self, old: dict[str, Any]) -> None:
+        """A resumed or extended sweep: the manifest keeps who started it (``machine``,
+        ``created``); a session with more scenes or another code revision is added to its
+        ``sessions``, so that rows from two revisions are never labelled as one."""
+        now = provenance()
+        last = (old.get("sessions") or [old])[-1]
+        if old.get("scenes") == self.spec.scenes and \
+                last.get("machine", {}).get("commit") == now.get("commit"):
+            return
+        data = dict(old, scenes=self.spec.scenes)
+        data["sessions"] = [*old.get("sessions", []),
+                            {"scenes": self.spec.scenes, "machine": now,
+                             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}]
+        text = json.dumps(data, indent=2) + "\n"
+        atomic_write(self.folder / MANIFEST,
+                     lambda tmp: Path(tmp).write_text(text, encoding="utf-8"), "--out")
 
     def _write_manifest(self) -> None:
         spec = self.spec
