@@ -663,9 +663,20 @@ def _control(r: _Reader, spatial: bool = False) -> ControlSpec:
     return spec
 
 
+# The tables and keys of a problem file's top level.
+TOP_KEYS = ("name", "description", "length_unit", "robot", "trajectory", "obstacles",
+            "avoidance", "joint_limits", "control", "simulation")
+
+
 def from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Problem:
     """Validate a problem given as a dict with the file's layout (see the README's schema)."""
     top = _Reader(data, "", source)
+    if isinstance(data, Mapping) and "base" in data and "robot" not in data:
+        raise top.fail("base", "this is a sweep file (it names a base problem), not a "
+                       "problem: run it with planner sweep")
+    for key in sorted(set(data) - set(TOP_KEYS)) if isinstance(data, Mapping) else ():
+        # first: a misspelt [avoidance] would otherwise read as a missing avoidance.j_min
+        raise top.fail(key, unknown_key(key, set(TOP_KEYS)))
     name = top.get("name", required=True)
     if not isinstance(name, str) or not name.strip():
         raise top.fail("name", "expected a non-empty string")

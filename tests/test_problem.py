@@ -125,6 +125,19 @@ def test_an_unknown_key_is_told_the_nearest_known_one():
         from_dict(variant("robot.gravty", 9.81), source="f.toml")
 
 
+def test_a_misspelt_table_is_named_before_what_it_would_have_set():
+    data = variant("avoidance", None, delete=True)
+    data["avoidence"] = {"j_min": 0.05}  # else: "avoidance.j_min: missing"
+    with pytest.raises(ProblemFileError, match=r"^f.toml: avoidence: unknown key \(did you "
+                       r"mean 'avoidance'\?\)"):
+        from_dict(data, source="f.toml")
+
+
+def test_a_sweep_file_given_as_a_problem_says_so():
+    with pytest.raises(ProblemFileError, match=r"base: this is a sweep file .* planner sweep"):
+        from_dict({"name": "s", "base": "paper-fig4"}, source="s.toml")
+
+
 def test_bad_toml_syntax_and_missing_files_are_input_errors(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("name = \n")

@@ -7,6 +7,7 @@ import math
 import pytest
 
 from planner.errors import InputError, ProblemFileError
+from planner.problem import resolve as resolve_bundled
 from planner.sweep.spec import (
     ENGINES,
     GRID_FACTORS,
@@ -15,7 +16,6 @@ from planner.sweep.spec import (
     load_sweep,
     sweep_from_dict,
 )
-from planner.problem import resolve as resolve_bundled
 from tests.sweeps import write_tiny
 
 
@@ -149,6 +149,16 @@ def test_errors_name_the_file_and_the_key(tmp_path, change, key, what):
     assert info.value.file == "my.toml"
     assert info.value.key == key, str(info.value)
     assert what in info.value.what, str(info.value)
+
+
+def test_a_problem_file_given_as_a_sweep_says_so():
+    import tomllib
+
+    from planner.problem import resolve
+
+    data = tomllib.loads(resolve("paper-fig4").read_text())
+    with pytest.raises(ProblemFileError, match=r"robot: this is a problem file .* planner run"):
+        sweep_from_dict(data)
 
 
 def test_a_file_that_is_not_toml_names_the_file(tmp_path):

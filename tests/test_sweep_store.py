@@ -73,8 +73,9 @@ def test_a_failed_write_leaves_no_file(tmp_path, spec, rows, monkeypatch):
 def test_another_sweeps_folder_is_refused_once_it_holds_rows(tmp_path, spec, rows):
     ResultStore(tmp_path / "out", spec).write(rows[:1])
     other = load_sweep(write_tiny(tmp_path, seed=99, name="other.toml"))
-    with pytest.raises(InputError, match="holds the results of another sweep"):
+    with pytest.raises(InputError, match="holds the results of another sweep") as err:
         ResultStore(tmp_path / "out", other)
+    assert f"changed: seed {spec.seed!r} -> 99" in str(err.value)  # says what differs
 
 
 def test_a_folder_with_no_rows_yet_is_taken_by_the_next_sweep(tmp_path, spec):
@@ -111,7 +112,7 @@ def test_a_folder_written_with_other_columns_is_refused_naming_them(tmp_path, sp
     data = json.loads(path.read_text())
     data["columns"] = [c for c in data["columns"] if c[0] != "gave_way"]
     path.write_text(json.dumps(data))
-    with pytest.raises(InputError, match="other columns .this one adds gave_way"):
+    with pytest.raises(InputError, match=r"other columns \(this one adds gave_way"):
         ResultStore(tmp_path / "out", spec)
 
 

@@ -473,6 +473,9 @@ def sweep_from_dict(data: Mapping[str, Any], *, source: str = "<dict>",
     a name that is no file there is a bundled problem.
     """
     top = _Table(data, "", source)
+    if isinstance(data, Mapping) and "robot" in data and "base" not in data:
+        raise top.fail("robot", "this is a problem file (it has a [robot] table), not a "
+                       "sweep: run it with planner run, or name it as a sweep's base")
     name = top.text("name")
     if not name.strip():
         raise top.fail("name", "expected a non-empty string")

@@ -82,6 +82,17 @@ def provenance() -> dict[str, str]:
     return info
 
 
+def _changes(old: Mapping[str, Any], spec: SweepSpec) -> str:
+    """What differs between a folder's manifest and ``spec``, as far as the manifest says
+    (the digest covers more: the base problem's and the draws' every number)."""
+    now = {"name": spec.name, "base": spec.base_name, "seed": spec.seed, "engine": spec.engine,
+           "factors": list(spec.factors), "grid_points": len(spec.grid)}
+    diff = [f"{k} {old.get(k)!r} -> {v!r}" for k, v in now.items() if old.get(k) != v]
+    return ("; changed: " + ", ".join(diff)) if diff else (
+        "; the same name, base, seed, engine and grid: the base problem, [set] or the draws "
+        "differ")
+
+
 def chunk_name(digest: str, runs: Sequence[int]) -> str:
     """A chunk's file name: its first run, its size and a hash of the sweep's digest and its
     runs, so that the same chunk always gets the same name."""
@@ -119,7 +130,7 @@ class ResultStore:
                 raise InputError(
                     f"--out: {str(self.folder)!r} holds the results of another sweep "
                     f"({old.get('name')!r}, digest {str(old.get('digest'))[:12]}; this one is "
-                    f"{spec.digest[:12]}): choose another folder")
+                    f"{spec.digest[:12]}{_changes(old, spec)}): choose another folder")
             if [list(c) for c in old.get("columns", [])] != [list(c) for c in self.columns]:
                 have = {c[0] for c in old.get("columns", [])}
                 new = [c for c, _ in self.columns if c not in have]
