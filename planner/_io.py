@@ -50,3 +50,27 @@ def _umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)
     return mask
+
+
+def checked_output(flag: str, value: str | None, example: str) -> Path | None:
+    """Check an output path before any work: not empty, not a folder, its folder exists and
+    takes a new file (probed with a temporary file, removed at once)."""
+    if value is None:
+        return None
+    if not value.strip():
+        raise InputError(f"{flag}: empty path; give a file name such as {example}")
+    path = Path(value).expanduser()
+    if path.is_dir():
+        raise InputError(f"{flag}: {value!r} is a folder; give a file name in it, such as "
+                         f"{str(path / example)!r}")
+    folder = path.parent
+    if not folder.is_dir():
+        raise InputError(f"{flag}: folder {str(folder)!r} does not exist")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".planner-probe.", dir=folder)
+    except OSError as exc:
+        raise InputError(f"{flag.lstrip('-')}: cannot write in {str(folder)!r}: "
+                         f"{exc.strerror or exc}") from None
+    os.close(fd)
+    os.unlink(probe)
+    return path

@@ -21,7 +21,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -29,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from planner import __version__
+from planner._io import checked_output as _output
 from planner.errors import InputError, PlannerError
 
 # planner.rollout.ENGINES and planner.describing.BACKENDS, spelled out so that --help does not
@@ -120,30 +120,6 @@ def _points(text: str, flag: str) -> np.ndarray:
     except InputError as exc:
         raise InputError(str(exc).replace("p = 2 or 3 coordinates", "2 or 3 coordinates")
                          ) from None
-
-
-def _output(flag: str, value: str | None, example: str) -> Path | None:
-    """Check an output path before any work: not empty, not a folder, its folder exists and
-    takes a new file (probed with a temporary file, removed at once)."""
-    if value is None:
-        return None
-    if not value.strip():
-        raise InputError(f"{flag}: empty path; give a file name such as {example}")
-    path = Path(value).expanduser()
-    if path.is_dir():
-        raise InputError(f"{flag}: {value!r} is a folder; give a file name in it, such as "
-                         f"{str(path / example)!r}")
-    folder = path.parent
-    if not folder.is_dir():
-        raise InputError(f"{flag}: folder {str(folder)!r} does not exist")
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".planner-probe.", dir=folder)
-    except OSError as exc:
-        raise InputError(f"{flag.lstrip('-')}: cannot write in {str(folder)!r}: "
-                         f"{exc.strerror or exc}") from None
-    os.close(fd)
-    os.unlink(probe)
-    return path
 
 
 def _folder(flag: str, value: str) -> Path:
@@ -277,6 +253,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if plot_path is not None:
         from planner.plotting import figure_format
 
+        # figure_format reads no suffix as png (for the Python API); on the command line
+        # `--plot fig4` is more likely a forgotten suffix than a wish for a PNG named fig4.
+        if not plot_path.suffix:
+            from matplotlib.backend_bases import FigureCanvasBase
+
+            formats = ", ".join(sorted(FigureCanvasBase.get_supported_filetypes()))
+            raise InputError(f"--plot: {args.plot!r} has no suffix to name its format; add "
+                             f"one, such as {args.plot + '.png'!r} (formats: {formats})")
         figure_format(plot_path, "--plot")
     problem = _with_overrides(load(args.problem), args)
 

@@ -339,3 +339,13 @@ def test_the_summary_reports_the_largest_torque_step(capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["largest_torque_step"]["joint"] == f"joint {joint + 1}"
     assert out["largest_torque_step"]["n_m"] == pytest.approx(step, rel=1e-5)
+
+
+def test_a_plot_path_without_a_suffix_is_refused_naming_the_formats(tmp_path, monkeypatch,
+                                                                     capsys):
+    _no_rollout(monkeypatch)
+    assert main(["run", "paper-fig4", "--plot", str(tmp_path / "fig4")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("planner: error: --plot: ")
+    assert "no suffix" in err[0] and "png" in err[0] and "svg" in err[0]
+    assert not (tmp_path / "fig4").exists()

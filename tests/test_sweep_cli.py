@@ -86,3 +86,57 @@ def test_ctrl_c_keeps_finished_chunks_and_the_same_command_resumes(tmp_path):
     assert f"({kept} already there" in again.stdout
     rows = read_results(out).table.column("run").to_pylist()
     assert rows == list(range(4))
+
+
+def _no_sweep(monkeypatch):
+    import planner.sweep.runner
+    import planner.sweep.store
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("work started before the options were checked")
+
+    monkeypatch.setattr(planner.sweep.runner, "run_sweep", refuse)
+    monkeypatch.setattr(planner.sweep.store, "read_results", refuse)
+
+
+@pytest.mark.parametrize("address", ["localhost:8786x", "localhost", "foo://host:8786",
+                                     "tcp://host:70000", ""])
+def test_a_bad_scheduler_address_is_refused_naming_it_before_any_work(address, tmp_path,
+                                                                       monkeypatch, capsys):
+    _no_sweep(monkeypatch)
+    path = write_tiny(tmp_path)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--scheduler", address,
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("planner: error: --scheduler: ")
+    assert not (tmp_path / "out").exists()
+
+
+def test_output_paths_are_refused_naming_the_option_before_any_work(tmp_path, monkeypatch,
+                                                                    capsys):
+    _no_sweep(monkeypatch)
+    path = write_tiny(tmp_path)
+    (tmp_path / "adir").mkdir()
+    for csv_path, words in ((tmp_path / "adir", "is a folder"),
+                            (tmp_path / "missing" / "rows.csv", "does not exist")):
+        assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--csv",
+                     str(csv_path), "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("planner: error: --csv: ") and words in err
+    assert not (tmp_path / "out").exists()
+    (tmp_path / "afile").write_text("")
+    for out, words in ((tmp_path / "missing" / "rep", "does not exist"),
+                       (tmp_path / "afile", "is a file")):
+        assert main(["sweep", "report", str(tmp_path / "results"), "--out", str(out)]) == 2
+        captured = capsys.readouterr()
+        assert captured.err.startswith("planner: error: --out: ") and words in captured.err
+        assert captured.out == ""  # refused before the report was printed
+
+
+@pytest.mark.parametrize("limit", ["0", "-1"])
+def test_a_limit_below_1_is_refused_before_any_work(limit, tmp_path, capsys):
+    path = write_tiny(tmp_path)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--limit", limit,
+                 "--quiet"]) == 2
+    assert f"--limit: expected a whole number >= 1, got {limit}" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

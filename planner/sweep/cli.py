@@ -8,7 +8,9 @@ This module is imported only when the subcommand runs, so ``planner --help`` sta
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import tempfile
 from pathlib import Path
 
 from planner.errors import InputError
@@ -23,7 +25,7 @@ def main(args: argparse.Namespace) -> int:
     if target and target[0] == "report":
         if len(target) != 2:
             raise InputError("report: give one results folder: planner sweep report RESULTS")
-        return _report(target[1], args.out)
+        return _report(target[1], _report_folder(args.out))
     if len(target) != 1:
         raise InputError("sweep: give one sweep file or bundled name (planner sweep --list), "
                          "or: planner sweep report RESULTS")
@@ -39,7 +41,61 @@ def _list() -> int:
     return EXIT_OK
 
 
-def _report(folder: str, out: str | None) -> int:
+def _report_folder(value: str | None) -> Path | None:
+    """The report's ``--out`` folder, checked before the results are read: not a file, its
+    parent exists (it is created, but not its parents, as :func:`write_report` does) and takes
+    new files (probed with a temporary file, removed at once)."""
+    if value is None:
+        return None
+    if not value.strip():
+        raise InputError("--out: empty path; give a folder for the report such as report")
+    folder = Path(value).expanduser()
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"--out: {value!r} is a file, not a folder")
+    if not folder.parent.is_dir():
+        raise InputError(f"--out: folder {str(folder.parent)!r} does not exist")
+    where = folder if folder.is_dir() else folder.parent
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".planner-probe.", dir=where)
+    except OSError as exc:
+        raise InputError(f"--out: cannot write in {str(where)!r}: {exc.strerror or exc}"
+                         ) from None
+    os.close(fd)
+    os.unlink(probe)
+    return folder
+
+
+def _scheduler(value: str | None) -> str | None:
+    """A ``--scheduler`` address Dask can read, checked before any work (Dask itself would
+    say only ``invalid literal for int()``, after the results folder was made)."""
+    if value is None:
+        return None
+    example = "tcp://host:8786 (or host:8786)"
+    if not value.strip():
+        raise InputError(f"--scheduler: empty address; give one such as {example}")
+    try:
+        from distributed.comm.addressing import parse_address, parse_host_port
+        from distributed.comm.registry import backends
+    except ImportError:  # the runner says how to install Dask
+        return value
+    scheme, location = parse_address(value)  # no scheme: Dask's default, tcp
+    if scheme not in backends:
+        raise InputError(f"--scheduler: unknown scheme {scheme + '://'!r} in {value!r}; use "
+                         f"one of {', '.join(s + '://' for s in sorted(backends))}, such as "
+                         f"{example}")
+    if scheme == "inproc":  # an address within this process: no host or port to check
+        return value
+    try:
+        port = parse_host_port(location)[1]
+    except ValueError:
+        port = -1
+    if not 0 < port < 65536:
+        raise InputError(f"--scheduler: cannot read {value!r} as host:port (a port from 1 to "
+                         f"65535); write it as {example}")
+    return value
+
+
+def _report(folder: str, out: Path | None) -> int:
     from planner.sweep.report import format_report, write_report
     from planner.sweep.store import read_results
 
@@ -52,16 +108,22 @@ def _report(folder: str, out: str | None) -> int:
 
 
 def _run(name: str, args: argparse.Namespace) -> int:
+    from planner._io import checked_output as _output
     from planner.sweep.runner import run_sweep
     from planner.sweep.spec import load_sweep
     from planner.sweep.store import read_results
 
     if args.out is None:
         raise InputError("--out: give the results folder (a new or an earlier one to resume)")
+    # The Python API's limit = 0 makes an empty results folder; on the command line it is
+    # surely a typo, refused as -1 is.
+    if args.limit is not None and args.limit < 1:
+        raise InputError(f"--limit: expected a whole number >= 1, got {args.limit}")
+    scheduler = _scheduler(args.scheduler)
+    # Checked as `planner run` checks its outputs, so that a bad path costs no sweep.
+    csv_path = _output("--csv", args.csv, "rows.csv")
     spec = load_sweep(name)
-    if args.csv is not None and not Path(args.csv).resolve().parent.is_dir():
-        raise InputError(f"--csv: folder {str(Path(args.csv).parent)!r} does not exist")
-    done = run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler,
+    done = run_sweep(spec, args.out, workers=args.workers, scheduler=scheduler,
                      limit=args.limit, chunk=args.chunk,
                      progress=sys.stderr.isatty() and not args.quiet)
     where = f"{done.workers} workers" if done.workers else "nothing left to run"
@@ -78,8 +140,8 @@ def _run(name: str, args: argparse.Namespace) -> int:
         print(f"functions {kind}: {f.get('built', 0)} built, {f.get('loaded', 0)} loaded from "
               f"the cache, {f.get('reused', 0)} runs reused one (one per problem shape and "
               "worker)")
-    if args.csv is not None:
-        print(f"wrote     {read_results(done.folder).to_csv(args.csv)}")
+    if csv_path is not None:
+        print(f"wrote     {read_results(done.folder).to_csv(csv_path)}")
     if done.interrupted:
         print(f"planner: interrupted: {done.skipped + done.ran} of {done.total} scene-runs kept; "
               "run the same command to resume", file=sys.stderr)

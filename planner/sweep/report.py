@@ -40,21 +40,49 @@ def _grid_factors(results: Results) -> list[str]:
     return list(results.manifest.get("factors", []))
 
 
+def _groupings(results: Results) -> dict[str, list[str]]:
+    """What each table groups by, keyed by its name (see :func:`level_tables`)."""
+    cols = results.columns()
+    factors = _grid_factors(results)
+    out: dict[str, list[str]] = {"all": []}
+    for f in factors:
+        out[f] = [f]
+    if len(factors) > 1:
+        out[" x ".join(factors)] = factors
+    for f in ("links", "obstacles"):
+        if f in cols and len({v for v in cols[f] if v is not None}) > 1:
+            out[f] = [f]
+    return out
+
+
 def level_tables(results: Results) -> dict[str, list[LevelStats]]:
     """Tables keyed by what they group by: "all", each grid factor, the grid cell (all grid
     factors at once, when there are two or more) and each whole-number random factor that
     takes more than one value."""
     cols = results.columns()
-    factors = _grid_factors(results)
-    tables = {"all": level_table(cols, [])}
-    for f in factors:
-        tables[f] = level_table(cols, [f])
-    if len(factors) > 1:
-        tables[" x ".join(factors)] = level_table(cols, factors)
-    for f in ("links", "obstacles"):
-        if f in cols and len({v for v in cols[f] if v is not None}) > 1:
-            tables[f] = level_table(cols, [f])
-    return tables
+    return {name: level_table(cols, by) for name, by in _groupings(results).items()}
+
+
+def _clearance_left_out(cols: dict[str, np.ndarray], by: Sequence[str]
+                        ) -> dict[tuple[Any, ...], tuple[int, int]]:
+    """Per level of ``by`` (keyed as :attr:`LevelStats.level`'s values): the completed runs
+    whose min clearance the quantiles leave out, as (inf: no obstacle to keep clear of, NaN)."""
+    clearance = np.asarray(cols["min_clearance"], dtype=float)
+    ok = cols["status"] == "completed"
+    out: dict[tuple[Any, ...], tuple[int, int]] = {}
+    for i in np.flatnonzero(ok & ~np.isfinite(clearance)):
+        key = tuple(_py(cols[b][i]) for b in by)
+        inf, nan = out.get(key, (0, 0))
+        out[key] = (inf + 1, nan) if np.isinf(clearance[i]) else (inf, nan + 1)
+    return out
+
+
+def _py(v: Any) -> Any:
+    return v.item() if isinstance(v, np.generic) else v
+
+
+def _left_out_text(inf: int, nan: int) -> str:
+    return ", ".join([f"{inf} inf"] * bool(inf) + [f"{nan} NaN"] * bool(nan))
 
 
 def _q(values: Sequence[float], unit: str = "") -> str:
@@ -82,15 +110,29 @@ def format_report(results: Results) -> str:
     m = results.manifest
     cols = results.columns()
     unit = m.get("length_unit", "m")
-    total = int(m.get("scenes", 0)) * int(m.get("grid_points", 1))
+    points = int(m.get("grid_points", 1))
+    total = int(m.get("scenes", 0)) * points
     status = cols["status"]
     failed = int(np.sum(status != "completed"))
     scenes, redraws, reasons = _scenes(cols) if results.rows else (0, 0, {})
+    # `scenes` is not part of a sweep's digest, so a folder can hold rows of a sweep file that
+    # since asked for fewer scenes: those rows are beyond the run count the file gives.
+    beyond = np.asarray(cols["run"]) >= total
+    on_disk = (f"{results.rows} of {total} scene-runs on disk ({scenes} scenes x {points} "
+               f"grid points)" if not beyond.any() else
+               f"{results.rows} scene-runs on disk ({scenes} scenes x {points} grid points)")
     lines = [f"sweep {m.get('name')} ({m.get('description', '')})",
              f"  base {m.get('base')}, seed {m.get('seed')}, engine {m.get('engine')}, "
              f"digest {str(m.get('digest'))[:12]}; lengths in {unit}",
-             f"  {results.rows} of {total} scene-runs on disk ({scenes} scenes x "
-             f"{m.get('grid_points')} grid points), {failed} failed or diverged",
+             f"  {on_disk}, {failed} failed or diverged"]
+    if beyond.any():
+        extra = sorted({int(v) for v in np.asarray(cols["scene"])[beyond]})
+        which = f"scene {extra[0]}" if len(extra) == 1 else f"scenes {extra[0]}-{extra[-1]}"
+        lines.append(f"  the sweep file now asks for {total} ({m.get('scenes')} scenes x "
+                     f"{points} grid points), {results.rows - int(beyond.sum())} of them on "
+                     f"disk; {int(beyond.sum())} rows ({which}) are beyond it, from when it "
+                     "had more scenes, and are counted below")
+    lines += [
              f"  re-drawn invalid scenes: {redraws}"
              + (" (" + ", ".join(f"{k}: {v}" for k, v in sorted(reasons.items())) + ")"
                 if reasons else "")]
@@ -105,18 +147,33 @@ def format_report(results: Results) -> str:
     lines.append("")
     lines.append("collision: a link touched an obstacle (geometric check, completed runs); "
                  "rate with its Wilson 95% interval; quantiles 5% / 50% / 95%")
-    for by, table in level_tables(results).items():
+    inf, nan = _clearance_left_out(cols, []).get((), (0, 0))
+    if inf or nan:
+        why = ", ".join([f"{inf} inf (no obstacle in the scene: nothing to keep clear of)"]
+                        * bool(inf) + [f"{nan} NaN (not measured)"] * bool(nan))
+        lines.append(f"min clearance: quantiles of the finite values; {inf + nan} of "
+                     f"{int(np.sum(status == 'completed'))} completed runs left out: {why}; "
+                     "each level says how many of its own")
+    for name, by in _groupings(results).items():
+        table = level_table(cols, by)
+        left_out = _clearance_left_out(cols, by)
+        clear = []
+        for row in table:
+            counts = left_out.get(tuple(v for _, v in row.level))
+            clear.append(_q(row.clearance) + (f" ({_left_out_text(*counts)} left out)"
+                                              if counts else ""))
+        width = max([24] + [len(c) for c in clear])
         lines.append("")
-        lines.append(f"by {by}:")
+        lines.append(f"by {name}:")
         head = (f"  {'level':34s} {'runs':>5s} {'done':>5s} {'hit':>4s} "
-                f"{'rate [95% CI]':>20s}  {'min clearance (' + unit + ')':24s} "
+                f"{'rate [95% CI]':>20s}  {'min clearance (' + unit + ')':{width}s} "
                 f"{'tracking RMS (' + unit + ')':24s} {'wall (s)':18s}")
         lines.append(head)
-        for row in table:
+        for row, c in zip(table, clear, strict=True):
             rate = "-" if row.n == 0 else \
                 f"{row.rate:.3f} [{row.low:.3f}, {row.high:.3f}]"
             lines.append(f"  {row.label():34s} {row.runs:5d} {row.n:5d} {row.collisions:4d} "
-                         f"{rate:>20s}  {_q(row.clearance):24s} {_q(row.rms):24s} "
+                         f"{rate:>20s}  {c:{width}s} {_q(row.rms):24s} "
                          f"{_q(row.wall):18s}")
     ok = status == "completed"
     if np.any(ok):
@@ -140,6 +197,10 @@ def format_report(results: Results) -> str:
                 line += (f"; {what} built {counts['built']}, loaded {counts['loaded']}, "
                          f"reused {counts['reused']}")
             lines.append(line)
+    notes = _figure_notes(cols)
+    if notes:
+        lines += ["", "figures (planner sweep report RESULTS --out DIR):"] + \
+            [f"  {n}" for n in notes]
     return "\n".join(lines)
 
 
@@ -154,6 +215,35 @@ def _by_metric(cols: dict[str, np.ndarray]) -> list[tuple[str | None, np.ndarray
     return [(m, ok & (cols["metric"] == m)) for m in metrics]
 
 
+def _plotted(cols: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Masks of the completed runs: with a finite min clearance (an ECDF has no place for
+    inf, a scene without obstacles), and with that and a positive finite tracking RMS (what
+    a log axis can show)."""
+    ok = cols["status"] == "completed"
+    clearance = np.asarray(cols["min_clearance"], dtype=float)
+    rms = np.asarray(cols["rms_error"], dtype=float)
+    finite = ok & np.isfinite(clearance)
+    return ok, finite, finite & np.isfinite(rms) & (rms > 0)
+
+
+def _figure_notes(cols: dict[str, np.ndarray]) -> list[str]:
+    """What the figures leave out, one line per figure that leaves something out."""
+    ok, finite, both = _plotted(cols)
+    n, no_clearance, no_rms = int(ok.sum()), int((ok & ~finite).sum()), int((finite & ~both)
+                                                                            .sum())
+    notes = []
+    if no_clearance:
+        notes.append(f"clearance_ecdf.png: {no_clearance} of {n} completed runs left out (no "
+                     "finite min clearance: inf where the scene has no obstacle)")
+    if no_clearance or no_rms:
+        why = [f"{no_clearance} with no finite min clearance"] * bool(no_clearance) + \
+            [f"{no_rms} with a tracking RMS not finite or not > 0, which the log axis cannot "
+             "show"] * bool(no_rms)
+        notes.append(f"rms_vs_clearance.png: {no_clearance + no_rms} of {n} completed runs "
+                     f"left out ({', '.join(why)})")
+    return notes
+
+
 def _axes(count: int, width: float = 4.2, height: float = 3.4):
     fig, axes = plt.subplots(1, count, figsize=(width * count, height), squeeze=False,
                              layout="constrained")
@@ -161,17 +251,20 @@ def _axes(count: int, width: float = 4.2, height: float = 3.4):
 
 
 def plot_clearance_ecdf(results: Results) -> Figure:
-    """ECDF of each run's minimum clearance, one panel per metric, a line per J_min."""
+    """ECDF of each run's minimum clearance, one panel per metric, a line per J_min (runs
+    without a finite clearance, such as scenes without obstacles, are left out and counted
+    in the title)."""
     cols = results.columns()
     unit = results.manifest.get("length_unit", "m")
     groups = _by_metric(cols)
     fig, axes = _axes(len(groups))
     clearance = np.asarray(cols["min_clearance"], dtype=float)
+    ok, finite, _ = _plotted(cols)
     for ax, (metric, sel) in zip(axes, groups, strict=True):
         levels = list(dict.fromkeys(cols["j_min"][sel])) if "j_min" in cols else [None]
         for level in levels:
             mask = sel if level is None else sel & (cols["j_min"] == level)
-            v = np.sort(clearance[mask & np.isfinite(clearance)])
+            v = np.sort(clearance[mask & finite])
             if v.size == 0:
                 continue
             label = "all" if level is None else f"J_min = {level:g}"
@@ -181,10 +274,15 @@ def plot_clearance_ecdf(results: Results) -> Figure:
         ax.set_title(_METRIC_NAMES.get(metric, metric or "all runs"))
         ax.set_ylim(0, 1)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="lower right")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8, loc="lower right")
+        else:
+            ax.text(0.5, 0.5, "no run with a finite clearance\n(no obstacle in the scenes?)",
+                    transform=ax.transAxes, ha="center", va="center", fontsize=9)
     axes[0].set_ylabel("fraction of runs")
-    fig.suptitle(f"{results.manifest.get('name')}: clearance kept, "
-                 f"{int(np.sum(cols['status'] == 'completed'))} runs")
+    left = int((ok & ~finite).sum())
+    fig.suptitle(f"{results.manifest.get('name')}: clearance kept, {int(ok.sum())} runs"
+                 + (f" ({left} without a finite clearance left out)" if left else ""))
     return fig
 
 
@@ -218,25 +316,34 @@ def plot_collision_rate(results: Results) -> Figure:
 
 
 def plot_rms_against_clearance(results: Results) -> Figure:
-    """Tracking RMS against min clearance, a colour per metric (log y)."""
+    """Tracking RMS against min clearance, a colour per metric (log y); runs without a
+    finite clearance or a positive finite RMS are left out and counted in the title."""
     cols = results.columns()
     unit = results.manifest.get("length_unit", "m")
     fig, axes = _axes(1, width=6.0, height=4.2)
     ax = axes[0]
     clearance = np.asarray(cols["min_clearance"], dtype=float)
     rms = np.asarray(cols["rms_error"], dtype=float)
+    ok, _, shown = _plotted(cols)
     for metric, sel in _by_metric(cols):
-        ok = sel & np.isfinite(clearance) & np.isfinite(rms)
-        ax.scatter(clearance[ok], rms[ok], s=6, alpha=0.4,
-                   color=_METRIC_COLOURS.get(metric, "k"),
-                   label=_METRIC_NAMES.get(metric, metric or "runs"))
+        if np.any(sel & shown):
+            ax.scatter(clearance[sel & shown], rms[sel & shown], s=6, alpha=0.4,
+                       color=_METRIC_COLOURS.get(metric, "k"),
+                       label=_METRIC_NAMES.get(metric, metric or "runs"))
     ax.axvline(0.0, color="k", lw=0.8, ls=":")
-    ax.set_yscale("log")
+    if np.any(shown):  # matplotlib refuses a log axis with no positive data
+        ax.set_yscale("log")
+        ax.legend(fontsize=8, markerscale=3)
+    else:
+        ax.text(0.5, 0.5, "no run with a finite clearance and tracking RMS\n(no obstacle in "
+                "the scenes?)", transform=ax.transAxes, ha="center", va="center", fontsize=9)
     ax.set_xlabel(f"min clearance over the run ({unit})")
     ax.set_ylabel(f"tracking RMS after 0.2 s ({unit})")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, markerscale=3)
-    ax.set_title(f"{results.manifest.get('name')}: what the clearance costs in tracking")
+    left = int((ok & ~shown).sum())
+    ax.set_title(f"{results.manifest.get('name')}: what the clearance costs in tracking"
+                 + (f"\n({left} of {int(ok.sum())} runs left out: no finite clearance or "
+                    "RMS)" if left else ""))
     return fig
 
 
@@ -246,14 +353,20 @@ FIGURES = {"clearance_ecdf.png": plot_clearance_ecdf,
 
 
 def _table_rows(results: Results) -> list[dict[str, Any]]:
+    cols = results.columns()
     out = []
-    for by, table in level_tables(results).items():
-        for r in table:
-            out.append({"by": by, "level": r.label(), "runs": r.runs, "completed": r.n,
+    for name, by in _groupings(results).items():
+        left_out = _clearance_left_out(cols, by)
+        for r in level_table(cols, by):
+            out.append({"by": name, "level": r.label(), "runs": r.runs, "completed": r.n,
                         "failed": r.failed, "collisions": r.collisions, "rate": r.rate,
                         "rate_low": r.low, "rate_high": r.high,
                         **{f"clearance_q{int(q * 100):02d}": v
                            for q, v in zip((0.05, 0.5, 0.95), r.clearance, strict=True)},
+                        # completed runs without a finite clearance (inf: no obstacle),
+                        # which the quantiles leave out
+                        "clearance_left_out": sum(left_out.get(tuple(v for _, v in r.level),
+                                                               (0, 0))),
                         **{f"rms_q{int(q * 100):02d}": v
                            for q, v in zip((0.05, 0.5, 0.95), r.rms, strict=True)},
                         **{f"wall_q{int(q * 100):02d}": v
@@ -264,7 +377,7 @@ def _table_rows(results: Results) -> list[dict[str, Any]]:
 def write_report(results: Results, folder: str | Path) -> list[Path]:
     """Write ``report.txt``, ``levels.csv`` (the tables) and the figures into ``folder``
     (created if missing; its parent must exist). Returns the files written."""
-    from planner.errors import InputError
+    from planner.errors import InputError, PlannerError
     from planner.plotting import save_figure
 
     folder = Path(folder)
@@ -286,7 +399,21 @@ def write_report(results: Results, folder: str | Path) -> list[Path]:
 
     if rows:
         written.append(atomic_write(folder / "levels.csv", write_csv, "--out"))
+    failed = []
     if results.rows:
         for name, plot in FIGURES.items():
-            written.append(save_figure(plot(results), folder / name))
+            # One figure that cannot be drawn must not cost the others (nor the text); a
+            # PlannerError (a file that cannot be written) is about the folder, not the figure.
+            before = set(plt.get_fignums())
+            try:
+                written.append(save_figure(plot(results), folder / name))
+            except PlannerError:
+                raise
+            except Exception as exc:
+                for number in set(plt.get_fignums()) - before:  # not the caller's figures
+                    plt.close(number)
+                failed.append(f"{name} ({type(exc).__name__}: {exc})")
+    if failed:
+        raise PlannerError(f"report: could not draw {'; '.join(failed)}; wrote "
+                           f"{', '.join(p.name for p in written)} in {str(folder)!r}")
     return written
