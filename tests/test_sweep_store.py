@@ -159,3 +159,14 @@ def test_a_compacted_folder_has_the_same_rows_in_one_file(tmp_path, spec, rows):
     assert [stable(r) for r in a.table.to_pylist()] == [stable(r) for r in b.table.to_pylist()]
     assert a.manifest == b.manifest
     assert ResultStore(tmp_path / "one", spec).done_runs() == set(range(spec.total))
+
+
+def test_a_chunk_file_that_is_not_one_is_named_with_what_to_do(tmp_path, spec, rows):
+    from planner.errors import PlannerError
+
+    store = ResultStore(tmp_path / "out", spec)
+    path = store.write(rows[:2])
+    path.write_bytes(path.read_bytes()[:40])  # cut short, as by a full disk or a copy
+    for read in (store.done_runs, lambda: read_results(tmp_path / "out")):
+        with pytest.raises(PlannerError, match=r"is not a readable chunk .*delete it"):
+            read()

@@ -168,7 +168,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
     start = time.perf_counter()
     for name, value in (("--workers", workers), ("--limit", limit), ("--chunk", chunk)):
         if value is not None and (isinstance(value, bool) or not isinstance(value, int)
-                                  or value < (0 if name == "--limit" else 1)):
+                                  or value < 1):
             raise InputError(f"{name}: expected a whole number >= 1, got {value!r}")
     if workers is not None and scheduler is None and workers > 256:
         raise InputError(f"--workers: {workers} workers on one machine is surely a typo")

@@ -184,10 +184,9 @@ class ResultStore:
 
     def done_runs(self) -> set[int]:
         """Run indices already on disk."""
-        _, pq = require_pyarrow()
         done: set[int] = set()
         for path in sorted(self.folder.glob(_GLOB)):
-            done.update(pq.read_table(path, columns=["run"]).column("run").to_pylist())
+            done.update(_read_chunk(path, columns=["run"]).column("run").to_pylist())
         return done
 
     def write(self, rows: Sequence[Mapping[str, Any]]) -> Path:
@@ -250,6 +249,18 @@ class Results:
         return atomic_write(path, lambda tmp: pcsv.write_csv(table, tmp), "--csv")
 
 
+def _read_chunk(path: Path, **kw):
+    """One chunk file as a table; a file that is not one (cut short by a full disk, edited)
+    is a :class:`PlannerError` naming it and what to do (the store itself never leaves one:
+    it writes each chunk to a temporary name first)."""
+    _, pq = require_pyarrow()
+    try:
+        return pq.read_table(path, **kw)
+    except (OSError, ValueError) as exc:  # pyarrow.ArrowInvalid is a ValueError
+        raise PlannerError(f"results: {str(path)!r} is not a readable chunk ({exc}); delete "
+                           "it and run the sweep again: its runs are run again") from None
+
+
 def read_results(folder: str | Path) -> Results:
     """Read every finished chunk of a results folder.
 
@@ -258,7 +269,7 @@ def read_results(folder: str | Path) -> Results:
         PlannerError: a run appears in two files (it never should: the store names chunks by
             their content and a resumed sweep runs only the missing runs).
     """
-    pa, pq = require_pyarrow()
+    pa, _ = require_pyarrow()
     folder = Path(folder)
     manifest = folder / MANIFEST
     if not manifest.is_file():
@@ -266,7 +277,7 @@ def read_results(folder: str | Path) -> Results:
                          f"{MANIFEST})")
     meta = json.loads(manifest.read_text(encoding="utf-8"))
     schema = _schema(meta["columns"])
-    parts = [pq.read_table(p, schema=schema) for p in sorted(folder.glob(_GLOB))]
+    parts = [_read_chunk(p, schema=schema) for p in sorted(folder.glob(_GLOB))]
     table = pa.concat_tables(parts) if parts else schema.empty_table()
     table = table.sort_by("run")
     runs = table.column("run").to_numpy()
