@@ -217,3 +217,16 @@ def test_a_spatial_scene_run_is_a_row_with_the_mesh_verdict():
     assert row["left_limits"] is False and row["min_joint_margin"] > 0.0
     assert row["saturated"] == 0 and 0.0 < row["max_speed_ratio"] < 1.0
     assert 0.0 < row["min_self_clearance"] < math.inf
+
+
+def test_a_flat_j_min_list_across_the_dimensionless_j_and_a_length_is_refused():
+    flat = _base(grid={"metric": ["describing", "l1"], "j_min": [0.05, 5.0]})
+    with pytest.raises(ProblemFileError, match=r"grid.j_min: a flat list crosses .* per "
+                       r"metric, as a table"):
+        sweep_from_dict(flat)
+    # the lengths share a unit: one list serves both; a table per metric always did
+    assert len(sweep_from_dict(_base(grid={"metric": ["l1", "distance"],
+                                           "j_min": [2.0, 5.0]})).grid) == 4
+    table = _base(grid={"metric": ["describing", "l1"],
+                        "j_min": {"describing": [0.05], "l1": [5.0]}})
+    assert len(sweep_from_dict(table).grid) == 2

@@ -170,3 +170,24 @@ def test_a_chunk_file_that_is_not_one_is_named_with_what_to_do(tmp_path, spec, r
     for read in (store.done_runs, lambda: read_results(tmp_path / "out")):
         with pytest.raises(PlannerError, match=r"is not a readable chunk .*delete it"):
             read()
+
+
+def test_one_sweep_writes_a_folder_at_a_time_and_a_dead_ones_lock_is_taken_over(tmp_path,
+                                                                                spec):
+    import socket
+
+    from planner.sweep.store import LOCK
+
+    store = ResultStore(tmp_path / "out", spec)
+    with store.writing():
+        holder = (tmp_path / "out" / LOCK).read_text()
+        with pytest.raises(InputError, match=r"being written by another sweep \(" + holder):
+            with ResultStore(tmp_path / "out", spec).writing():
+                pass
+        other = load_sweep(write_tiny(tmp_path, seed=99, name="other.toml"))
+        with pytest.raises(InputError, match="another sweep"):  # its manifest is kept
+            ResultStore(tmp_path / "out", other)
+    assert not (tmp_path / "out" / LOCK).exists()  # released
+    (tmp_path / "out" / LOCK).write_text(f"{socket.gethostname()}:999999999")  # killed
+    with store.writing():
+        assert (tmp_path / "out" / LOCK).read_text() != f"{socket.gethostname()}:999999999"

@@ -174,6 +174,14 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, workers: int | None = None,
         raise InputError(f"--workers: {workers} workers on one machine is surely a typo")
     total = spec.total if limit is None else min(limit, spec.total)
     store = ResultStore(out, spec)
+    with store.writing():  # one sweep writes a folder at a time
+        return _sweep(spec, store, total, start, workers, scheduler, chunk, progress, callback)
+
+
+def _sweep(spec: SweepSpec, store: ResultStore, total: int, start: float,
+           workers: int | None, scheduler: str | None, chunk: int | None, progress: bool,
+           callback: Callable[[int, int], None] | None) -> SweepRun:
+    """:func:`run_sweep` once its folder is open and held."""
     draw_scene(spec, 0)  # a sweep whose draws are always invalid fails here, before a cluster
     done = store.done_runs()
     todo = [r for r in range(total) if r not in done]

@@ -344,6 +344,12 @@ def _grid(t: _Table, metric_base: str) -> tuple[tuple[str, ...], list[tuple[tupl
             continue
         levels[name] = list(_levels(t, name, value))
         factors.append(name)
+    mixed = set(levels.get("metric", ()))
+    if per_metric is None and "j_min" in levels and "describing" in mixed and len(mixed) > 1:
+        # J is dimensionless and the distances are lengths: one list cannot mean both
+        raise t.fail("j_min", "a flat list crosses every level with every metric, but the "
+                     "paper's J is dimensionless and l1 / distance are lengths: give the levels "
+                     "per metric, as a table: [grid.j_min] describing = [0.05], l1 = [5.0], ...")
     points: list[tuple[tuple[str, Any], ...]] = []
     plain = [f for f in factors if not (f == "j_min" and per_metric is not None)]
     for combo in itertools.product(*(levels[f] for f in plain)):

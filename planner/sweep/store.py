@@ -12,10 +12,13 @@ and runs only the rest (:meth:`ResultStore.done_runs`).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import os
+import socket
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,6 +34,7 @@ __all__ = ["MANIFEST", "ResultStore", "Results", "chunk_name", "compact", "read_
            "require_pyarrow"]
 
 MANIFEST = "sweep.json"
+LOCK = "sweep.lock"
 _GLOB = "runs-*.parquet"
 
 
@@ -93,6 +97,17 @@ def _changes(old: Mapping[str, Any], spec: SweepSpec) -> str:
         "differ")
 
 
+def _alive(pid: int) -> bool:
+    """A process of this machine with that id exists."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's: alive
+        return True
+    return True
+
+
 def chunk_name(digest: str, runs: Sequence[int]) -> str:
     """A chunk's file name: its first run, its size and a hash of the sweep's digest and its
     runs, so that the same chunk always gets the same name."""
@@ -123,7 +138,8 @@ class ResultStore:
         if manifest.is_file():
             old = json.loads(manifest.read_text(encoding="utf-8"))
             chunks = sorted(self.folder.glob(_GLOB))
-            if not chunks:  # nothing to lose: a first attempt that wrote no row
+            if not chunks and not (self.folder / LOCK).exists():
+                # nothing to lose: a first attempt that wrote no row (and is not running)
                 self._write_manifest()
                 return
             if old.get("digest") != spec.digest:
@@ -145,6 +161,37 @@ class ResultStore:
             raise InputError(f"--out: {str(self.folder)!r} is not empty and has no {MANIFEST}: "
                              "choose an empty or new folder")
         self._write_manifest()
+
+    @contextlib.contextmanager
+    def writing(self) -> Iterator[None]:
+        """Hold the folder for one sweep: a second sweep writing it at the same time (another
+        chunking of the same runs) would put a run in two files. The lock file names who holds
+        it; one left by a process of this machine that is gone is taken over."""
+        lock = self.folder / LOCK
+        me = f"{socket.gethostname()}:{os.getpid()}"
+        for _ in range(2):
+            try:
+                fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+                break
+            except FileExistsError:
+                holder = lock.read_text(encoding="utf-8", errors="replace").strip()
+                host, _, pid = holder.partition(":")
+                if host == socket.gethostname() and pid.isdigit() and not _alive(int(pid)):
+                    lock.unlink(missing_ok=True)  # left by a process that was killed
+                    continue
+                raise InputError(f"--out: {str(self.folder)!r} is being written by another "
+                                 f"sweep ({holder or 'unknown'}, {LOCK}): wait for it to end, "
+                                 f"or delete {str(lock)!r} if that process is gone") from None
+        else:  # pragma: no cover - taken over and lost again at once
+            raise InputError(f"--out: cannot hold {str(self.folder)!r} ({LOCK})")
+        try:
+            os.write(fd, me.encode())
+            os.close(fd)
+            yield
+        finally:
+            with contextlib.suppress(OSError):
+                if lock.read_text(encoding="utf-8").strip() == me:
+                    lock.unlink()
 
     def _extend_manifest(self, old: dict[str, Any]) -> None:
         """A resumed or extended sweep: the manifest keeps who started it (``machine``,
