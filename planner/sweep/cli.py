@@ -126,7 +126,8 @@ def _run(name: str, args: argparse.Namespace) -> int:
     done = run_sweep(spec, args.out, workers=args.workers, scheduler=scheduler,
                      limit=args.limit, chunk=args.chunk,
                      progress=sys.stderr.isatty() and not args.quiet)
-    where = f"{done.workers} workers" if done.workers else "nothing left to run"
+    where = (f"{done.workers} worker{'s' if done.workers != 1 else ''}" if done.workers
+             else "nothing left to run")
     print(f"sweep     {spec.name}: {done.skipped + done.ran} of {done.total} scene-runs in "
           f"{done.folder} ({done.skipped} already there, {done.ran} run now, {done.failed} "
           f"of them failed or diverged)")
