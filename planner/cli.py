@@ -20,6 +20,7 @@ import dataclasses
 import json
 import math
 import os
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -563,6 +564,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as done:  # --help, --version, a bad option: argparse has printed
         return done.code if isinstance(done.code, int) else EXIT_OK if done.code is None \
             else EXIT_INPUT
+    terminated = _terminate_as_interrupt()
     try:
         code = args.func(args)
         sys.stdout.flush()  # here, so that a closed pipe is reported below, not at exit
@@ -589,6 +591,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"planner: unexpected error: {type(exc).__name__}: {exc} (rerun with --debug)",
               file=sys.stderr)
         return EXIT_ERROR
+    finally:
+        if terminated is not None:
+            signal.signal(signal.SIGTERM, terminated)
+
+
+def _terminate_as_interrupt():
+    """SIGTERM (a batch scheduler's time limit, `kill`) handled as Ctrl-C is: a run keeps its
+    partial CSV, a sweep its finished chunks and says how to resume, instead of dying
+    mid-write. Returns the previous handler (None where none can be set: not the main
+    thread)."""
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt("(SIGTERM)")
+
+    try:
+        return signal.signal(signal.SIGTERM, interrupt)
+    except ValueError:  # signal only works in the main thread
+        return None
 
 
 if __name__ == "__main__":  # pragma: no cover

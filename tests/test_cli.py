@@ -349,3 +349,33 @@ def test_a_plot_path_without_a_suffix_is_refused_naming_the_formats(tmp_path, mo
     assert len(err) == 1 and err[0].startswith("planner: error: --plot: ")
     assert "no suffix" in err[0] and "png" in err[0] and "svg" in err[0]
     assert not (tmp_path / "fig4").exists()
+
+
+def test_sigterm_ends_a_run_as_ctrl_c_does_keeping_the_partial_csv(tmp_path):
+    # A batch scheduler's time limit sends SIGTERM: the run stops as on Ctrl-C (exit 130, the
+    # samples so far in the .partial CSV) instead of dying without a word.
+    import os
+    import signal
+    import time
+
+    from planner.problem import resolve
+
+    scene = tmp_path / "long.toml"
+    scene.write_text(resolve("paper-fig4").read_text() + "\n[simulation]\nduration = 600.0\n")
+    csv_path = tmp_path / "run.csv"
+    proc = subprocess.Popen([sys.executable, "-m", "planner.cli", "run", str(scene), "--csv",
+                             str(csv_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        time.sleep(4.0)  # past the set-up: the rollout is running
+        os.kill(proc.pid, signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, (proc.returncode, err)
+    assert "status    INTERRUPTED" in out, out
+    partial = tmp_path / "run.partial.csv"
+    assert partial.is_file() and not csv_path.exists()
+    rows = [line for line in partial.read_text().splitlines() if not line.startswith("#")]
+    assert len(rows) > 2  # a header and samples

@@ -59,7 +59,8 @@ def test_the_command_line_does_not_import_dask_until_a_sweep_runs():
     assert out.stdout.strip() == "[]"
 
 
-def test_ctrl_c_keeps_finished_chunks_and_the_same_command_resumes(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])  # Ctrl-C; a time limit
+def test_ctrl_c_keeps_finished_chunks_and_the_same_command_resumes(tmp_path, sig):
     path = write_tiny(tmp_path, scenes=2, duration=0.05)
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "planner.cli", "sweep", str(path), "--out", str(out),
@@ -70,7 +71,7 @@ def test_ctrl_c_keeps_finished_chunks_and_the_same_command_resumes(tmp_path):
         deadline = time.monotonic() + 60
         while not list(out.glob("runs-*.parquet")) and time.monotonic() < deadline:
             time.sleep(0.05)
-        os.killpg(proc.pid, signal.SIGINT)
+        os.killpg(proc.pid, sig)
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
