@@ -66,11 +66,17 @@ def checked_output(flag: str, value: str | None, example: str) -> Path | None:
     folder = path.parent
     if not folder.is_dir():
         raise InputError(f"{flag}: folder {str(folder)!r} does not exist")
+    probe_writable(flag.lstrip("-"), folder)
+    return path
+
+
+def probe_writable(flag: str, folder: Path) -> None:
+    """InputError naming ``flag`` unless ``folder`` takes a new file (probed with a temporary
+    file, removed at once)."""
     try:
         fd, probe = tempfile.mkstemp(prefix=".planner-probe.", dir=folder)
     except OSError as exc:
-        raise InputError(f"{flag.lstrip('-')}: cannot write in {str(folder)!r}: "
+        raise InputError(f"{flag}: cannot write in {str(folder)!r}: "
                          f"{exc.strerror or exc}") from None
     os.close(fd)
     os.unlink(probe)
-    return path

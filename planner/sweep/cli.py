@@ -8,11 +8,10 @@ This module is imported only when the subcommand runs, so ``planner --help`` sta
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-import tempfile
 from pathlib import Path
 
+from planner._io import probe_writable
 from planner.errors import InputError
 
 EXIT_OK, EXIT_ERROR, EXIT_INTERRUPTED = 0, 1, 130
@@ -54,14 +53,7 @@ def _report_folder(value: str | None) -> Path | None:
         raise InputError(f"--out: {value!r} is a file, not a folder")
     if not folder.parent.is_dir():
         raise InputError(f"--out: folder {str(folder.parent)!r} does not exist")
-    where = folder if folder.is_dir() else folder.parent
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".planner-probe.", dir=where)
-    except OSError as exc:
-        raise InputError(f"--out: cannot write in {str(where)!r}: {exc.strerror or exc}"
-                         ) from None
-    os.close(fd)
-    os.unlink(probe)
+    probe_writable("--out", folder if folder.is_dir() else folder.parent)
     return folder
 
 
