@@ -74,11 +74,6 @@ class SelfPairSelection:
                   for (a, b), v in zip(self.started, self.start_values, strict=True)]
         return lines
 
-    @property
-    def left_out(self) -> tuple[tuple[int, int], ...]:
-        """Every pair the avoidance does not act on (``removed``, then ``started``)."""
-        return self.removed + self.started
-
 
 def avoided_self_pairs(arm, metric: str, j_min: float, scale: float,
                        states: int = SELF_PAIR_STATES) -> SelfPairSelection:
