@@ -674,9 +674,9 @@ def from_dict(data: Mapping[str, Any], *, source: str = "<dict>") -> Problem:
     if isinstance(data, Mapping) and "base" in data and "robot" not in data:
         raise top.fail("base", "this is a sweep file (it names a base problem), not a "
                        "problem: run it with planner sweep")
-    for key in sorted(set(data) - set(TOP_KEYS)) if isinstance(data, Mapping) else ():
-        # first: a misspelt [avoidance] would otherwise read as a missing avoidance.j_min
-        raise top.fail(key, unknown_key(key, set(TOP_KEYS)))
+    unknown = sorted(set(data) - set(TOP_KEYS)) if isinstance(data, Mapping) else []
+    if unknown:  # first: a misspelt [avoidance] would otherwise read as a missing j_min
+        raise top.fail(unknown[0], unknown_key(unknown[0], set(TOP_KEYS)))
     name = top.get("name", required=True)
     if not isinstance(name, str) or not name.strip():
         raise top.fail("name", "expected a non-empty string")
