@@ -837,7 +837,17 @@ class AvoidancePolicy:
     @property
     def self_motion_influence(self) -> float:
         """12 J_min: where the self-motion starts to brake a pair's approach."""
-        return 12.0 * self.j_min
+        return self.REACH * self.j_min
+
+    REACH: ClassVar[float] = 12.0
+
+    @property
+    def reach(self) -> float:
+        """12 J_min, the self-motion's influence: the farthest any task reads a pair (the
+        channels act below J_min, the floor and the posture's release below 2 J_min). A pair
+        whose measure is beyond it adds nothing to the torque, so a spatial arm's pairs known
+        to be that far are not solved (:class:`ClearanceEvaluator`'s ``reach``)."""
+        return self.self_motion_influence
 
     @property
     def contact(self) -> float:
@@ -1534,15 +1544,29 @@ class ClearanceEvaluator:
     ``bodies``: the indices of the bodies paired with every obstacle (default all ``links``);
     ``self_pairs``: body index pairs (a, b) measured against each other, b as the "obstacle"
     (the same LP: J between two vertex sets).
+
+    ``reach`` (the metric's unit; the l1 metric only): a pair whose J is known to be at least
+    ``reach`` is not solved. Known from :func:`axis_bounds`: the LP's dual objective on the
+    axis between the two sets' mean vertices, a lower bound of J (~300 flops against the
+    re-solve's ~1500). Such a pair reads as that bound, not located, with no direction:
+    every task of the law ignores it (:attr:`AvoidancePolicy.reach`), and its LP's basis is
+    left as it was (:func:`planner.describing.solve_padded`'s ``skip``), as the fused step
+    leaves it (:mod:`planner.rigid_lp`), so that the engines keep the same bases. J is
+    therefore exact wherever it is below ``reach``, and a lower bound beyond.
     """
 
     def __init__(self, obstacles: Sequence[tuple[FloatArray, FloatArray]], metric: str,
                  scale: float, links: int, vertices_per_link: int, *,
                  bodies: Sequence[int] | None = None,
-                 self_pairs: Sequence[tuple[int, int]] = ()) -> None:
+                 self_pairs: Sequence[tuple[int, int]] = (),
+                 reach: float | None = None) -> None:
         if metric not in ("describing", "l1", "distance"):
             raise InputError(f"metric: must be describing, l1 or distance, got {metric!r}")
+        if reach is not None and metric != "l1":
+            raise InputError(f"reach: only the l1 metric's J has the bound it needs, got "
+                             f"metric {metric!r}")
         self.metric, self.scale = metric, scale
+        self.reach = None if reach is None else float(reach)
         self.bodies = tuple(range(links)) if bodies is None else tuple(bodies)
         self.self_pairs = tuple((int(a), int(b)) for a, b in self_pairs)
         self.v = vertices_per_link
@@ -1584,6 +1608,12 @@ class ClearanceEvaluator:
                              np.zeros((b, 0)), own)
         links = vertices[list(self.bodies)] / self.scale
         obstacles = self.obstacles_at(t)
+        far = None
+        if self.reach is not None:
+            b, k = links.shape[0], obstacles.shape[0]
+            bound = axis_bounds(np.repeat(links, k, axis=0),
+                                np.tile(obstacles, (b, 1, 1))).reshape(b, k)
+            far = bound >= self.reach
         if self.metric == "distance":
             from planner.distance import distance_matrix
 
@@ -1593,10 +1623,13 @@ class ClearanceEvaluator:
             gradient = m.link_points - m.obstacle_points
         else:
             m = solve_padded(links, obstacles, self.sizes, form=self.form,
-                             workspace=self.workspace)
+                             workspace=self.workspace,
+                             skip=None if far is None else far.reshape(-1))
             located, gradient = m.located, m.gradient
-        return self._clearance(m.values, m.link_points, m.obstacle_points, located, gradient,
-                               own)
+        parts = (m.values, m.link_points, m.obstacle_points, located, gradient)
+        if far is not None and far.any():
+            parts = _beyond_reach(far, bound, *parts)
+        return self._clearance(*parts, own)
 
     def _clearance(self, values, link, other, located, gradient, own=None) -> Clearance:
         norm = np.linalg.norm(gradient, axis=-1, keepdims=True)
@@ -1621,11 +1654,42 @@ class ClearanceEvaluator:
             located = np.ones(values.shape, dtype=bool)
             gradient = link - other
         else:
+            far = None
+            if self.reach is not None:
+                a, b = np.array(self.self_pairs).T
+                bound = axis_bounds(bodies[a], bodies[b])[:, None]
+                far = bound >= self.reach
             m = solve_padded(bodies, bodies, self.own_sizes, form=self.form,
-                             workspace=self.self_workspace, pairs=self.self_pairs)
+                             workspace=self.self_workspace, pairs=self.self_pairs,
+                             skip=None if far is None else far.reshape(-1))
             values, link, other, located, gradient = (m.values, m.link_points,
                                                       m.obstacle_points, m.located, m.gradient)
+            if far is not None and far.any():
+                values, link, other, located, gradient = _beyond_reach(
+                    far, bound, values, link, other, located, gradient)
         return self._clearance(values, link, other, located, gradient)
+
+
+def axis_bounds(links: FloatArray, others: FloatArray) -> FloatArray:
+    """(P,) lower bounds of the l1 J of pairs of vertex sets ``links`` (P, s, p) and
+    ``others`` (P, k, p), one unit: the LP's dual objective at the feasible w = u / |u|_inf,
+    u from the link set's mean vertex to the other's, min_k f_k . w - max_s h_s . w
+    (weak duality: the dual maximises it over |w|_inf <= 1). -inf where the means coincide.
+    The mean is an affine function of the vertices, so every engine finds the same axis."""
+    u = others.mean(axis=1) - links.mean(axis=1)
+    size = np.abs(u).max(axis=-1, keepdims=True)
+    w = np.divide(u, size, out=np.zeros_like(u), where=size > 0)
+    hi = np.einsum("psx,px->ps", links, w).max(axis=-1)
+    lo = np.einsum("pkx,px->pk", others, w).min(axis=-1)
+    return np.where(size[:, 0] > 0, lo - hi, -np.inf)
+
+
+def _beyond_reach(far, bound, values, link, other, located, gradient):
+    """The pairs ``far`` read as their bound, not located, with no direction."""
+    values = np.where(far, bound, values)
+    located = located & ~far
+    link, other, gradient = (np.where(far[..., None], 0.0, a) for a in (link, other, gradient))
+    return values, link, other, located, gradient
 
 
 class ConfigurationController:
@@ -1702,12 +1766,15 @@ class ConfigurationController:
         self.dim = getattr(arm, "dim", 2)
         self.scale = scale
         self.task_space = task_space or TaskSpace()
-        self.clearance = (ClearanceEvaluator(obstacles, metric, scale, len(self.body_joints),
-                                             arm.vertices_per_link, bodies=self.paired,
-                                             self_pairs=self.self_pairs)
-                          if obstacles or self.self_pairs else None)
         self.policy = AvoidancePolicy(law, j_min, margin, gains.regularisation,
                                       gains.floor_time)
+        # A spatial arm's pairs beyond every task's reach are not solved (the planar arm's
+        # few pairs are all solved, as the paper's figures were).
+        reach = self.policy.reach if metric == "l1" and self.dim == 3 else None
+        self.clearance = (ClearanceEvaluator(
+            obstacles, metric, scale, len(self.body_joints), arm.vertices_per_link,
+            bodies=self.paired, self_pairs=self.self_pairs, reach=reach)
+            if obstacles or self.self_pairs else None)
         centroids = [np.mean(np.asarray(v, float), axis=0) * scale for v, _ in obstacles]
         speeds = [np.asarray(u, float) * scale for _, u in obstacles]
         self.specs = law_pairs(arm, self.paired, obstacles, self.self_pairs, scale) \

@@ -959,7 +959,7 @@ def solve_padded(
     hp: NDArray[np.float64], fp: NDArray[np.float64],
     sizes: tuple[tuple[int, ...], tuple[int, ...]], *, form: str = "paper",
     backend: str = DEFAULT_BACKEND, workspace: DescribingWorkspace | None = None,
-    pairs: tuple[tuple[int, int], ...] | None = None,
+    pairs: tuple[tuple[int, int], ...] | None = None, skip: NDArray[np.bool_] | None = None,
 ) -> DescribingMatrix:
     """The all-pairs solve behind :func:`describing_matrix`, for data already checked.
 
@@ -972,24 +972,35 @@ def solve_padded(
     ``pairs``: only these (link, obstacle) index pairs instead of all n x K (a spatial arm's
     self pairs: the bodies as both the "links" and the "obstacles"); the result's arrays are
     then (P, 1, ...), row q the pair ``pairs[q]``.
+
+    ``skip``: (P,) pairs not to solve (pair-major, as the result's rows), beyond every task's
+    reach (:attr:`planner.control.ClearanceEvaluator.reach`): with a daqp ``workspace`` their
+    bases are neither checked nor renewed, so that every engine keeps the same bases; their
+    rows of the result are not answers (the caller replaces them). Without a workspace, or
+    with another back-end, every pair is solved.
     """
+    skip = None if skip is None or not np.any(skip) else np.asarray(skip, dtype=bool)
     if backend == "daqp" and workspace is not None:
         batch = _batch(hp.shape[0], fp.shape[0], hp.shape[1], fp.shape[1], hp.shape[2], form,
                        sizes, pairs, compiled=workspace.compiled)
-        fast = batch.warm(hp, fp, workspace)
+        fast = batch.warm(hp, fp, workspace, skip)
         if fast is not None:
             return fast
-    return _solve_general(hp, fp, sizes, form, backend, workspace, pairs)
+    else:
+        skip = None
+    return _solve_general(hp, fp, sizes, form, backend, workspace, pairs, skip=skip)
 
 
 def _solve_general(hp, fp, sizes, form, backend, workspace, pairs=None,
-                   cold_tried: bool = False) -> DescribingMatrix:
+                   cold_tried: bool = False, skip=None) -> DescribingMatrix:
     """:func:`solve_padded` past the warm fast path: each pair's LP by its back-end
-    (``cold_tried``: the cold native path was tried already, where it applies)."""
+    (``cold_tried``: the cold native path was tried already, where it applies; ``skip``:
+    pairs left alone, see :func:`solve_padded`)."""
     n, s, p = hp.shape
     nk, k, _ = fp.shape
     batch = _batch(n, nk, s, k, p, form, sizes, pairs)
     plist = batch.plist
+    keep = np.ones(batch.pairs, dtype=bool) if skip is None else ~skip
     native = (not cold_tried and backend == "daqp" and workspace is None and pairs is None
               and _native_applies(s, k, p, False))
     if native:
@@ -998,11 +1009,11 @@ def _solve_general(hp, fp, sizes, form, backend, workspace, pairs=None,
             return fast
     batch.set_points(hp, fp)
     if backend == "daqp":  # Python's daqp.solve pair by pair (warm started with a workspace)
-        batch.solve_daqp(workspace)
+        batch.solve_daqp(workspace, skip)
     else:
         batch.solve_each(backend, hp, fp)
     score = batch.certify()
-    bad = ~(np.isfinite(score) & (score <= 1.0)) | ~np.isfinite(batch.values)
+    bad = (~(np.isfinite(score) & (score <= 1.0)) | ~np.isfinite(batch.values)) & keep
     if bad.any():
         # The dual back-ends' weights carry their regularisation (see _REG): re-solve eq. 17-18
         # exactly on their support. Right answers then pass; wrong ones still fail.
@@ -1010,7 +1021,7 @@ def _solve_general(hp, fp, sizes, form, backend, workspace, pairs=None,
             i, j = plist[int(pair)]
             batch.polish(int(pair), hp[i], fp[j])
         score = batch.certify()
-        bad = ~(np.isfinite(score) & (score <= 1.0)) | ~np.isfinite(batch.values)
+        bad = (~(np.isfinite(score) & (score <= 1.0)) | ~np.isfinite(batch.values)) & keep
     if bad.any() and backend in _DUAL_BACKENDS:
         # Where the regularised dual's optimum is not the LP's (|z'| large: a pair separated
         # by a plane through the origin by a thin margin, J near its jump to 2), solve the
@@ -1021,9 +1032,9 @@ def _solve_general(hp, fp, sizes, form, backend, workspace, pairs=None,
                                                   form, (i, j)), sizes[0][i], sizes[1][j])
             batch.exact[pair] = True  # the simplex's vertex
         score = batch.certify()
-        bad = ~(np.isfinite(score) & (score <= 1.0)) | ~np.isfinite(batch.values)
+        bad = (~(np.isfinite(score) & (score <= 1.0)) | ~np.isfinite(batch.values)) & keep
     if backend == "daqp" and not bad.any():
-        _make_exact(batch, hp, fp, sizes, form)
+        _make_exact(batch, hp, fp, sizes, form, keep)
     if bad.any():
         pair = int(np.flatnonzero(bad)[0])
         status = batch.failed.get(pair, "answer fails the optimality check (primal residual or "
@@ -1041,7 +1052,7 @@ def _trivial_best(hp, fp, sizes) -> NDArray[np.float64]:
     return np.minimum(2.0, np.minimum(link[:, None], obstacle[None, :]))
 
 
-def _make_exact(batch: _Batch, hp, fp, sizes, form: str) -> None:
+def _make_exact(batch: _Batch, hp, fp, sizes, form: str, keep=None) -> None:
     """Every certified daqp answer of ``batch`` made an exact LP vertex, or re-solved exactly.
 
     The certificate accepts an answer within 1e-7 of the optimum; daqp's regularised answer
@@ -1062,7 +1073,7 @@ def _make_exact(batch: _Batch, hp, fp, sizes, form: str) -> None:
         hit = ~exact & (values >= best - _GAP_TOL)
         values[hit] = best[hit]
         exact |= hit
-    todo = np.flatnonzero(~exact)
+    todo = np.flatnonzero(~exact if keep is None else ~exact & keep)
     if todo.size == 0:
         return
     saved = [inp[todo].copy() for inp in batch.inputs]
@@ -1134,7 +1145,8 @@ class _Batch:
         self.failed: dict[int, str] = {}  # pair -> the dual back-end's failure status
         self.exact = np.zeros(self.pairs, dtype=bool)  # an exact vertex, verified optimal
 
-    def solve_daqp(self, workspace) -> None:
+    def solve_daqp(self, workspace, skip=None) -> None:
+        """Every pair by daqp; with a workspace, those whose basis went stale, but ``skip``."""
         todo: Any = range(self.pairs)
         m, nz = self.m, self.p + 2
         if workspace is not None:
@@ -1145,7 +1157,8 @@ class _Batch:
             self.z[:] = z.reshape(self.pairs, nz)
             self.lam[:] = lam.reshape(self.pairs, nz + m)
             self.unpack.args[4][...] = scale
-            todo = np.flatnonzero(np.ravel(ok) < 0.5)
+            stale = np.ravel(ok) < 0.5
+            todo = np.flatnonzero(stale if skip is None else stale & ~skip)
             workspace.stats["vertex"] += self.pairs - len(todo)
         if len(todo):
             a, bu, bl, scale = self.data()
@@ -1256,9 +1269,11 @@ class _Batch:
             a[..., o[4] : o[5]], a[..., o[5] : o[6]], a[..., o[3]] > 0.5, a[..., o[6] : o[7]],
             self.sizes, self.form, backend)
 
-    def warm(self, hp, fp, workspace: DescribingWorkspace) -> DescribingMatrix | None:
+    def warm(self, hp, fp, workspace: DescribingWorkspace, skip=None
+             ) -> DescribingMatrix | None:
         """All pairs from their last bases in one call, or None where any basis is stale
-        or an answer fails its certificate (the caller then takes the general path)."""
+        or an answer fails its certificate (the caller then takes the general path); pairs
+        ``skip`` are not judged (:func:`solve_padded`)."""
         if workspace._key != self.key or workspace.basis is None:
             return None
         if self._warm is None:
@@ -1269,6 +1284,7 @@ class _Batch:
         args[0][:] = hp.reshape(-1, self.p)
         args[1][:] = fp.reshape(-1, self.p)
         args[2].reshape(-1)[:] = workspace.basis.reshape(-1)
+        args[3][...] = 0.0 if skip is None else skip
         accepted, packed = self._warm()
         if self._warm.failed or not accepted[()] > 0.5:
             return None
@@ -1610,8 +1626,9 @@ def _vertex_function(n, nk, s, k, p, form, sizes, pairs=None) -> ca.Function:
 
 @functools.lru_cache(maxsize=32)
 def _warm_function(n, nk, s, k, p, form, sizes, pairs=None) -> ca.Function:
-    """``(h, f, basis) -> (ok, values, score, <finish outputs but score>)``: the basis
-    re-solve, unpacking and certificate of every pair in one Function (the warm fast path)."""
+    """``(h, f, basis, skip) -> (accepted, packed values and finish outputs but score)``: the
+    basis re-solve, unpacking and certificate of every pair in one Function (the warm fast
+    path); a pair with ``skip`` 1 is not judged (its rows are not answers)."""
     _, unpack, finish = _batch_functions(n, nk, s, k, p, form, sizes, trivial=False,
                                          pairs=pairs)
     vertex = _vertex_function(n, nk, s, k, p, form, sizes, pairs)
@@ -1625,13 +1642,16 @@ def _warm_function(n, nk, s, k, p, form, sizes, pairs=None) -> ca.Function:
     # Counted, not max-reduced: CasADi's mmax skips NaN. Non-finite points fail here, so the
     # caller may try this before validating them.
     pairs = len(plist)
+    skip = ca.SX.sym("skip", pairs)
+    judged = skip < 0.5
     accepted = ca.logic_and(
-        ca.logic_and(ca.sum1(ok > 0.5) == pairs, ca.sum1(certified[0] <= 1.0) == pairs),
-        all_finite(ht, ft, unpacked[0]))
+        ca.logic_and(ca.sum1(ca.logic_or(ok > 0.5, skip > 0.5)) == pairs,
+                     ca.sum1(ca.logic_or(certified[0] <= 1.0, skip > 0.5)) == pairs),
+        all_finite(ht, ft, ca.if_else(judged, unpacked[0], 0.0)))
     # The result's arrays packed into one output, so that one copy serves them all.
     packed = ca.vertcat(*(ca.vec(e) for e in (unpacked[0], *certified[1:])))
-    return ca.Function("describing_warm", [ht, ft, basis], [accepted, packed],
-                       ["h", "f", "basis"], ["accepted", "packed"], {"cse": True})
+    return ca.Function("describing_warm", [ht, ft, basis, skip], [accepted, packed],
+                       ["h", "f", "basis", "skip"], ["accepted", "packed"], {"cse": True})
 
 
 # CasADi's daqp plugin (the daqp built into the casadi wheel) solves every pair's dual inside

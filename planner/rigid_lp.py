@@ -300,16 +300,52 @@ def rigid_vertex_function(batch: RigidBatch, frames: ca.Function, n: int) -> ca.
                        ["ok", "values", "link", "other", "gradient", "located"])
 
 
+@functools.lru_cache(maxsize=32)
+def beyond_reach_function(s: int, k: int, p: int) -> ca.Function:
+    """:func:`pair_function`'s stand-in for a pair beyond reach (same inputs): accepted
+    (ok 1), not located, no points, no direction; the caller reads its value as the bound."""
+    ins = [ca.SX.sym(nm, *shape) for nm, shape in (
+        ("R_a", (p, p)), ("o_a", (p, 1)), ("R_b", (p, p)), ("o_b", (p, 1)),
+        ("local_a", (s, p)), ("local_b", (k, p)), ("slots", (3 * p + 6, p + 2)),
+        ("centre", (p, 1)), ("sigma", (1, 1)))]
+    zero = ca.DM.zeros(p, 1)
+    return ca.Function("rigid_pair_beyond_reach", ins,
+                       [ca.DM(1.0), ca.DM(0.0), zero, zero, zero, ca.DM(0.0)],
+                       [nm for nm in ("R_a", "o_a", "R_b", "o_b", "local_a", "local_b", "slots",
+                                      "centre", "sigma")],
+                       ["ok", "value", "link", "other", "gradient", "located"])
+
+
+def _axis_bound(r_a, o_a, local_a, r_b, o_b, local_b):
+    """:func:`planner.control.axis_bounds` of one pair of rigid sets (metres): the dual
+    objective at w = u / |u|_inf, u between the sets' mean vertices in the world."""
+    s, k = local_a.shape[0], local_b.shape[0]
+    c_a = r_a @ (ca.sum1(local_a).T / s) + o_a
+    c_b = r_b @ (ca.sum1(local_b).T / k) + o_b
+    u = c_b - c_a
+    w = u / ca.mmax(ca.fabs(u))
+    hi = ca.mmax(local_a @ (r_a.T @ w)) + ca.dot(o_a, w)
+    lo = ca.mmin(local_b @ (r_b.T @ w)) + ca.dot(o_b, w)
+    return lo - hi
+
+
 def _rigid_outputs(batch: RigidBatch, f, t, code, conditioning: bool = False,
-                   obstacles=None, conditioned=None) -> list:
+                   obstacles=None, conditioned=None, reach=None) -> list:
     """The batch's outputs from the joint frames ``f`` (3, 4n), time t and the slots (any
     CasADi type: MX inside the fused step); with ``conditioning``, also its centre and
     sigma (what :class:`PairResolver` needs). ``obstacles``: (vertices (p, K k), velocities
     (p, K)) in the problem's unit as expressions (the scene's inputs) instead of the batch's
     numbers (an obstacle batch only). ``conditioned``: the batch's (centre, sigma), computed
-    by the caller (:func:`conditionings_function`), instead of its own."""
+    by the caller (:func:`conditionings_function`), instead of its own. ``reach`` (problem
+    units, an expression): a pair whose J is known to be at least that
+    (:func:`planner.control.axis_bounds`) is not re-solved (a conditional in the generated
+    code) and reads as that bound, not located, as
+    :class:`planner.control.ClearanceEvaluator` reads it."""
     p, nz = batch.p, batch.p + 2
     fn = pair_function(batch.s, batch.k, p, batch.form, batch.scale)
+    if reach is not None:
+        switch = ca.Function.conditional("rigid_pair_in_reach", [fn],
+                                         beyond_reach_function(batch.s, batch.k, p))
     if conditioned is not None:
         centre, sigma = conditioned
     elif obstacles is None:
@@ -317,6 +353,11 @@ def _rigid_outputs(batch: RigidBatch, f, t, code, conditioning: bool = False,
     else:
         centre, sigma = conditioning_function(batch, f.shape[1] // 4, True)(f, t, *obstacles)
     eye = ca.DM.eye(p)
+    if reach is not None:
+        n = f.shape[1] // 4
+        gaps = (bounds_function(batch, n)(f, t) if obstacles is None or batch.same
+                else bounds_function(batch, n, True)(f, t, *obstacles))
+        far = gaps >= reach
 
     def pose(joint):
         if joint < 0:
@@ -338,14 +379,55 @@ def _rigid_outputs(batch: RigidBatch, f, t, code, conditioning: bool = False,
         else:
             r_b, o_b = pose(other[1])
             local_b = other[2]
-        out = fn(r_a, o_a, r_b, o_b, ca.DM(local_a), local_b if obstacles is not None and
-                 other[0] == "obstacle" else ca.DM(local_b),
-                 code[:, qi * nz : (qi + 1) * nz], centre, sigma)
+        args = (r_a, o_a, r_b, o_b, ca.DM(local_a), local_b if obstacles is not None and
+                other[0] == "obstacle" else ca.DM(local_b),
+                code[:, qi * nz : (qi + 1) * nz], centre, sigma)
+        out = fn(*args) if reach is None else switch(far[qi], *args)
         for acc, o in zip(res, out, strict=True):
             acc.append(o)
     outs = [ca.vertcat(*res[0]), ca.vertcat(*res[1]), ca.horzcat(*res[2]),
             ca.horzcat(*res[3]), ca.horzcat(*res[4]), ca.vertcat(*res[5])]
+    if reach is not None:
+        outs[1] = ca.if_else(far, gaps, outs[1])
     return [*outs, centre, sigma] if conditioning else outs
+
+
+def bounds_function(batch: RigidBatch, n: int, obstacle_inputs: bool = False) -> ca.Function:
+    """``(frames, t[, obstacle vertices, velocities]) -> bounds`` (P,): every pair's
+    :func:`planner.control.axis_bounds` in the problem's unit, one SX Function (the inputs
+    as :func:`conditionings_function` takes them)."""
+    p = batch.p
+    frames, t = ca.SX.sym("frames", 3, 4 * n), ca.SX.sym("t")
+    count, kk = len(batch.others), batch.k
+    base = ca.SX.sym("obstacle_vertices", p, count * kk) if obstacle_inputs else None
+    vel = ca.SX.sym("obstacle_velocities", p, count) if obstacle_inputs else None
+    eye = ca.DM.eye(p)
+
+    def pose(joint):
+        if joint < 0:
+            return eye, ca.DM.zeros(p, 1)
+        return frames[:, 4 * joint : 4 * joint + 3], frames[:, 4 * joint + 3]
+
+    gaps = []
+    for i, j in batch.pairs:
+        joint_a, local_a = batch.links[i]
+        r_a, o_a = pose(joint_a)
+        other = batch.others[j]
+        if other[0] == "obstacle" and base is not None:
+            r_b, o_b = eye, t * vel[:, j] * batch.scale
+            local_b = base[:, j * kk : (j + 1) * kk].T * batch.scale
+        elif other[0] == "obstacle":
+            r_b, o_b = eye, t * ca.DM(other[2]) * batch.scale
+            local_b = ca.DM(other[1] * batch.scale)
+        else:
+            r_b, o_b = pose(other[1])
+            local_b = ca.DM(other[2])
+        gaps.append(_axis_bound(r_a, o_a, ca.DM(local_a), r_b, o_b, local_b) / batch.scale)
+    ins, names = [frames, t], ["frames", "t"]
+    if base is not None:
+        ins, names = [*ins, base, vel], [*names, "obstacle_vertices", "obstacle_velocities"]
+    return ca.Function("rigid_bounds", ins, [ca.vertcat(*gaps)], names, ["bounds"],
+                       {"cse": True})
 
 
 class PairResolver:

@@ -134,6 +134,16 @@ def _scene_vector(controller: ConfigurationController) -> np.ndarray:
     return np.concatenate([controller.scene, clr.base.reshape(-1), clr.velocity.reshape(-1)])
 
 
+def _scene_offset(controller: ConfigurationController, name: str) -> int:
+    """Where the law's scene number ``name`` (a scalar) sits in the scene vector."""
+    offset = 0
+    for entry, shape in controller.scene_layout:
+        if entry == name:
+            return offset
+        offset += int(np.prod(shape))
+    raise PlannerError(f"the law has no scene number {name!r}")
+
+
 def rigid_mode(arm) -> bool:
     """The fused step re-solves a spatial arm's LPs on rigid vertex sets (planner.rigid_lp)."""
     return arm.dim == 3 and hasattr(arm, "joint_frames")
@@ -431,9 +441,15 @@ class FusedStep:
         # The batches' conditionings in one Function: they put the same bodies in the world.
         cond = conditionings_function(self.batches, n, obstacles is not None)
         conditioned = cond(frames, t, *(obstacles or ()))
+        # Pairs beyond every task's reach are not re-solved (ClearanceEvaluator's reach):
+        # a multiple of J_min, which is a scene number (one library serves every J_min).
+        reach = None
+        if clr.reach is not None:
+            reach = (clr.reach / controller.policy.j_min) \
+                * scene[_scene_offset(controller, "j_min")]
         parts = [_rigid_outputs(b, frames, t, c, conditioning=True,
                                 obstacles=obstacles if g.kind == "obstacles" else None,
-                                conditioned=conditioned[2 * i : 2 * i + 2])
+                                conditioned=conditioned[2 * i : 2 * i + 2], reach=reach)
                  for i, (g, b, c) in enumerate(zip(self.groups, self.batches, codes,
                                                    strict=True))]
         lp_outs = [ca.vertcat(*[o[0] for o in parts]), ca.vertcat(*[o[1] for o in parts]),
@@ -476,8 +492,11 @@ class FusedStep:
                            names, [*out_names, "accepted"])
         functions = [rigid_lp, rigid_law]
         if not compiled:
-            # cse: the batches' conditionings transform the same bodies' vertices
-            functions = [f.expand(f.name(), {"cse": True}) for f in functions]
+            # cse: the batches' conditionings transform the same bodies' vertices. With a
+            # reach, rigid_lp stays MX: SX would evaluate both sides of each pair's
+            # conditional (measured on the Panda x 3 boxes: 181 us expanded, 132 us MX).
+            functions = [f if f is rigid_lp and reach is not None
+                         else f.expand(f.name(), {"cse": True}) for f in functions]
         if block:
             acc = warm.mapaccum("horizon_samples", block, [0, 3], [0, 1])
             ins = [ca.MX.sym(nm, *warm.size_in(i)) for i, nm in enumerate(warm.name_in())]

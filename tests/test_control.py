@@ -19,11 +19,12 @@ from planner.control import (
     LinePath,
     TaskTerm,
     adaptive_update,
+    axis_bounds,
     control_law,
     planar_point_jacobian,
     smoothstep_weight,
 )
-from planner.describing import describing_matrix
+from planner.describing import describing_function, describing_matrix
 from planner.errors import InputError
 from planner.problem import ControlSpec
 from planner.robots import PlanarArm
@@ -571,3 +572,28 @@ def test_speed_limits_that_are_not_positive_or_of_the_wrong_shape_are_refused_by
     for bad in (np.ones(3), np.array([1.0, -1.0, 1.0, 1.0]), np.array([1.0, np.nan, 1, 1])):
         with pytest.raises(InputError, match="speed_limits"):
             ConfigurationController(ARM, path, GAINS, speed_limits=bad)
+
+
+def test_the_axis_bound_never_exceeds_the_l1_describing_function():
+    # Against another LP solver (HiGHS through qpsolvers), on random hulls at every distance
+    # from overlapping to far apart: the bound is the dual's objective at a feasible w.
+    rng = np.random.default_rng(7)
+    links = rng.normal(size=(60, 12, 3)) * rng.uniform(0.05, 0.3, size=(60, 1, 3))
+    others = rng.normal(size=(60, 8, 3)) * 0.1 + rng.normal(size=(60, 1, 3)) * rng.uniform(
+        0.0, 1.5, size=(60, 1, 1))
+    bounds = axis_bounds(links, others)
+    exact = np.array([describing_function(h, f, form="l1", backend="qpsolvers:highs").value
+                      for h, f in zip(links, others, strict=True)])
+    assert np.all(bounds <= exact + 1e-9)
+    assert np.mean(bounds > 0.5 * exact) > 0.5  # and it is not a trivial bound
+
+
+def test_the_axis_bound_is_the_l1_describing_function_where_the_axis_is_the_best_one():
+    box = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    for gap in (0.25, 3.0):
+        other = box + [1.0 + gap, 0.0, 0.0]
+        bound = axis_bounds(box[None], other[None])[0]
+        assert bound == pytest.approx(gap, abs=1e-12)
+        assert describing_function(box, other, form="l1").value == pytest.approx(gap, abs=1e-9)
+    # Coinciding means give no axis: no bound.
+    assert axis_bounds(box[None], box[None])[0] == -np.inf

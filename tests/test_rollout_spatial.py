@@ -106,6 +106,56 @@ def test_the_fused_engine_gives_the_plain_trajectory_on_the_panda():
     assert np.array_equal(fused.active, plain.active)
 
 
+def test_pairs_beyond_the_laws_reach_are_not_solved_and_change_no_torque(monkeypatch):
+    # The reach (12 J_min) skips about 60 % of the pillar scene's pair-samples; with it
+    # switched off every pair is solved every sample, and the torques are the same to the
+    # last bit, channels active.
+    from planner.control import AvoidancePolicy
+
+    p = _short("panda-pillar", 2.9)
+    reached = rollout(p, engine="plain")
+    monkeypatch.setattr(AvoidancePolicy, "reach", property(lambda self: np.inf))
+    every = rollout(p, engine="plain")
+    assert reached.ok and every.ok and np.max(every.active) > 0
+    assert np.array_equal(reached.q, every.q) and np.array_equal(reached.tau, every.tau)
+    reach = 12 * p.avoidance.j_min
+    near = every.J < reach
+    assert near.any()
+    np.testing.assert_array_equal(reached.J[near], every.J[near])  # exact below the reach
+    assert np.all(reached.J[~near] <= every.J[~near] + 1e-12)  # a lower bound beyond it
+
+
+def test_a_pair_beyond_reach_reads_as_its_bound_in_every_engine():
+    from planner.control import axis_bounds
+    from planner.rollout import build_arm, build_controller
+    from planner.step import FusedController
+
+    p = load("panda-crossing")
+    arm = build_arm(p)
+    ctl = build_controller(p, arm)
+    clr = ctl.clearance
+    assert clr.reach == pytest.approx(12 * p.avoidance.j_min)
+    fused = FusedController(arm, build_controller(p, arm))
+    q, qd = np.asarray(p.robot.q0, float), np.zeros(arm.n)
+    for k in range(3):  # the first sample makes the bases, the next re-solve on them
+        fused.step(k * 1e-3, q, qd, 1e-3)
+    assert fused._step.accepted
+    vertices = ctl.kinematics(q, qd).vertices / clr.scale
+    values, _, _, located, _, _ = clr(vertices * clr.scale, 2e-3).flat()
+    links, obstacles = vertices[list(clr.bodies)], clr.obstacles_at(2e-3)
+    a, b = np.array(clr.self_pairs).T
+    bounds = np.concatenate([axis_bounds(np.repeat(links, len(obstacles), axis=0),
+                                         np.tile(obstacles, (len(links), 1, 1))),
+                             axis_bounds(vertices[a], vertices[b])])
+    far = bounds >= clr.reach
+    assert 10 < far.sum() < len(values)  # many pairs are far at the start, not all
+    assert not located[far].any() and np.array_equal(values[far], bounds[far])
+    assert np.all(values[~far] >= bounds[~far] - 1e-12)
+    lp = fused._step._lp.results
+    np.testing.assert_allclose(lp[1], values, rtol=1e-12, atol=1e-12)
+    assert np.array_equal(lp[5] > 0.5, located)
+
+
 @pytest.mark.skipif(not HAVE_CC, reason="no C compiler")
 def test_the_horizon_engine_gives_the_fused_trajectory_on_the_panda():
     # The crossing box's 10 body pairs only (no self pairs: the same code, a third of the C
