@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import os
 import platform
+import re
 import shutil
 import subprocess
 import sys
@@ -118,8 +119,8 @@ def compile_functions(functions: list[ca.Function], key: str | None = None, *,
         for f in functions:
             gen.add(f)
         source = Path(gen.generate(tmp + os.sep))
-        if patch is not None:
-            source.write_text(patch(source.read_text()))
+        text = inline_helpers(source.read_text())
+        source.write_text(patch(text) if patch is not None else text)
         name = key or hashlib.sha256(source.read_bytes()).hexdigest()[:16]
         lib = cache_dir() / f"step_{name}.so"
         if not lib.exists():
@@ -132,6 +133,27 @@ def compile_functions(functions: list[ca.Function], key: str | None = None, *,
             os.replace(part, lib)
             _evict(lib.parent, keep=lib)
     return [ca.external(f.name(), str(lib)) for f in functions]
+
+
+# CasADi defines its scalar helpers (casadi_fmax, casadi_sq, ...) with external linkage, and
+# casadi_fmax / casadi_fmin call C99's fmax / fmin in libm: at -O1 every max of the generated
+# code was two calls (14% of the Panda's compiled control step's instructions, callgrind).
+_HELPER = re.compile(r"^casadi_real (casadi_\w+)\(", re.MULTILINE)
+_C99_MINMAX = re.compile(
+    r"(casadi_real casadi_f(max|min)\(casadi_real x, casadi_real y\) \{)\n"
+    r"/\* Pre-c99 compatibility \*/\n#if __STDC_VERSION__ < 199901L\n.*?\n#else\n"
+    r"  return f(?:max|min)\(x, y\);\n#endif\n\}", re.DOTALL)
+
+
+def inline_helpers(source: str) -> str:
+    """The generated C with its scalar helpers ``static inline``, and fmax / fmin written
+    out with C99's meaning (the other argument where one is NaN; equal arguments give y,
+    which C99 leaves open for signed zeros), so that the compiler inlines them."""
+    def minmax(m: re.Match) -> str:
+        op = ">" if m.group(2) == "max" else "<"
+        return f"{m.group(1)}\n  return (x {op} y || y != y) ? x : y;\n}}"
+
+    return _HELPER.sub(r"static inline casadi_real \1(", _C99_MINMAX.sub(minmax, source))
 
 
 _CACHE_FILES = 64  # libraries kept: one per problem and source version, 0.1-0.3 MB each

@@ -492,11 +492,12 @@ class FusedStep:
                            names, [*out_names, "accepted"])
         functions = [rigid_lp, rigid_law]
         if not compiled:
-            # cse: the batches' conditionings transform the same bodies' vertices. With a
-            # reach, rigid_lp stays MX: SX would evaluate both sides of each pair's
-            # conditional (measured on the Panda x 3 boxes: 181 us expanded, 132 us MX).
-            functions = [f if f is rigid_lp and reach is not None
-                         else f.expand(f.name(), {"cse": True}) for f in functions]
+            # cse: the batches' conditionings transform the same bodies' vertices. Expanded,
+            # a reach's conditionals evaluate both sides (SX has no branches): the same
+            # instructions a sample as without the reach (2.34M against 2.32M, callgrind on
+            # the bench's states), where MX kept them (2.17M) but ran 30-60% slower with the
+            # caches emptied between samples, as a robot's other work empties them.
+            functions = [f.expand(f.name(), {"cse": True}) for f in functions]
         if block:
             acc = warm.mapaccum("horizon_samples", block, [0, 3], [0, 1])
             ins = [ca.MX.sym(nm, *warm.size_in(i)) for i, nm in enumerate(warm.name_in())]

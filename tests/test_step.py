@@ -436,3 +436,35 @@ def test_the_readmes_robot_loop_snippet_runs_as_written():
     exec(compile(code, "README.md", "exec"), scope)
     tau = np.asarray(scope["tau"])
     assert tau.shape == (4,) and np.all(np.isfinite(tau))
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="no C compiler")
+def test_compiled_fmax_and_fmin_are_c99s_to_the_bit_nan_and_signed_zeros_included():
+    # planner._compile.inline_helpers writes CasADi's fmax / fmin out so that gcc inlines
+    # them; the compiled code must still take the maxima it took when it called the C
+    # library's fmax / fmin. (CasADi's VM differs from both on equal zeros of either sign:
+    # it returns x, C's glibc y; it was so before, and no answer turns on a zero's sign.)
+    import ctypes
+    import ctypes.util
+
+    import casadi as ca
+
+    from planner._compile import compile_functions, inline_helpers
+
+    libm = ctypes.CDLL(ctypes.util.find_library("m"))
+    for fn in (libm.fmax, libm.fmin):
+        fn.restype, fn.argtypes = ctypes.c_double, [ctypes.c_double, ctypes.c_double]
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    f = ca.Function("minmax_bits", [x, y], [ca.fmax(x, y), ca.fmin(x, y)])
+    gen = ca.CodeGenerator("minmax_bits.c", {"with_header": False})
+    gen.add(f)
+    source = inline_helpers(gen.dump())
+    assert "return fmax(" not in source and "static inline casadi_real casadi_fmax" in source
+    (compiled,) = compile_functions([f])
+    special = [np.nan, -0.0, 0.0, -1.5, 2.0, np.inf, -np.inf]
+    for a in special:
+        for b in special:
+            got = [float(v) for v in compiled(a, b)]
+            for u, v in zip(got, (libm.fmax(a, b), libm.fmin(a, b)), strict=True):
+                assert (np.isnan(u) and np.isnan(v)) or (
+                    u == v and np.signbit(u) == np.signbit(v)), (a, b, u, v)
