@@ -1473,7 +1473,41 @@ def bench_spatial(quick: bool) -> list[Row]:
                                                                       "target")))
     elif "pink" in notes:
         rows.append(Row("spatial", "pink: skipped", 0.0, 0.0, 0.0, "", note=notes["pink"]))
+    rows += _alone_rows(names, actions, states)
     rows += _spatial_rollout_rows(p, arm, quick, spatial_verdict)
+    return rows
+
+
+_ALONE = {"fused": "FusedController.step", "compiled": "the same compiled",
+          "pink": "pink solve_ik + collision barrier, all pairs"}
+
+
+def _alone_rows(names: list[str], actions: list, states) -> list[Row]:
+    """Each of planner's controller steps (and pink's, all pairs) replayed on its own, one
+    state after the other: its code and data stay in the caches, as in a loop that
+    busy-waits for the next sample. Interleaved with the other contenders (the rows above)
+    the compiled step fetches its code afresh each time (the generated C of the Panda's law
+    alone is ~0.6 MB of straight-line code), and so it does after the core slept: measured
+    on the EPYC (the README's Speed), 61 us back to back, 142-190 us after a 1 ms sleep,
+    540-670 us after 5 ms."""
+    rows: list[Row] = []
+    medians: dict[str, float] = {}
+    for key in ("fused", "compiled", "pink"):
+        if key not in names:
+            continue
+        action = actions[names.index(key)]
+        _replay([action], states[:3])
+        ns = np.array([v[0] for v in _replay([action], states)[0]], dtype=float)
+        medians[key] = float(np.median(ns)) / 1e3
+        target = {"fused": _target(medians[key], "<=", 100, "us", "target (VM)"),
+                  "compiled": _target(medians[key], "<=", 40, "us", "target")}.get(key, "")
+        rows.append(_row("spatial", f"  {_ALONE[key]}, alone (back to back, caches warm)", ns,
+                         ref=rows[0] if rows else None, note=target))
+    mine = [medians[k] for k in ("fused", "compiled") if k in medians]
+    if "pink" in medians and mine:
+        ratio = medians["pink"] / min(mine)
+        rows.append(Row("spatial", "pink (all pairs) / planner's fastest step, each alone", ratio,
+                        ratio, ratio, "x", note=_target(ratio, ">=", 30, "x", "target")))
     return rows
 
 
