@@ -13,7 +13,10 @@ body-frame coordinates, see :func:`encode`), so that:
 * feasibility of every other row is a support function in the body's frame:
   max_s h_s . w = max_s r_s . (R^T w) + o . w, dot products with constants;
 * the multipliers on the vertex rows are the weights beta, mu (eq. 17-18 hold by the
-  stationarity G^T lam = c), and the critical points are their weighted vertices (eq. 35).
+  stationarity G^T lam = c), and the critical points are their weighted vertices (eq. 35);
+* with a reach (the l1 form; :attr:`planner.control.ClearanceEvaluator.reach`), a pair whose
+  J is proven at least that (:func:`bounds_function`: the dual objective on the axis between
+  the sets' mean vertices) is not re-solved at all, behind a ``Function.conditional``.
 
 The answer is the LP's exact optimum wherever it is accepted (``ok``): the basis's vertex is
 feasible to ``_VERTEX_TOL`` on every row and bound, its multipliers are non-negative, the two

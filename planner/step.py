@@ -30,7 +30,10 @@ A spatial arm (:func:`rigid_mode`) re-solves its pairs on rigid vertex sets
 (:mod:`planner.rigid_lp`) and its sample is two Functions, ``rigid_lp`` (every pair on its
 basis) and ``rigid_law`` (the law and the plant on those answers; it reads rigid_lp's output
 buffers), both expanded to SX when not compiled: where daqp renewed some bases, those pairs
-alone are re-solved (:class:`planner.rigid_lp.PairResolver`) and the law runs once.
+alone are re-solved (:class:`planner.rigid_lp.PairResolver`) and the law runs once. Its
+pairs beyond the law's reach (12 J_min, the l1 metric) are not re-solved: they read as their
+bound, not located, as the plain path reads them
+(:class:`planner.control.ClearanceEvaluator`), and their bases stay as they were in both.
 
 ``scene`` is the scene's numbers (:mod:`planner.parameters`: the law's, then the obstacles'
 vertices and velocities), so that one set of Functions, and one compiled library, serves
