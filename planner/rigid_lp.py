@@ -319,7 +319,7 @@ def beyond_reach_function(s: int, k: int, p: int) -> ca.Function:
                        ["ok", "value", "link", "other", "gradient", "located"])
 
 
-def _axis_bound(r_a, o_a, local_a, r_b, o_b, local_b):
+def _axis_bound(r_a, o_a, r_b, o_b, local_a, local_b):
     """:func:`planner.control.axis_bounds` of one pair of rigid sets (metres): the dual
     objective at w = u / |u|_inf, u between the sets' mean vertices in the world."""
     s, k = local_a.shape[0], local_b.shape[0]
@@ -330,6 +330,35 @@ def _axis_bound(r_a, o_a, local_a, r_b, o_b, local_b):
     hi = ca.mmax(local_a @ (r_a.T @ w)) + ca.dot(o_a, w)
     lo = ca.mmin(local_b @ (r_b.T @ w)) + ca.dot(o_b, w)
     return lo - hi
+
+
+def _pair_sets(batch: RigidBatch, f, t, obstacles=None):
+    """Per pair of ``batch``, (R_a, o_a, R_b, o_b, local_a, local_b) as :func:`pair_function`
+    takes them, from the joint frames ``f`` (3, 4n) and time t (any CasADi type); an
+    obstacle's vertices are at t = 0 in metres, moved by (t v) scale, from ``obstacles``
+    ((p, K k), (p, K), problem units: the scene's inputs) where given, else the batch's."""
+    p, kk = batch.p, batch.k
+    eye = ca.DM.eye(p)
+
+    def pose(joint):
+        if joint < 0:
+            return eye, ca.DM.zeros(p, 1)
+        return f[:, 4 * joint : 4 * joint + 3], f[:, 4 * joint + 3]
+
+    for i, j in batch.pairs:
+        joint_a, local_a = batch.links[i]
+        r_a, o_a = pose(joint_a)
+        other = batch.others[j]
+        if other[0] == "obstacle" and obstacles is not None:
+            r_b, o_b = eye, t * obstacles[1][:, j] * batch.scale
+            local_b = obstacles[0][:, j * kk : (j + 1) * kk].T * batch.scale
+        elif other[0] == "obstacle":
+            r_b, o_b = eye, t * ca.DM(other[2]) * batch.scale
+            local_b = ca.DM(other[1] * batch.scale)
+        else:
+            r_b, o_b = pose(other[1])
+            local_b = ca.DM(other[2])
+        yield r_a, o_a, r_b, o_b, ca.DM(local_a), local_b
 
 
 def _rigid_outputs(batch: RigidBatch, f, t, code, conditioning: bool = False,
@@ -355,36 +384,15 @@ def _rigid_outputs(batch: RigidBatch, f, t, code, conditioning: bool = False,
         centre, sigma = conditioning_function(batch, f.shape[1] // 4)(f, t)
     else:
         centre, sigma = conditioning_function(batch, f.shape[1] // 4, True)(f, t, *obstacles)
-    eye = ca.DM.eye(p)
     if reach is not None:
         n = f.shape[1] // 4
         gaps = (bounds_function(batch, n)(f, t) if obstacles is None or batch.same
                 else bounds_function(batch, n, True)(f, t, *obstacles))
         far = gaps >= reach
 
-    def pose(joint):
-        if joint < 0:
-            return eye, ca.DM.zeros(p, 1)
-        return f[:, 4 * joint : 4 * joint + 3], f[:, 4 * joint + 3]
-
     res = [[] for _ in range(6)]
-    for qi, (i, j) in enumerate(batch.pairs):
-        joint_a, local_a = batch.links[i]
-        r_a, o_a = pose(joint_a)
-        other = batch.others[j]
-        if other[0] == "obstacle" and obstacles is not None:
-            kk = batch.k
-            r_b, o_b = eye, t * obstacles[1][:, j] * batch.scale
-            local_b = obstacles[0][:, j * kk : (j + 1) * kk].T * batch.scale
-        elif other[0] == "obstacle":
-            r_b, o_b = eye, t * ca.DM(other[2]) * batch.scale
-            local_b = other[1] * batch.scale
-        else:
-            r_b, o_b = pose(other[1])
-            local_b = other[2]
-        args = (r_a, o_a, r_b, o_b, ca.DM(local_a), local_b if obstacles is not None and
-                other[0] == "obstacle" else ca.DM(local_b),
-                code[:, qi * nz : (qi + 1) * nz], centre, sigma)
+    for qi, sets in enumerate(_pair_sets(batch, f, t, obstacles)):
+        args = (*sets, code[:, qi * nz : (qi + 1) * nz], centre, sigma)
         out = fn(*args) if reach is None else switch(far[qi], *args)
         for acc, o in zip(res, out, strict=True):
             acc.append(o)
@@ -404,28 +412,8 @@ def bounds_function(batch: RigidBatch, n: int, obstacle_inputs: bool = False) ->
     count, kk = len(batch.others), batch.k
     base = ca.SX.sym("obstacle_vertices", p, count * kk) if obstacle_inputs else None
     vel = ca.SX.sym("obstacle_velocities", p, count) if obstacle_inputs else None
-    eye = ca.DM.eye(p)
-
-    def pose(joint):
-        if joint < 0:
-            return eye, ca.DM.zeros(p, 1)
-        return frames[:, 4 * joint : 4 * joint + 3], frames[:, 4 * joint + 3]
-
-    gaps = []
-    for i, j in batch.pairs:
-        joint_a, local_a = batch.links[i]
-        r_a, o_a = pose(joint_a)
-        other = batch.others[j]
-        if other[0] == "obstacle" and base is not None:
-            r_b, o_b = eye, t * vel[:, j] * batch.scale
-            local_b = base[:, j * kk : (j + 1) * kk].T * batch.scale
-        elif other[0] == "obstacle":
-            r_b, o_b = eye, t * ca.DM(other[2]) * batch.scale
-            local_b = ca.DM(other[1] * batch.scale)
-        else:
-            r_b, o_b = pose(other[1])
-            local_b = ca.DM(other[2])
-        gaps.append(_axis_bound(r_a, o_a, ca.DM(local_a), r_b, o_b, local_b) / batch.scale)
+    gaps = [_axis_bound(*sets) / batch.scale for sets in _pair_sets(
+        batch, frames, t, None if base is None else (base, vel))]
     ins, names = [frames, t], ["frames", "t"]
     if base is not None:
         ins, names = [*ins, base, vel], [*names, "obstacle_vertices", "obstacle_velocities"]
