@@ -1,11 +1,12 @@
-"""planner.geometry.spatial's screen of non-convex mesh pairs (issue 11's mesh check).
+"""planner.geometry.spatial's screen of the mesh check's pairs (issue 11's mesh check).
 
 A pair with a ``"mesh"`` body (a collision mesh farther than 1 mm from its hull, measured on its
 triangles by coal's BVH: 0.1-3 ms a pair) is measured only where a certified lower bound (its
 bounding spheres, or the plane bound of its hull's distance: the mesh lies in its hull) does
 not prove it farther than the sample's least distance. The answer must be the all-mesh
 reference's (``screen=False``), bit for bit: distances, pairs, contacts, and the verdict. Run on
-example-robot-data's UR5, whose meshes stand off their hulls by up to 37 mm.
+example-robot-data's UR5, whose meshes stand off their hulls by up to 37 mm. Convex pairs (the
+Panda's) are screened by their bounding spheres alone, under the same rule and the same check.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from planner.robots import named_arm
 from planner.verdict import NEAR, collision_model, spatial_verdict
 
 UR5 = SpatialRobotSpec(q0=(0.0,) * 6, dq0=(0.0,) * 6, model="ur5")
+PANDA = SpatialRobotSpec(q0=(0.0,) * 7, dq0=(0.0,) * 7, model="panda")
+READY = np.array([0.0, -0.785398, 0.0, -2.35619, 0.0, 1.5707, 0.785398])  # rad (the SRDF's)
 NEAR_BOX = np.array([0.27, -1.08, 1.35, -1.96, -1.52, 0.0])  # rad: the forearm 1-5 mm under BOX
 BOX = np.array([[x, y, z] for x in (0.3, 0.4) for y in (0.15, 0.25) for z in (0.45, 0.55)])
 FOLDED = np.array([0.0, -1.2, 1.5, -1.9, -1.57, 0.0])  # rad: the elbow folds from here
@@ -137,3 +140,39 @@ def test_the_screened_verdict_is_the_all_mesh_verdict_near_an_obstacle_and_near_
         contacts.append(len(got.contacts))
     assert contacts[0] > 0 and contacts[1] == 0  # the falling box touches the forearm
     assert ref.self_clearance.min() < NEAR  # the folded arm, near itself
+
+
+def _panda_path(samples: int) -> np.ndarray:
+    """(samples, 7) rad: READY to a pose that swings the hand past the boxes, quintic."""
+    other = np.array([0.8, 0.3, -0.4, -1.8, 0.3, 2.2, 0.2])
+    s = np.linspace(0.0, 1.0, samples)[:, None]
+    return READY + (10 * s**3 - 15 * s**4 + 6 * s**5) * (other - READY)
+
+
+@pytest.mark.parametrize("stride", [1, 10])
+def test_convex_pairs_are_screened_by_their_spheres_and_the_answer_is_the_reference_bit_for_bit(
+        stride):
+    """The Panda's bodies are convex (no hull bound): its pairs are screened by their bounding
+    spheres, most of them at most samples, and the answer is the all-pair reference's."""
+    check = collision_model(PANDA)
+    q = _panda_path(60)
+    rot, trans = check.placements(q[30])
+    hand = [b.name for b in check.bodies].index("panda_hand_0")
+    centre = rot[hand] @ check.bodies[hand].vertices.mean(axis=0) + trans[hand]
+    near = centre + np.array([0.0, 0.0, 0.12]) + BOX - BOX.mean(axis=0)  # a few cm off the hand
+    far = BOX + np.array([0.0, -0.6, 0.0])
+    for name, measure in (
+            ("boxes", lambda **kw: check.obstacle_clearance(q, [near, far], **kw)),
+            ("self", lambda **kw: check.self_clearance(q, **kw))):
+        ref, got = measure(screen=False, stride=stride), measure(stride=stride)
+        assert not ref.screened.any()
+        assert got.screened[got.measured].mean() > 0.5, name  # most pairs taken out
+        for field in ("distance", "pair", "measured", "exact", "upper"):
+            assert np.array_equal(getattr(got, field), getattr(ref, field), equal_nan=True), \
+                (name, field)
+        np.testing.assert_array_equal(got.per_pair, np.where(got.screened, np.nan, ref.per_pair))
+        skipped = ~ref.measured
+        assert np.array_equal(got.lower[skipped], ref.lower[skipped]), name
+        assert np.all(got.lower >= ref.lower), name
+        rows, cols = np.nonzero(got.screened)  # a screened pair is farther than the minimum
+        assert np.all(ref.per_pair[rows, cols] > ref.distance[rows]), name

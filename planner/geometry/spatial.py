@@ -57,7 +57,8 @@ of body b has moved by at most sum_i rho_bi |q_i - q_ji| at sample m, where rho_
 distance from joint i's axis (the chain's link offsets from joint i to b plus b's bounding
 radius, whatever the configuration), and an obstacle by its translation. Each pair's certified
 lower bound at j, less both motions, bounds the pair at m; a skipped sample whose bound (the
-better of its two measured neighbours) is not positive is measured too, so a stride never
+least over its pairs, each from the better of its two measured neighbours) is not positive is
+measured too, so a stride never
 skips a collision.
 
 Screen. coal measures a ``"mesh"`` pair on its BVH in 0.1-3 ms (a convex pair: ~10 us). With
@@ -664,10 +665,7 @@ class ArmCollision:
         for k, qk in enumerate(qp):
             pin.forwardKinematics(model, data, qk)
             pin.updateGeometryPlacements(model, data, geom, gd)
-            for b in range(nb):
-                m = gd.oMg[b]
-                rot[k, b] = m.rotation
-                trans[k, b] = m.translation
+            rot[k], trans[k] = _read_poses(gd, nb)
         return rot, trans
 
     # ------------------------------------------------------------------ distances
@@ -785,22 +783,25 @@ class ArmCollision:
         From a measured sample k, a point of body b has moved by at most sum_j rho_bj |q_j -
         q_kj| (rho_bj: the body's reach from joint j, module notes) and an obstacle by its
         translation; each pair's certified bound at k, less both motions, bounds the pair at
-        the skipped sample. The better of the two measured neighbours is kept.
+        the skipped sample. Each pair's bound is the better of its two measured neighbours'.
         """
         rho = self._reach()
         pos = np.searchsorted(picked, skipped)
-        out = np.full(skipped.size, -np.inf)
+        first = np.array([a for a, _ in pairs])
+        second = np.array([b for _, b in pairs])
+        best = np.full((skipped.size, len(pairs)), -np.inf)
         for nb in (picked[pos - 1], picked[np.minimum(pos, picked.size - 1)]):
             row = np.searchsorted(picked, nb)
             dq = np.abs(angles[skipped] - angles[nb])  # (S, n)
             moved = dq @ rho.T  # (S, B): how far each body may have moved
-            bound = np.full(skipped.size, np.inf)
-            for i, (a, b) in enumerate(pairs):
-                other = (moved[:, b] if obs is None
-                         else np.linalg.norm(obs[b].offsets[skipped] - obs[b].offsets[nb], axis=1))
-                bound = np.minimum(bound, low[row, i] - moved[:, a] - other)
-            out = np.maximum(out, bound)
-        return out
+            if obs is None:
+                other = moved[:, second]
+            else:
+                shift = np.stack([o.offsets for o in obs], axis=1)  # (N, K, 3)
+                other = np.linalg.norm(shift[skipped] - shift[nb], axis=2)[:, second]
+            # each pair from its better neighbour (tighter than the better neighbour's least)
+            best = np.maximum(best, low[row] - moved[:, first] - other)
+        return best.min(axis=1) if pairs else np.full(skipped.size, np.inf)
 
     def _reach(self) -> _Array:
         """(B, n) rho_bj: how far any point of body b may lie from joint j's axis (0 where
@@ -885,7 +886,7 @@ class ArmCollision:
         offsets = [(gid, obs[j].offsets) for j, gid in moving] if obs is not None else []
         heavy = np.array([self._bodies[a].info.kind == "mesh" or (
             obs is None and self._bodies[b].info.kind == "mesh") for a, b in pairs])
-        if screen and heavy.any():
+        if screen:
             return self._screened(qp[idx], geom, pairs, obs, offsets, heavy, names, tol,
                                   screen == "hulls")
         raw = self._raw(qp[idx], geom, len(pairs), offsets)
@@ -924,13 +925,13 @@ class ArmCollision:
                       heavy: NDArray[np.bool_], tol: float, hulls: bool
                       ) -> tuple[_Array, _Array, _Array, _Array, _Array, _Array,
                                  NDArray[np.bool_]]:
-        """coal's answers as :meth:`_raw`, with the pairs that have a ``"mesh"`` body
-        screened: per sample, the other pairs first (e: their least distance); then a bound
+        """coal's answers as :meth:`_raw`, screened: per sample, the convex pairs in
+        increasing bounding-sphere bound B, each measured unless B exceeds max(e, 0) by twice
+        the tolerance (e: the least distance measured so far, lowered by each); then a bound
         B on each mesh pair (its bounding spheres; with ``hulls``, where those do not clear e,
         the better of them and the plane bound of its hull's distance, :meth:`_hull_bound`);
         then the mesh pairs in increasing B, each measured on its mesh (coal's BVH: 0.1-3 ms
-        a pair) unless B exceeds max(e, 0) by twice the tolerance, e lowered by each distance
-        measured. Returns poses, distances and witnesses (inf and NaN where screened), the
+        a pair) under the same rule. Returns poses, distances and witnesses (inf and NaN where screened), the
         hull bounds (N, P) (-inf where none was computed) and the screened pairs (N, P)."""
         n, nb, npair = qp.shape[0], len(self._bodies), len(pairs)
         dist = np.full((n, npair), np.inf)
@@ -941,39 +942,54 @@ class ArmCollision:
         rot = np.empty((n, nb, 3, 3))
         trans = np.empty((n, nb, 3))
         cheap, mesh = np.flatnonzero(~heavy), np.flatnonzero(heavy)
-        first = np.array([pairs[i][0] for i in mesh])
-        second = np.array([pairs[i][1] for i in mesh])
+        first = np.array([a for a, _ in pairs])
+        second = np.array([b for _, b in pairs])
         centres = np.array([b.centre for b in self._bodies])
         radii = np.array([b.radius for b in self._bodies])
+        if obs is not None:
+            o_centres = np.array([o.centre for o in obs])[second]  # (P, 3) at zero offset
+            o_offsets = np.stack([o.offsets for o in obs], axis=1)[:, second]  # (N, P, 3)
+            rb = np.array([o.radius for o in obs])[second]
+        else:
+            rb = radii[second]
+        ra = radii[first]
         req = self._coal.DistanceRequest()
         req.gjk_tolerance = _GJK_TOL
         for k, qk in enumerate(qp):
             self._place(qk, geom, gd, moving, k)
-            for b in range(nb):
-                m = gd.oMg[b]
-                rot[k, b] = m.rotation
-                trans[k, b] = m.translation
-            for i in cheap:
-                dist[k, i], p1[k, i], p2[k, i] = self._pair_distance(geom, gd, i)
-            e = max(float(dist[k, cheap].min()), 0.0) if cheap.size else np.inf
-            # the bounding spheres (as _spheres): a lower bound, and the pair's size
-            ca = np.einsum("bij,bj->bi", rot[k, first], centres[first]) + trans[k, first]
-            if obs is None:
-                cb = np.einsum("bij,bj->bi", rot[k, second], centres[second]) + trans[k, second]
-                rb = radii[second]
-            else:
-                cb = np.array([obs[j].centre + obs[j].offsets[k] for j in second])
-                rb = np.array([obs[j].radius for j in second])
-            gap = np.linalg.norm(cb - ca, axis=1)
-            low = gap - radii[first] - rb
-            slack = 2.0 * tol * np.maximum(0.5 * (gap + radii[first] + rb), np.finfo(float).tiny)
-            for j in np.flatnonzero(~(low > e + slack)) if hulls else ():
-                bound[k, mesh[j]] = self._hull_bound(pairs[mesh[j]], obs, rot[k], trans[k], k,
-                                                     req)
-                low[j] = max(low[j], bound[k, mesh[j]])
-            for j in np.argsort(low, kind="stable"):
-                i = mesh[j]
-                if low[j] > e + slack[j]:
+            rot[k], trans[k] = _read_poses(gd, nb)
+            # the bounding spheres of every pair (as _spheres): a lower bound, and its size
+            world = np.einsum("bij,bj->bi", rot[k], centres) + trans[k]
+            cb = world[second] if obs is None else o_centres + o_offsets[k]
+            w = cb - world[first]
+            gap = np.sqrt(np.einsum("ij,ij->i", w, w))
+            low = gap - ra - rb
+            slack = 2.0 * tol * np.maximum(0.5 * (gap + ra + rb), np.finfo(float).tiny)
+            # Convex pairs in increasing sphere bound, each measured unless its bound clears
+            # the least distance so far: the nearest pair is measured first, and most others
+            # are then proven farther (reading one answer of coal into Python costs more than
+            # coal's GJK itself). Python floats: this loop runs for every pair.
+            e, lows, slacks, skip = np.inf, low.tolist(), slack.tolist(), []
+            order = cheap[np.argsort(low[cheap], kind="stable")].tolist()
+            widest = max(slacks) if slacks else 0.0
+            for rank, i in enumerate(order):
+                if lows[i] > e + widest:  # so are all that follow (their bounds are larger)
+                    skip += order[rank:]
+                    break
+                if lows[i] > e + slacks[i]:
+                    skip.append(i)
+                    continue
+                d, p1[k, i], p2[k, i] = self._pair_distance(geom, gd, i)
+                dist[k, i] = d
+                e = min(e, max(float(d), 0.0))
+            screened[k, skip] = True
+            if not mesh.size:
+                continue
+            for i in mesh[~(low[mesh] > e + slack[mesh])] if hulls else ():
+                bound[k, i] = self._hull_bound(pairs[i], obs, rot[k], trans[k], k, req)
+                low[i] = max(low[i], bound[k, i])
+            for i in mesh[np.argsort(low[mesh], kind="stable")]:
+                if low[i] > e + slack[i]:
                     screened[k, i] = True
                     continue
                 dist[k, i], p1[k, i], p2[k, i] = self._pair_distance(geom, gd, i)
@@ -1026,7 +1042,7 @@ class ArmCollision:
     def _pair_distance(self, geom: Any, gd: Any, i: int) -> tuple[float, _Array, _Array]:
         """coal's distance and witnesses (world frame) of collision pair i, as placed."""
         r = self._pin.computeDistance(geom, gd, int(i))
-        return r.min_distance, np.array(r.getNearestPoint1()), np.array(r.getNearestPoint2())
+        return r.min_distance, r.getNearestPoint1(), r.getNearestPoint2()  # new arrays
 
     def _raw(self, qp: _Array, geom: Any, npair: int, moving: list[tuple[int, _Array]]
              ) -> tuple[_Array, _Array, _Array, _Array, _Array]:
@@ -1052,11 +1068,7 @@ class ArmCollision:
             dist[k] = [r.min_distance for r in results]
             p1[k] = [r.getNearestPoint1() for r in results]
             p2[k] = [r.getNearestPoint2() for r in results]
-            oMg = gd.oMg
-            for b in range(nb):
-                m = oMg[b]
-                rot[k, b] = m.rotation
-                trans[k, b] = m.translation
+            rot[k], trans[k] = _read_poses(gd, nb)
         return rot, trans, dist, p1, p2
 
     # ------------------------------------------------------------------ certificate
@@ -1291,6 +1303,14 @@ def _outside(shape: Any, x: _Array) -> _Array:
 
 
 # --------------------------------------------------------------------------- bodies
+
+
+def _read_poses(gd: Any, nb: int) -> tuple[_Array, _Array]:
+    """The first nb geometry objects' world rotations (nb, 3, 3) and translations (nb, 3) as
+    placed: one 4 x 4 read a body (half the cost of reading rotation and translation apart)."""
+    oMg = gd.oMg
+    h = np.array([oMg[b].homogeneous for b in range(nb)])
+    return h[:, :3, :3], h[:, :3, 3]
 
 
 def _geometry_data(pin: Any, geom: Any) -> Any:
