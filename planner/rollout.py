@@ -609,6 +609,7 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
     # 4, ... samples, doubling while blocks keep ending early): a scene whose bases change
     # every few samples then runs about as the compiled engine does.
     next_block, backoff = 0, 1
+    finite = False  # x is known finite (the last sample was an accepted rigid one)
     try:
         while k <= total:
             if fused is not None and fused.block and k >= next_block:
@@ -616,6 +617,7 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                 count = min(count, total + 1 - k)
                 if count:
                     x, k = _record_block(rec, outs, x, count, k, dt, s, bodies, controller)
+                    finite = False
                     if progress is not None:
                         progress(k, total + 1)
                     if k > total:
@@ -625,11 +627,13 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                 else:
                     backoff = 1
             t = k * dt
-            if not np.all(np.isfinite(x)):
+            # An accepted rigid sample's state and torque are finite (its Function's test).
+            if not finite and not np.all(np.isfinite(x)):
                 status = "diverged"
                 message = f"the state became non-finite at t = {t:.4f} s (sample {k})"
                 break
             out = fused(x, t, dt, controller.state) if fused is not None else None
+            finite = out is not None and fused.accepted and fused.rigid
             if out is not None and (fused.accepted or np.all(out[6] <= 1.0)):
                 x_next, state_next, tau, desired, active, values, _, ee, verts, yld = out
                 yld = float(yld[()]) if np.ndim(yld) == 0 else float(np.ravel(yld)[0])
@@ -644,12 +648,15 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                 j_min = float(np.min(step.clearance.flat()[0])) if step.clearance is not None \
                     else math.inf
                 x_next = plant(x, tau) if k < total else x
-            if not np.all(np.isfinite(tau)):
+            if not finite and not np.all(np.isfinite(tau)):
                 status = "diverged"
                 message = f"the torque became non-finite at t = {t:.4f} s (sample {k})"
                 break
-            rec.add(t, x, tau, ee / s, np.asarray(desired) / s, j_min, active, vertices / s,
-                    yld)
+            if s == 1.0:  # rec copies them (x / 1.0 is x)
+                rec.add(t, x, tau, ee, desired, j_min, active, vertices, yld)
+            else:
+                rec.add(t, x, tau, ee / s, np.asarray(desired) / s, j_min, active,
+                        vertices / s, yld)
             if k < total:
                 x = np.array(x_next, dtype=float)
             k += 1

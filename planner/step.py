@@ -393,6 +393,8 @@ class FusedStep:
         self._lp, self._law = Buffered(self.rigid_lp), Buffered(self.rigid_law)
         for k, res in enumerate(self._lp.results[:6]):  # rigid_law reads rigid_lp's outputs
             self._law.bind_arg(4 + k, res)
+        for k in (0, 1):  # and its x and t
+            self._law.bind_arg(k, self._lp.args[k])
         from planner.rigid_lp import PairResolver
 
         self._resolvers = [PairResolver(b) for b in self.batches]
@@ -559,7 +561,7 @@ class FusedStep:
                     if self._changed[i].size:
                         resolver(lp[6], t, self._codes[i], lp[7 + 2 * i], lp[8 + 2 * i],
                                  self._changed[i], lp[:6], self._offsets[i])
-        args[0][:], args[1][...], args[2][...], args[3][:] = x, t, dt, state
+        args[2][...], args[3][:] = dt, state  # x and t: rigid_lp's buffers
         out = self._law()
         if out[10][()] > 0.5:
             self.accepted = True

@@ -19,10 +19,11 @@ exact wherever it is near contact (farther, it is the least measured distance, a
 skipped sample is certified to be no closer than its bound). Where a sample stays skipped,
 its value is that certified lower bound (``measured`` is False there).
 
-Non-convex meshes (the UR5's, the Kinova's) are screened (``screen``, module notes of
-:mod:`planner.geometry.spatial`): a mesh pair is measured on its mesh only where its certified
-hull bound does not prove it farther than the sample's least distance. The verdict is the
-all-mesh one bit for bit (tested); the check is 3-7x faster on those arms (README).
+Pairs are screened (``screen``, module notes of :mod:`planner.geometry.spatial`): a pair is
+measured only where its certified bound (bounding spheres; for a non-convex mesh, the UR5's or
+the Kinova's, also its hull's distance) does not prove it farther than the sample's least
+distance. The verdict is the all-pair one bit for bit (tested); the check is 3-7x faster on
+the mesh arms and ~2.4x on the Panda (README).
 """
 
 from __future__ import annotations

@@ -61,13 +61,15 @@ least over its pairs, each from the better of its two measured neighbours) is no
 measured too, so a stride never
 skips a collision.
 
-Screen. coal measures a ``"mesh"`` pair on its BVH in 0.1-3 ms (a convex pair: ~10 us). With
-``screen=True`` (the default), per sample, the other pairs are measured first, and each mesh
-pair gets a certified lower bound B: its bounding spheres', and where those do not clear the
-least distance so far, the plane bound (above) along coal's GJK witnesses on the pair's convex
-hulls (~10 us; a mesh lies in its hull, and the bound holds whatever GJK answered). In
-increasing B, a mesh pair is measured on its mesh only while B is within twice the
-certificate's tolerance of the least distance so far. After the certificate, each screened
+Screen. coal measures a ``"mesh"`` pair on its BVH in 0.1-3 ms, a convex pair in ~1 us (and
+reading its answer into Python costs ~2 us more). With ``screen=True`` (the default), per
+sample, every pair gets a certified lower bound B, its bounding spheres'. The convex pairs are
+taken first, in increasing B, each measured only while B is within twice the certificate's
+tolerance of the least distance so far (on the Panda, ~5 of 51 body-box pairs a sample); then
+each mesh pair whose B does not clear that distance gets the better of B and the plane bound
+(above) along coal's GJK witnesses on the pair's convex hulls (~10 us; a mesh lies in its hull,
+and the bound holds whatever GJK answered), and the mesh pairs are measured on their meshes, in
+increasing B, under the same rule. After the certificate, each screened
 pair's B must exceed by that tolerance the largest least distance the certificate held at its
 sample (that rises where coal's minimum was wrong); a pair that fails is measured and the
 sample certified again. A screened pair thus can neither attain the minimum nor touch, and it
