@@ -559,11 +559,15 @@ def basis_from_solution(z: NDArray[np.float64] | None, lam: NDArray[np.float64] 
     zero: no basis, so that pair's next solve goes to daqp.
     """
     out[:] = 0.0
-    if z is None or lam is None or not (np.all(np.isfinite(z)) and np.all(np.isfinite(lam))):
+    if z is None or lam is None or not (np.isfinite(z).all() and np.isfinite(lam).all()):
         return
     n = out.shape[0]
+    nonzero = np.flatnonzero(lam)
+    if nonzero.size == n:  # the common case: a vertex, n active constraints
+        out[np.arange(n), nonzero] = np.sign(lam[nonzero])
+        return
     stacked = np.vstack([np.eye(n), rows])
-    active = [int(i) for i in np.flatnonzero(lam)]
+    active = [int(i) for i in nonzero]
     signs = [float(np.sign(lam[i])) for i in active]
     z = np.array(z, dtype=float)
     while len(active) < n:

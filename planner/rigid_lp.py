@@ -99,13 +99,21 @@ class RigidBatch:
 
     def bounds(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(lower, upper, upper's multiple of the scale sigma) of the conditioned z, as the
-        plain path's data has them (the paper form's w' <= sigma)."""
+        plain path's data has them (the paper form's w' <= sigma). Read-only arrays, made once
+        (every renewed basis is encoded with them)."""
+        return self._bounds
+
+    @functools.cached_property
+    def _bounds(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         lower, upper = dual_bounds(self.form, self.p)
         per_sigma = np.zeros(upper.size)
         if self.form == "paper":
             upper = upper.copy()
             per_sigma[: self.p], upper[: self.p] = 1.0, 0.0
-        return lower, upper, per_sigma
+        out = (np.array(lower, dtype=float), np.array(upper, dtype=float), per_sigma)
+        for a in out:
+            a.flags.writeable = False
+        return out
 
 
 def encode(batch: RigidBatch, basis: FloatArray, out: FloatArray,
