@@ -1322,9 +1322,10 @@ def _panda_check_rows(quick: bool) -> list[Row]:
              f"clearance {float(np.nanmin(strided.clearance)) * 1e3:.1f} mm"),
         _row("geometry3d", f"Panda self pairs, one sample ({npair_self} pairs, certified)",
              t["self"], per=samples, ref=full),
-        _row("geometry3d", "Panda self pairs, coal alone (Pinocchio FK + computeDistances + "
-             "reading the answers), one sample", t["raw"], per=samples, ref=full,
-             note="what the certificate adds is the difference to the row above"),
+        _row("geometry3d", "Panda self pairs, coal alone on every pair (Pinocchio FK + "
+             "computeDistances + reading every answer), one sample", t["raw"], per=samples,
+             ref=full, note="no screen, no certificate; the certified rows above screen pairs "
+             "by their bounding spheres first (reading coal's answers costs more than its GJK)"),
     ]
 
 

@@ -65,7 +65,7 @@ Screen. coal measures a ``"mesh"`` pair on its BVH in 0.1-3 ms, a convex pair in
 reading its answer into Python costs ~2 us more). With ``screen=True`` (the default), per
 sample, every pair gets a certified lower bound B, its bounding spheres'. The convex pairs are
 taken first, in increasing B, each measured only while B is within twice the certificate's
-tolerance of the least distance so far (on the Panda, ~5 of 51 body-box pairs a sample); then
+tolerance of the least distance so far (on the Panda, ~3 of 51 body-box pairs a sample); then
 each mesh pair whose B does not clear that distance gets the better of B and the plane bound
 (above) along coal's GJK witnesses on the pair's convex hulls (~10 us; a mesh lies in its hull,
 and the bound holds whatever GJK answered), and the mesh pairs are measured on their meshes, in
@@ -83,8 +83,9 @@ samples' bounds are the reference's as well. Elsewhere a screened pair's B can o
 sample's least certified bound (``lower``), so ``certified`` can only gain samples. Measured in
 the README ("3D geometry and the URDF collision check").
 
-Measured: ``planner bench geometry3d`` and the README (the Panda against 3 boxes ~0.36 ms a
-sample, its 44 self pairs ~0.32 ms, on a loaded 2-core VM).
+Measured: ``planner bench geometry3d`` and the README (9f15836, screened: the Panda against 3
+boxes ~71 us a sample, its 44 self pairs ~72 us; unscreened, coal alone on the self pairs ~125
+us; the shared 2-core EPYC).
 """
 from __future__ import annotations
 
