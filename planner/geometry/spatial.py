@@ -934,8 +934,9 @@ class ArmCollision:
         B on each mesh pair (its bounding spheres; with ``hulls``, where those do not clear e,
         the better of them and the plane bound of its hull's distance, :meth:`_hull_bound`);
         then the mesh pairs in increasing B, each measured on its mesh (coal's BVH: 0.1-3 ms
-        a pair) under the same rule. Returns poses, distances and witnesses (inf and NaN where screened), the
-        hull bounds (N, P) (-inf where none was computed) and the screened pairs (N, P)."""
+        a pair) under the same rule. Returns poses, distances and witnesses (inf and NaN where
+        screened), the hull bounds (N, P) (-inf where none was computed) and the screened
+        pairs (N, P)."""
         n, nb, npair = qp.shape[0], len(self._bodies), len(pairs)
         dist = np.full((n, npair), np.inf)
         p1 = np.full((n, npair, 3), np.nan)
