@@ -266,6 +266,16 @@ def test_probe_batch_over_q_rotates_the_bodies(probe):
     assert [c.names(k)[0] for k in range(3)] == ["arm_0", "arm_2", "arm_2"]
 
 
+
+@pytest.mark.parametrize("stride", [1, 10])
+def test_an_arm_without_self_pairs_is_infinitely_far_from_itself_at_any_stride(probe, stride):
+    q = np.linspace(-1.0, 1.0, 25)[:, None]
+    c = probe.self_clearance(q, stride=stride)
+    assert c.per_pair.shape == (25, 0)
+    assert np.all(c.clearance == np.inf) and np.all(c.lower == np.inf)
+    assert not c.collides.any()
+
+
 CHAIN = """
 <robot name="chain"><link name="l0"/>
   {links}

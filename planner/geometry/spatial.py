@@ -788,10 +788,12 @@ class ArmCollision:
         translation; each pair's certified bound at k, less both motions, bounds the pair at
         the skipped sample. Each pair's bound is the better of its two measured neighbours'.
         """
+        if not pairs:
+            return np.full(skipped.size, np.inf)
         rho = self._reach()
         pos = np.searchsorted(picked, skipped)
-        first = np.array([a for a, _ in pairs])
-        second = np.array([b for _, b in pairs])
+        first = np.array([a for a, _ in pairs], dtype=np.int64)
+        second = np.array([b for _, b in pairs], dtype=np.int64)
         best = np.full((skipped.size, len(pairs)), -np.inf)
         for nb in (picked[pos - 1], picked[np.minimum(pos, picked.size - 1)]):
             row = np.searchsorted(picked, nb)
@@ -804,7 +806,7 @@ class ArmCollision:
                 other = np.linalg.norm(shift[skipped] - shift[nb], axis=2)[:, second]
             # each pair from its better neighbour (tighter than the better neighbour's least)
             best = np.maximum(best, low[row] - moved[:, first] - other)
-        return best.min(axis=1) if pairs else np.full(skipped.size, np.inf)
+        return best.min(axis=1)
 
     def _reach(self) -> _Array:
         """(B, n) rho_bj: how far any point of body b may lie from joint j's axis (0 where
@@ -946,8 +948,8 @@ class ArmCollision:
         rot = np.empty((n, nb, 3, 3))
         trans = np.empty((n, nb, 3))
         cheap, mesh = np.flatnonzero(~heavy), np.flatnonzero(heavy)
-        first = np.array([a for a, _ in pairs])
-        second = np.array([b for _, b in pairs])
+        first = np.array([a for a, _ in pairs], dtype=np.int64)
+        second = np.array([b for _, b in pairs], dtype=np.int64)
         centres = np.array([b.centre for b in self._bodies])
         radii = np.array([b.radius for b in self._bodies])
         if obs is not None:
