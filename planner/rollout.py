@@ -600,7 +600,7 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
     x = np.concatenate([problem.robot.q0, problem.robot.dq0]).astype(float)
     # A spatial rollout is judged on q (planner.verdict): its vertex sets are not recorded.
     keep = 0 if problem.spatial else arm.vertices_per_link
-    rec = _Recorder(total + 1, n, keep, bodies, dim)
+    rec = _Recorder(total + 1, n, keep, bodies, dim, s)
     status, message = "completed", ""
     ran = "plain" if fused is None else engine if engine != "auto" else "fused"
     rec.setup(ran, time.perf_counter() - start_wall, origin)
@@ -616,7 +616,7 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                 count, outs = fused.run_block(x, k, dt, controller.state)
                 count = min(count, total + 1 - k)
                 if count:
-                    x, k = _record_block(rec, outs, x, count, k, dt, s, bodies, controller)
+                    x, k = _record_block(rec, outs, x, count, k, dt, bodies, controller)
                     finite = False
                     if progress is not None:
                         progress(k, total + 1)
@@ -652,11 +652,7 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                 status = "diverged"
                 message = f"the torque became non-finite at t = {t:.4f} s (sample {k})"
                 break
-            if s == 1.0:  # rec copies them (x / 1.0 is x)
-                rec.add(t, x, tau, ee, desired, j_min, active, vertices, yld)
-            else:
-                rec.add(t, x, tau, ee / s, np.asarray(desired) / s, j_min, active,
-                        vertices / s, yld)
+            rec.add(t, x, tau, ee, desired, j_min, active, vertices, yld)
             if k < total:
                 x = np.array(x_next, dtype=float)
             k += 1
@@ -672,25 +668,26 @@ def rollout(problem: Problem, *, avoidance: bool | None = None,
                                 "kept, since that check makes the clearance column") from None
 
 
-def _record_block(rec, outs, x, count, k, dt, s, bodies, controller):
+def _record_block(rec, outs, x, count, k, dt, bodies, controller):
     """Record ``count`` accepted samples of a horizon call; returns (state, next sample)."""
     x_next, state_next, tau, desired, active, values, _, ee, verts, yld = outs
     states = np.vstack([x[None], x_next[: count - 1]])
     dim = rec.dim
-    rec.add_block(np.arange(k, k + count) * dt, states, tau[:count], ee[:count] / s,
-                  desired[:count] / s, values[:count].min(axis=1), active[:count],
-                  verts.reshape(x_next.shape[0], bodies, rec.vertices.shape[2], dim)[:count]
-                  / s, np.reshape(yld, (-1,))[:count])
+    rec.add_block(np.arange(k, k + count) * dt, states, tau[:count], ee[:count],
+                  desired[:count], values[:count].min(axis=1), active[:count],
+                  verts.reshape(x_next.shape[0], bodies, rec.vertices.shape[2], dim)[:count],
+                  np.reshape(yld, (-1,))[:count])
     controller.state = state_next[count - 1].copy()
     return x_next[count - 1].copy(), k + count
 
 
 class _Recorder:
-    """Preallocated rows of a rollout."""
+    """Preallocated rows of a rollout. Lengths are recorded in metres as the controller gives
+    them and put in the problem's unit (``scale`` metres each) once, by :meth:`trajectory`."""
 
-    def __init__(self, rows: int, n: int, v: int, bodies: int | None = None, dim: int = 2
-                 ) -> None:
-        self.count, self.n, self.dim = 0, n, dim
+    def __init__(self, rows: int, n: int, v: int, bodies: int | None = None, dim: int = 2,
+                 scale: float = 1.0) -> None:
+        self.count, self.n, self.dim, self.scale = 0, n, dim, scale
         self.engine, self.setup_time, self.functions = "plain", 0.0, ""
         self.t = np.zeros(rows)
         self.x = np.zeros((rows, 2 * n))
@@ -726,9 +723,9 @@ class _Recorder:
                    ) -> Trajectory:
         """The rows so far; ``wall_time`` counts from ``start_wall`` to the end of this,
         the geometric clearance check included (it is part of every rollout)."""
-        k, n = self.count, self.n
+        k, n, s = self.count, self.n, self.scale
         t = self.t[:k].copy()
-        verts = self.vertices[:k].copy()
+        verts = self.vertices[:k] / s
         q, tau = self.x[:k, :n].copy(), self.tau[:k].copy()
         extra: dict = {}
         if problem.spatial:
@@ -740,7 +737,7 @@ class _Recorder:
             extra["pair_clearance"] = pairs
         return Trajectory(
             problem=problem, t=t, q=q, dq=self.x[:k, n:].copy(),
-            tau=tau, x=self.ee[:k].copy(), x_d=self.xd[:k].copy(),
+            tau=tau, x=self.ee[:k] / s, x_d=self.xd[:k] / s,
             J=self.j[:k].copy(), clearance=clearance, active=self.active[:k].copy(),
             status=status, message=message, wall_time=time.perf_counter() - start_wall,
             setup_time=self.setup_time, engine=self.engine, functions=self.functions,
